@@ -1,0 +1,41 @@
+# Quick start (fresh Debian/Ubuntu machine):
+#   make demo   # system libraries, a virtualenv with CPU torch and the package, then the demo scan
+#   make test   # the same setup, then the test suite
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+TORCH_SPEC ?= torch==2.13.0
+APT_PACKAGES := libusb-1.0-0 libgomp1 libegl1 libegl-mesa0 libgl1-mesa-dri
+
+.PHONY: setup system venv demo test bench clean
+
+system:
+	@if command -v apt-get >/dev/null 2>&1; then \
+	  missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	  if [ -n "$$missing" ]; then \
+	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	    $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq $$missing; \
+	  fi; \
+	else echo "not a Debian system: install the equivalents of $(APT_PACKAGES) yourself"; fi
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+venv: $(BIN)/python
+	$(BIN)/pip install -q "$(TORCH_SPEC)"
+	$(BIN)/pip install -q -e ".[test]"
+
+setup: system venv
+
+demo: setup
+	$(BIN)/sc-reconstruct --demo --out demo.ply --force
+
+test: setup
+	PYOPENGL_PLATFORM=egl $(BIN)/python -m pytest -q
+
+bench: setup
+	$(BIN)/python benchmarks/bench_fusion.py
+
+clean:
+	rm -rf $(VENV) *.egg-info demo.ply

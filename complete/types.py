@@ -1,0 +1,34 @@
+"""The completion stage's interface: what the pipeline hands a completer and gets back.
+
+``complete/`` never imports Open3D or pyrender, so it can be trained and tested without them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from reconstruct.types import GridHierarchy, VoxelGrid
+
+
+@dataclass(frozen=True, eq=False)
+class CompletionResult:
+    """Predicted geometry and semantics on the finest input grid."""
+
+    tdf: np.ndarray  #: (X, Y, Z) float32 truncated unsigned distance, voxel units, in [0, 3]
+    labels: np.ndarray  #: (X, Y, Z) uint8 class ids (``semantics.CLASSES``) of the nearest surface
+    grid: VoxelGrid  #: the input grid that was completed: frame, voxel size and origin
+    iso_level: float = 1.0  #: the surface is extracted where the TDF crosses this value, voxels
+
+    def __post_init__(self):
+        if self.tdf.shape != self.grid.shape or self.labels.shape != self.grid.shape:
+            raise ValueError(f"tdf {self.tdf.shape} and labels {self.labels.shape} must match the "
+                             f"grid's shape {self.grid.shape}")
+
+
+class Completer(Protocol):
+    """Anything that completes a scan's fused grids (the ScanComplete network, or a test double)."""
+
+    def complete(self, grids: GridHierarchy) -> CompletionResult:
+        ...

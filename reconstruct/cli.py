@@ -1,0 +1,120 @@
+"""``sc-reconstruct``: RGB-D sequence in, mesh out.
+
+Exit codes: 0 success, 2 bad input (one line on stderr saying what and where), 3 a missing
+dependency, 1 anything unexpected. Outputs are written under temporary names and renamed when
+complete, so a failed run leaves no output file behind.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+from .errors import DependencyError, InputError, ScanCompleteError
+
+log = logging.getLogger("sc-reconstruct")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .readers import FORMATS
+
+    p = argparse.ArgumentParser(
+        prog="sc-reconstruct",
+        description="Fuse an RGB-D sequence with Open3D into ScanComplete grids (4.7 / 9.4 / 18.8 cm) "
+                    "and write a coloured mesh.")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--rgbd", type=Path, metavar="DIR", help="RGB-D sequence folder")
+    src.add_argument("--demo", action="store_true",
+                     help="reconstruct the embedded demo scan (a procedural room rendered with Open3D)")
+    p.add_argument("--out", type=Path, required=True, metavar="MESH",
+                   help="output mesh; .ply (binary), .obj or .glb")
+    p.add_argument("--format", default="auto", choices=FORMATS, help="dataset layout (default: detect)")
+    p.add_argument("--stride", type=int, default=1, metavar="N", help="use every N-th frame")
+    p.add_argument("--max-frames", type=int, default=None, metavar="N", help="use at most N frames")
+    p.add_argument("--voxel-size", type=float, default=0.047, metavar="M",
+                   help="finest voxel size in metres (default 0.047; coarser levels double it)")
+    p.add_argument("--max-depth", type=float, default=None, metavar="M",
+                   help="ignore depth beyond M metres (default 4.0)")
+    p.add_argument("--device", default="cpu", help="Open3D fusion device: cpu, cuda or cuda:N")
+    p.add_argument("--no-complete", action="store_true", help="reconstruction only, no scene completion")
+    p.add_argument("--save-grids", type=Path, metavar="DIR",
+                   help="also write DIR/level0.npz (finest), level1.npz, level2.npz")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    return p
+
+
+def _check_outputs(args) -> None:
+    from viz.export import mesh_format
+
+    out = args.out
+    mesh_format(out)
+    if not out.parent.is_dir():
+        raise InputError(f"{out}: the output folder {out.parent} does not exist")
+    if out.exists() and not args.force:
+        raise InputError(f"{out}: already exists; pass --force to overwrite it")
+    if args.save_grids is not None and args.save_grids.exists() and not args.save_grids.is_dir():
+        raise InputError(f"{args.save_grids}: --save-grids must be a folder, and this is a file")
+
+
+def run(args) -> int:
+    from .fusion import FusionConfig
+    from .pipeline import Pipeline, PipelineConfig
+
+    _check_outputs(args)
+    if args.stride < 1:
+        raise InputError(f"--stride must be >= 1, got {args.stride}")
+    max_depth = args.max_depth if args.max_depth is not None else FusionConfig.max_depth
+    fusion = FusionConfig(voxel_size=args.voxel_size, max_depth=max_depth, device=args.device)
+    config = PipelineConfig(fusion=fusion)
+    if args.demo:
+        from .synthetic import demo_frames
+
+        frames = demo_frames()
+        frames = frames[:: args.stride][: args.max_frames]
+    else:
+        from .readers import load_frames
+
+        frames = load_frames(args.rgbd, format=args.format, stride=args.stride, max_frames=args.max_frames,
+                             max_depth=args.max_depth)
+    if not args.no_complete:
+        log.warning("scene completion is not available yet (no trained network ships with this version): "
+                    "running reconstruction only")
+    result = Pipeline(config).run(frames)
+
+    from viz.export import write_mesh
+
+    t = time.perf_counter()
+    if args.save_grids is not None:
+        result.save_grids(args.save_grids)
+    write_mesh(result.mesh, args.out)
+    result.timings["write"] = time.perf_counter() - t
+    print(f"sc-reconstruct: {result.summary()} -> {args.out}", file=sys.stderr)
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return run(args)
+    except InputError as err:
+        print(f"sc-reconstruct: error: {err}", file=sys.stderr)
+        return 2
+    except DependencyError as err:
+        print(f"sc-reconstruct: missing dependency: {err}", file=sys.stderr)
+        return 3
+    except ScanCompleteError as err:
+        print(f"sc-reconstruct: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("sc-reconstruct: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

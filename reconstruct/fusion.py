@@ -1,0 +1,371 @@
+"""TSDF fusion with Open3D's VoxelBlockGrid, and export to ScanComplete's dense grids.
+
+Frames are fused directly in the gravity-aligned frame (``world_from_aligned``, found by a
+survey pass, see :mod:`reconstruct.pipeline`), so the dense grids are copied out of Open3D's
+blocks without any resampling.
+
+Each hierarchy level has its own VoxelBlockGrid at its own voxel size, truncated at 3 of its
+voxels (ScanComplete's encoding: the truncation is in voxels, so a coarse level cannot be derived
+from a finer one). Level 0 also fuses colour. Level ``l``'s lattice is shifted by
+``(2**l - 1) / 2`` finest voxels so that each coarse voxel is centred on the 2x2x2 finer voxels
+it covers.
+
+Known space. Open3D allocates blocks near surfaces only, and integration updates every voxel of
+an allocated block that lies in front of the observed depth (or within the truncation band
+behind it). So a voxel that a camera saw through is marked observed exactly when its block is
+allocated. The coarsest level therefore allocates, besides the surface band, every block that the
+camera rays cross on their way to the surface (rays through a strided pixel subset): free-space
+carving done by Open3D's own kernel, at 1/64 of the finest level's voxel count. Finer levels take
+observed free space from their parents: a voxel is free when its parent's observed distance in
+front of the surface exceeds its own truncation plus its offset from the parent's centre
+(see :meth:`TSDFFusion.export`).
+
+Block allocation runs on a strided copy of the depth image (blocks are 75 cm wide at every level
+by default, far wider than a pixel's footprint); integration uses the full image.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import DependencyError, InputError
+from .types import TRUNCATION_VOXELS, GridHierarchy, RGBDFrame, VoxelGrid
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FusionConfig:
+    """How frames are fused into the hierarchy's grids."""
+
+    voxel_size: float = 0.047
+    """Finest (level 0) voxel size in metres; level l has voxel_size * 2**l (ScanComplete: 4.7 cm)."""
+    levels: int = 3
+    """Number of hierarchy levels (ScanComplete uses 3: 4.7, 9.4 and 18.8 cm)."""
+    max_depth: float = 4.0
+    """Depth beyond this many metres is ignored (Kinect-class and HoloLens depth degrade past 4 m)."""
+    block_resolution: int = 16
+    """Voxels per side of a level-0 Open3D voxel block; coarser levels keep the block's size in metres."""
+    device: str = "cpu"
+    """Open3D device for fusion: 'cpu', 'cuda' or 'cuda:N'."""
+    carve_pixel_stride: int = 0
+    """Free-space carving casts rays through every n-th pixel; 0 picks it so that neighbouring rays
+    are half a block apart at max_depth."""
+    padding: float = 0.2
+    """Metres of margin around the fused geometry in the exported dense grids."""
+    min_surface_weight: float = 2.0
+    """Surface samples seen fewer times than this are ignored for the bounds and gravity (outliers)."""
+    initial_blocks: int = 4000
+    """Initial capacity of each level's block hashmap; Open3D grows it as needed."""
+
+    def __post_init__(self):
+        if not 0.002 <= self.voxel_size <= 1.0:
+            raise InputError(f"voxel_size must be between 0.002 and 1 m, got {self.voxel_size}")
+        if not 1 <= self.levels <= 5:
+            raise InputError(f"levels must be 1-5, got {self.levels}")
+        if not self.max_depth > 0:
+            raise InputError(f"max_depth must be positive, got {self.max_depth}")
+
+    def level_voxel_size(self, level: int) -> float:
+        return self.voxel_size * 2 ** level
+
+    def level_block_resolution(self, level: int) -> int:
+        return max(4, self.block_resolution // 2 ** level)
+
+    def level_shift(self, level: int) -> float:
+        """Offset of level ``level``'s lattice in the aligned frame, metres (same on every axis)."""
+        return (2 ** level - 1) / 2 * self.voxel_size
+
+
+def open3d_device(name: str):
+    """An ``open3d.core.Device`` for 'cpu', 'cuda' or 'cuda:N', checked to exist."""
+    import open3d.core as o3c
+
+    kind, _, index = name.lower().partition(":")
+    if kind == "cpu":
+        return o3c.Device("CPU:0")
+    if kind == "cuda":
+        if not o3c.cuda.is_available():
+            raise DependencyError("device 'cuda' was asked for, but this Open3D build sees no CUDA device; "
+                                  "install the CUDA build of open3d (see the README) or use --device cpu")
+        return o3c.Device(f"CUDA:{index or 0}")
+    raise InputError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {name!r}")
+
+
+@dataclass(frozen=True)
+class SurfaceSamples:
+    """Points on the fused surface, in the input's world frame."""
+
+    points: np.ndarray  #: (N, 3) float64 metres
+    normals: np.ndarray  #: (N, 3) float64 unit, pointing out of the surface (towards free space)
+
+
+def _translation(offset) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = offset
+    return m
+
+
+class TSDFFusion:
+    """Integrates :class:`RGBDFrame` s into one VoxelBlockGrid per hierarchy level.
+
+    Args:
+        config: see :class:`FusionConfig`.
+        world_from_aligned: (4, 4) rigid transform of the frame to fuse in (y up, floor at 0);
+            identity fuses in the input's world frame.
+        color: fuse colour into level 0.
+        carve: carve observed free space (off for a quick survey of the surfaces).
+    """
+
+    def __init__(self, config: FusionConfig | None = None, world_from_aligned=None, color: bool = True,
+                 carve: bool = True):
+        import open3d as o3d
+        import open3d.core as o3c
+
+        self.config = config or FusionConfig()
+        self._o3d, self._o3c = o3d, o3c
+        self.device = open3d_device(self.config.device)
+        self.world_from_aligned = np.eye(4) if world_from_aligned is None else np.asarray(world_from_aligned, float)
+        self.aligned_from_world = np.linalg.inv(self.world_from_aligned)
+        self.with_color = color
+        # The coarsest level carves free space; finer levels inherit it (see export).
+        self.carve_level = self.config.levels - 1 if carve else None
+        self.grids = []
+        # lattice_from_world[l]: world metres to the metric frame of level l's Open3D lattice.
+        self.lattice_from_world = []
+        for level in range(self.config.levels):
+            names, dtypes, channels = ["tsdf", "weight"], [o3c.float32, o3c.float32], [1, 1]
+            if level == 0 and color:
+                names.append("color"), dtypes.append(o3c.float32), channels.append(3)
+            self.grids.append(o3d.t.geometry.VoxelBlockGrid(
+                names, dtypes, channels, self.config.level_voxel_size(level),
+                self.config.level_block_resolution(level), self.config.initial_blocks, self.device))
+            shift = _translation(-np.full(3, self.config.level_shift(level)))
+            self.lattice_from_world.append(shift @ self.aligned_from_world)
+        self.camera_poses: list[np.ndarray] = []
+        self._ray_cache: dict = {}
+
+    @property
+    def frames_fused(self) -> int:
+        return len(self.camera_poses)
+
+    # -- integration ---------------------------------------------------------------------------
+    def integrate(self, frame: RGBDFrame) -> bool:
+        """Fuse one frame into every level. Returns False (and skips it) if its depth is all invalid."""
+        o3d, o3c, cfg = self._o3d, self._o3c, self.config
+        depth = frame.depth
+        if not ((depth > 0) & (depth <= cfg.max_depth)).any():
+            log.warning("%s: depth is invalid everywhere (0 or beyond %.1f m); frame skipped",
+                        frame.name or "frame", cfg.max_depth)
+            return False
+        self.camera_poses.append(frame.pose)
+        intrinsic = o3c.Tensor(frame.intrinsics.matrix, o3c.float64)
+        depth_image = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth)).to(self.device))
+        color_image = None
+        if self.with_color:
+            color = frame.color.astype(np.float32) * np.float32(1 / 255)
+            color_image = o3d.t.geometry.Image(o3c.Tensor.from_numpy(color).to(self.device))
+        for level, grid in enumerate(self.grids):
+            lattice_pose = self.lattice_from_world[level] @ frame.pose
+            extrinsic = o3c.Tensor(np.linalg.inv(lattice_pose), o3c.float64)
+            if level == self.carve_level:
+                blocks = grid.compute_unique_block_coordinates(
+                    self._carving_samples(frame, lattice_pose, level), trunc_voxel_multiplier=1.0)
+            else:
+                small, small_k = self._strided_depth(frame, 2 ** (level + 1))
+                blocks = grid.compute_unique_block_coordinates(
+                    small, small_k, extrinsic, 1.0, cfg.max_depth, TRUNCATION_VOXELS)
+            if color_image is not None and level == 0:
+                grid.integrate(blocks, depth_image, color_image, intrinsic, intrinsic, extrinsic,
+                               1.0, cfg.max_depth, TRUNCATION_VOXELS)
+            else:
+                grid.integrate(blocks, depth_image, intrinsic, extrinsic, 1.0, cfg.max_depth,
+                               TRUNCATION_VOXELS)
+        return True
+
+    def _strided_depth(self, frame: RGBDFrame, stride: int):
+        """Every ``stride``-th depth pixel and the matching intrinsics, for block allocation."""
+        o3d, o3c = self._o3d, self._o3c
+        k = frame.intrinsics
+        stride = max(1, min(stride, k.width // 16, k.height // 16))
+        small = np.ascontiguousarray(frame.depth[::stride, ::stride])
+        matrix = np.array([[k.fx / stride, 0, k.cx / stride], [0, k.fy / stride, k.cy / stride], [0, 0, 1]])
+        image = o3d.t.geometry.Image(o3c.Tensor.from_numpy(small).to(self.device))
+        return image, o3c.Tensor(matrix, o3c.float64)
+
+    def _carving_samples(self, frame: RGBDFrame, lattice_pose: np.ndarray, level: int):
+        """Points along camera rays, from the camera to the truncation band behind the surface.
+
+        Spaced a quarter block apart along each ray, so every block that a ray crosses gets a
+        sample (allocation radius: one voxel).
+        """
+        o3d, o3c, cfg = self._o3d, self._o3c, self.config
+        voxel = cfg.level_voxel_size(level)
+        block = cfg.level_block_resolution(level) * voxel
+        s = cfg.carve_pixel_stride or int(np.clip(0.5 * block * frame.intrinsics.fx / cfg.max_depth, 2, 64))
+        key = (frame.intrinsics, s)
+        if key not in self._ray_cache:
+            k = frame.intrinsics
+            v, u = np.mgrid[s // 2: k.height: s, s // 2: k.width: s]
+            self._ray_cache[key] = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones(u.shape)], -1)
+        rays = self._ray_cache[key]
+        depth = frame.depth[s // 2:: s, s // 2:: s][: rays.shape[0], : rays.shape[1]]
+        keep = (depth > 0) & (depth <= cfg.max_depth)
+        rays, depth = rays[keep], depth[keep].astype(np.float64)
+        if len(depth) == 0:
+            rays, depth = np.zeros((1, 3)), np.zeros(1)
+        step = block / 4
+        far = np.minimum(depth + TRUNCATION_VOXELS * voxel, cfg.max_depth)
+        t = np.arange(int(np.ceil(far.max() / step)) + 1) * step
+        t = np.minimum(t[None, :], far[:, None])  # repeats of `far` are harmless duplicates
+        points = (rays[:, None, :] * t[:, :, None]).reshape(-1, 3)
+        points = points @ lattice_pose[:3, :3].T + lattice_pose[:3, 3]
+        return o3d.t.geometry.PointCloud(o3c.Tensor(points.astype(np.float32)).to(self.device))
+
+    # -- read-out ------------------------------------------------------------------------------
+    def surface_samples(self, level: int | None = None) -> SurfaceSamples:
+        """Surface points and normals, world frame (default level: 1, or 0 if it is the only one).
+
+        One sample per voxel within one voxel of the zero crossing, seen at least
+        ``min_surface_weight`` times; normals are the TSDF gradient (towards free space).
+        """
+        if level is None:
+            level = min(1, self.config.levels - 1)
+        empty = SurfaceSamples(np.zeros((0, 3)), np.zeros((0, 3)))
+        start, shape = self._block_bounds(level)
+        if start is None:
+            return empty
+        dense = self._dense_level(level, start, shape, names=("tsdf", "weight"))
+        tsdf, weight = dense["tsdf"], dense["weight"]
+        observed = weight >= self.config.min_surface_weight
+        # Central differences need both neighbours observed.
+        inner = observed.copy()
+        for axis in range(3):
+            inner &= np.roll(observed, 1, axis) & np.roll(observed, -1, axis)
+        near = inner & (np.abs(tsdf) <= 1.0 / TRUNCATION_VOXELS)
+        near[[0, -1], :, :] = near[:, [0, -1], :] = near[:, :, [0, -1]] = False
+        idx = np.argwhere(near)
+        if len(idx) == 0:
+            return empty
+        x, y, z = idx.T
+        gradient = np.stack([tsdf[x + 1, y, z] - tsdf[x - 1, y, z], tsdf[x, y + 1, z] - tsdf[x, y - 1, z],
+                             tsdf[x, y, z + 1] - tsdf[x, y, z - 1]], axis=1).astype(np.float64)
+        norm = np.linalg.norm(gradient, axis=1)
+        ok = norm > 1e-6
+        normals = gradient[ok] / norm[ok, None]
+        voxel = self.config.level_voxel_size(level)
+        distance = tsdf[x, y, z][ok, None] * TRUNCATION_VOXELS * voxel
+        points = (idx[ok] + start) * voxel - distance * normals  # projected onto the zero crossing
+        world_from_lattice = np.linalg.inv(self.lattice_from_world[level])
+        return SurfaceSamples(points @ world_from_lattice[:3, :3].T + world_from_lattice[:3, 3],
+                              normals @ world_from_lattice[:3, :3].T)
+
+    def _block_bounds(self, level: int):
+        """(start, shape) in lattice voxels of the box around every allocated block of a level."""
+        br = self.config.level_block_resolution(level)
+        hashmap = self.grids[level].hashmap()
+        keys = hashmap.key_tensor()[hashmap.active_buf_indices()].cpu().numpy().astype(np.int64)
+        if len(keys) == 0:
+            return None, None
+        lo, hi = keys.min(axis=0), keys.max(axis=0) + 1
+        return lo * br, tuple(int(v) for v in (hi - lo) * br)
+
+    def _dense_level(self, level: int, start: np.ndarray, shape: tuple[int, int, int], names=None):
+        """Level ``level``'s voxels with lattice indices ``start + [0, shape)`` as dense arrays.
+
+        Returns ``{name: (X, Y, Z[, C]) float32}`` for tsdf (Open3D's, in [-1, 1]), weight and,
+        at level 0, color; unallocated voxels read 0.
+        """
+        grid, br = self.grids[level], self.config.level_block_resolution(level)
+        if names is None:
+            names = ["tsdf", "weight"] + (["color"] if level == 0 and self.with_color else [])
+        out = {n: np.zeros(shape + ((3,) if n == "color" else ()), np.float32) for n in names}
+        hashmap = grid.hashmap()
+        buffers = hashmap.active_buf_indices()
+        keys = hashmap.key_tensor()[buffers].cpu().numpy().astype(np.int64)
+        if len(keys) == 0:
+            return out
+        first = keys * br - start  # where each block's voxel (0, 0, 0) lands in the output
+        inside = np.all((first + br > 0) & (first < np.array(shape)), axis=1)
+        keys, first = keys[inside], first[inside]
+        buffers = buffers.cpu().numpy()[inside]
+        lo_block = first.min(axis=0)
+        # Scatter whole blocks into a block-aligned array, then crop it onto the output window.
+        nb = (first.max(axis=0) - lo_block) // br + 1
+        bx, by, bz = ((first - lo_block) // br).T
+        for name in names:
+            attr = grid.attribute(name).cpu().numpy()[buffers]  # (B, z, y, x, C): Open3D's layout
+            channels = attr.shape[-1]
+            blocks = np.zeros((nb[0], nb[1], nb[2], br, br, br, channels), np.float32)
+            blocks[bx, by, bz] = attr.transpose(0, 3, 2, 1, 4)  # to (B, x, y, z, C)
+            dense = blocks.transpose(0, 3, 1, 4, 2, 5, 6).reshape(tuple(nb * br) + (channels,))
+            src_lo = np.maximum(0, -lo_block)
+            dst_lo = np.maximum(0, lo_block)
+            size = np.minimum(np.array(dense.shape[:3]) - src_lo, np.array(shape) - dst_lo)
+            src = dense[src_lo[0]: src_lo[0] + size[0], src_lo[1]: src_lo[1] + size[1],
+                        src_lo[2]: src_lo[2] + size[2]]
+            dst = out[name]
+            view = dst[dst_lo[0]: dst_lo[0] + size[0], dst_lo[1]: dst_lo[1] + size[1],
+                       dst_lo[2]: dst_lo[2] + size[2]]
+            view[...] = src if name == "color" else src[..., 0]
+        return out
+
+    def export(self, surface: SurfaceSamples | None = None) -> GridHierarchy:
+        """Dense grids of every level, bounded by the fused geometry plus padding.
+
+        The finest grid's shape is a multiple of ``2**levels`` and its first voxel a multiple of
+        ``2**(levels-1)`` on the lattice, so every level nests exactly in the finer ones.
+        """
+        cfg = self.config
+        surface = surface if surface is not None else self.surface_samples()
+        if len(surface.points) == 0:
+            raise InputError(f"no surface was fused from {self.frames_fused} frame(s) with depth: the "
+                             f"depth is empty, or no place was seen at least {cfg.min_surface_weight:g} times")
+        points = surface.points @ self.aligned_from_world[:3, :3].T + self.aligned_from_world[:3, 3]
+        lo = points.min(axis=0) - cfg.padding
+        hi = points.max(axis=0) + cfg.padding
+        coarsest = 2 ** (cfg.levels - 1)
+        start0 = np.floor(lo / (cfg.voxel_size * coarsest)).astype(np.int64) * coarsest
+        dims = np.ceil((hi / cfg.voxel_size - start0) / (2 * coarsest)).astype(np.int64) * 2 * coarsest
+        rotation = self.world_from_aligned[:3, :3]
+        levels: list[VoxelGrid] = []
+        parent_free = None  # metres: observed free-space distance of each parent voxel, else -inf
+        for level in reversed(range(cfg.levels)):
+            factor = 2 ** level
+            voxel = cfg.level_voxel_size(level)
+            shape = tuple(int(d) for d in dims // factor)
+            start = start0 // factor
+            origin_aligned = start * voxel + cfg.level_shift(level)
+            origin = rotation @ origin_aligned + self.world_from_aligned[:3, 3]
+            dense = self._dense_level(level, start, shape)
+            seen = dense["weight"] > 0
+            tsdf = np.where(seen, dense["tsdf"] * TRUNCATION_VOXELS, -TRUNCATION_VOXELS).astype(np.float32)
+            known = seen
+            free = np.where(seen & (tsdf > 0), tsdf * voxel, -np.inf).astype(np.float32)
+            if parent_free is not None:
+                # A child is seen through when its parent was observed more than the child's
+                # truncation in front of a surface, less the child's offset from the parent's
+                # centre (moving a point changes its projective distance by at most as much).
+                inherited = upsample2(parent_free) - CHILD_OFFSET * voxel
+                carved = (inherited >= TRUNCATION_VOXELS * voxel) & ~seen
+                tsdf[carved] = TRUNCATION_VOXELS
+                known = seen | carved
+                free = np.maximum(free, inherited)
+            parent_free = free
+            color = None
+            if "color" in dense:
+                color = np.clip(dense["color"] * 255 + 0.5, 0, 255).astype(np.uint8)
+            levels.append(VoxelGrid(tsdf, known, voxel, origin, rotation, color, dense["weight"]))
+        return GridHierarchy(tuple(reversed(levels)), self.world_from_aligned.copy())
+
+
+#: A child voxel's centre lies within sqrt(3)/2 of its own voxel size from its parent's centre.
+CHILD_OFFSET = float(np.sqrt(3) / 2)
+
+
+def upsample2(parent: np.ndarray) -> np.ndarray:
+    """Each parent voxel copied onto the 2x2x2 children it covers."""
+    return parent.repeat(2, 0).repeat(2, 1).repeat(2, 2)
+

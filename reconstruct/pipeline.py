@@ -1,0 +1,192 @@
+"""The whole pipeline: frames -> gravity-aligned fused grids -> (completion) -> mesh.
+
+``Pipeline(config).run(frames)`` takes any sequence of :class:`RGBDFrame` (a lazy
+:class:`FrameSequence` from :func:`load_frames` streams from disk). It runs in stages:
+
+1. survey: a few frames, depth only, fused at a coarse voxel size to find the gravity-aligned
+   frame (:mod:`reconstruct.gravity`);
+2. fuse: every frame, fused at all hierarchy levels directly in the aligned frame;
+3. export: dense grids in ScanComplete's encoding (:meth:`TSDFFusion.export`);
+4. complete: the pluggable completion stage, when a completer is given;
+5. mesh: marching cubes, written back in the input's world frame.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .fusion import FusionConfig, TSDFFusion
+from .gravity import Alignment, estimate_alignment
+from .io import save_grid, write_json
+from .types import GridHierarchy, RGBDFrame
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class PipelineConfig:
+    """Everything that decides a run's result; saved next to its outputs."""
+
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    """TSDF fusion and grid export."""
+    gravity: tuple[float, float, float] | None = None
+    """Known gravity direction in the input's world frame (pointing down); estimated if None."""
+    align_walls: bool = True
+    """Turn the aligned frame about up so the dominant walls face the grid's x and z axes."""
+    mesh: "MeshConfig" = field(default_factory=lambda: _mesh_config())
+    """Display mesh extraction."""
+    survey_frames: int = 24
+    """Frames (spread over the scan, depth only) fused to find the gravity-aligned frame."""
+    progress: bool = True
+    """Show a tqdm progress bar per stage on stderr."""
+
+
+@dataclass(eq=False)
+class PipelineResult:
+    """A run's outputs; :meth:`save` writes them to a folder."""
+
+    mesh: object  #: viz.mesh.Mesh in the input's world frame
+    grids: GridHierarchy  #: the fused grids, finest first
+    alignment: Alignment
+    timings: dict[str, float]  #: seconds per stage
+    frames: int  #: frames fused (frames with no valid depth are skipped)
+    config: PipelineConfig
+    completion: object | None = None  #: complete.CompletionResult, when a completer ran
+
+    def stats(self) -> dict:
+        finest = self.grids.finest
+        return {
+            "frames": self.frames,
+            "grid_shape": list(finest.shape),
+            "voxel_size": finest.voxel_size,
+            "known_voxels": int(finest.known.sum()),
+            "vertices": int(len(self.mesh.vertices)),
+            "faces": int(len(self.mesh.faces)),
+            "bounds_min": self.mesh.bounds[0].tolist(),
+            "bounds_max": self.mesh.bounds[1].tolist(),
+            "up": self.alignment.up.tolist(),
+            "alignment_method": self.alignment.method,
+            "completed": self.completion is not None,
+            "seconds": {k: round(v, 3) for k, v in self.timings.items()},
+        }
+
+    def summary(self) -> str:
+        """One line: frames, voxels, vertices, seconds per stage."""
+        finest = self.grids.finest
+        stages = ", ".join(f"{k} {v:.2f}s" for k, v in self.timings.items())
+        shape = "x".join(map(str, finest.shape))
+        return (f"{self.frames} frames, {shape} voxels at {finest.voxel_size * 100:.1f} cm "
+                f"({int(finest.known.sum())} known), {len(self.mesh.vertices)} vertices; {stages}")
+
+    def save_grids(self, folder) -> list[Path]:
+        """``level0.npz`` (finest), ``level1.npz``, ... in ``folder`` (created if missing)."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        return [save_grid(grid, folder / f"level{i}.npz", self.grids.world_from_aligned)
+                for i, grid in enumerate(self.grids.levels)]
+
+    def save(self, folder, mesh_name: str = "mesh.ply") -> Path:
+        """Mesh, grids, resolved config and stats in ``folder``."""
+        from viz.export import write_mesh
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        write_mesh(self.mesh, folder / mesh_name)
+        self.save_grids(folder)
+        write_json({"config": asdict(self.config), "stats": self.stats()}, folder / "run.json")
+        return folder
+
+
+class Pipeline:
+    """RGB-D frames to a mesh, through ScanComplete's grids.
+
+    Args:
+        config: see :class:`PipelineConfig`.
+        completer: the completion stage (anything with ``complete(grids) -> CompletionResult``);
+            None runs reconstruction only.
+    """
+
+    def __init__(self, config: PipelineConfig | None = None, completer=None):
+        self.config = config or PipelineConfig()
+        self.completer = completer
+
+    def _progress(self, iterable, desc: str, total: int | None = None):
+        from tqdm import tqdm
+
+        return tqdm(iterable, desc=desc, total=total, file=sys.stderr, unit="frame", leave=False,
+                    disable=not self.config.progress, dynamic_ncols=True)
+
+    def survey(self, frames: Sequence[RGBDFrame]) -> Alignment:
+        """The gravity-aligned frame, from a coarse fusion of a few frames' depth."""
+        cfg = self.config
+        n = len(frames)
+        picks = np.unique(np.linspace(0, n - 1, min(n, max(1, cfg.survey_frames))).round().astype(int))
+        coarse = FusionConfig(voxel_size=cfg.fusion.voxel_size * (2 if cfg.fusion.levels > 1 else 1),
+                              levels=1, max_depth=cfg.fusion.max_depth, device=cfg.fusion.device,
+                              min_surface_weight=1.0 if len(picks) < 8 else 2.0)
+        fusion = TSDFFusion(coarse, color=False, carve=False)
+        depth_only = getattr(frames, "depth_frame", None)
+        for i in self._progress(picks, "survey"):
+            fusion.integrate(depth_only(int(i)) if depth_only else frames[int(i)])
+        if fusion.frames_fused == 0:
+            raise InputError(f"depth is invalid everywhere in all {len(picks)} surveyed frames"
+                             f"{_where(frames)} (0, or beyond {cfg.fusion.max_depth:g} m)")
+        return estimate_alignment(fusion.surface_samples(0), fusion.camera_poses, cfg.gravity, cfg.align_walls)
+
+    def run(self, frames: Iterable[RGBDFrame]) -> PipelineResult:
+        from viz.mesh import extract_completion_mesh, extract_mesh
+
+        cfg = self.config
+        if not isinstance(frames, Sequence):
+            log.info("frames is a one-shot iterable; holding it in memory for the survey pass "
+                     "(pass a FrameSequence from load_frames to stream from disk)")
+            frames = list(frames)
+        if len(frames) == 0:
+            raise InputError("no frames to reconstruct")
+        timings: dict[str, float] = {}
+        t = time.perf_counter()
+        alignment = self.survey(frames)
+        timings["survey"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        fusion = TSDFFusion(cfg.fusion, alignment.world_from_aligned)
+        for frame in self._progress(frames, "fuse", total=len(frames)):
+            fusion.integrate(frame)
+        if fusion.frames_fused == 0:
+            raise InputError(f"depth is invalid everywhere in all {len(frames)} frames{_where(frames)} "
+                             f"(0, or beyond {cfg.fusion.max_depth:g} m)")
+        timings["fuse"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        grids = fusion.export()
+        timings["export"] = time.perf_counter() - t
+
+        completion = None
+        if self.completer is not None:
+            t = time.perf_counter()
+            completion = self.completer.complete(grids)
+            timings["complete"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        mesh = extract_completion_mesh(completion) if completion is not None else extract_mesh(grids.finest, cfg.mesh)
+        timings["mesh"] = time.perf_counter() - t
+        log.info("mesh: %d vertices, %d faces", len(mesh.vertices), len(mesh.faces))
+        return PipelineResult(mesh, grids, alignment, timings, fusion.frames_fused, cfg, completion)
+
+
+def _mesh_config():
+    from viz.mesh import MeshConfig
+
+    return MeshConfig()
+
+
+def _where(frames) -> str:
+    root = getattr(frames, "root", None)
+    return f" of {root}" if root is not None else ""

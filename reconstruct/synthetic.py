@@ -1,0 +1,196 @@
+"""Analytic scenes rendered with Open3D's RaycastingScene: the demo scan and test scenes.
+
+Scenes are unions of closed boxes and spheres with one albedo per triangle. Rendering gives exact
+z-depth, so fused grids can be checked against the true distance to the geometry.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from semantics.labels import CLASS_ID
+
+from .types import Intrinsics, RGBDFrame
+
+
+@dataclass
+class Scene:
+    """A triangle soup with one RGB albedo and one label per triangle."""
+
+    vertices: list = field(default_factory=list)  #: list of (n, 3) float arrays
+    triangles: list = field(default_factory=list)  #: list of (m, 3) int arrays (local indices)
+    colors: list = field(default_factory=list)  #: list of (m, 3) float albedo in [0, 1]
+    labels: list = field(default_factory=list)  #: list of (m,) int class ids
+
+    def add(self, mesh, color, label: int = 0) -> "Scene":
+        """Add an Open3D legacy TriangleMesh with one albedo."""
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        t = np.asarray(mesh.triangles, dtype=np.int64)
+        self.vertices.append(v)
+        self.triangles.append(t)
+        self.colors.append(np.tile(np.asarray(color, dtype=np.float64), (len(t), 1)))
+        self.labels.append(np.full(len(t), label, np.int64))
+        return self
+
+    def add_box(self, lo, hi, color, label: int = 0) -> "Scene":
+        import open3d as o3d
+
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        box = o3d.geometry.TriangleMesh.create_box(*(hi - lo))
+        box.translate(lo)
+        return self.add(box, color, label)
+
+    def add_sphere(self, center, radius, color, label: int = 0) -> "Scene":
+        import open3d as o3d
+
+        sphere = o3d.geometry.TriangleMesh.create_sphere(radius, resolution=40)
+        sphere.translate(np.asarray(center, float))
+        return self.add(sphere, color, label)
+
+    def arrays(self):
+        """(V, 3) vertices, (T, 3) triangles, (T, 3) albedo, (T,) labels, concatenated."""
+        offsets = np.cumsum([0] + [len(v) for v in self.vertices[:-1]])
+        tris = np.concatenate([t + o for t, o in zip(self.triangles, offsets)])
+        return (np.concatenate(self.vertices), tris, np.concatenate(self.colors), np.concatenate(self.labels))
+
+    def transformed(self, transform: np.ndarray) -> "Scene":
+        """The same scene moved by a 4x4 rigid transform."""
+        m = np.asarray(transform, float)
+        return Scene([v @ m[:3, :3].T + m[:3, 3] for v in self.vertices], list(self.triangles),
+                     list(self.colors), list(self.labels))
+
+    def raycasting_scene(self):
+        import open3d as o3d
+        import open3d.core as o3c
+
+        v, t, _, _ = self.arrays()
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3c.Tensor(v.astype(np.float32)), o3c.Tensor(t.astype(np.uint32)))
+        return scene
+
+
+def room(size=(4.0, 2.6, 3.6), wall=0.1) -> Scene:
+    """An empty room of inner ``size`` (x, y up, z) metres with its floor at y = 0.
+
+    The six slabs do not overlap, so the union stays a set of disjoint closed meshes (signed
+    distances from RaycastingScene stay valid).
+    """
+    sx, sy, sz = size
+    s = Scene()
+    s.add_box((-wall, -wall, -wall), (sx + wall, 0.0, sz + wall), (0.55, 0.45, 0.35), label=CLASS_ID["floor"])
+    s.add_box((-wall, sy, -wall), (sx + wall, sy + wall, sz + wall), (0.92, 0.92, 0.90), label=CLASS_ID["ceiling"])
+    s.add_box((-wall, 0.0, -wall), (0.0, sy, sz + wall), (0.80, 0.78, 0.70), label=CLASS_ID["wall"])
+    s.add_box((sx, 0.0, -wall), (sx + wall, sy, sz + wall), (0.80, 0.78, 0.70), label=CLASS_ID["wall"])
+    s.add_box((0.0, 0.0, -wall), (sx, sy, 0.0), (0.70, 0.75, 0.80), label=CLASS_ID["wall"])
+    s.add_box((0.0, 0.0, sz), (sx, sy, sz + wall), (0.70, 0.75, 0.80), label=CLASS_ID["wall"])
+    return s
+
+
+def demo_room() -> Scene:
+    """The embedded demo: a furnished 4 x 2.6 x 3.6 m room."""
+    s = room()
+    s.add_box((1.4, 0.0, 1.3), (2.6, 0.72, 2.1), (0.60, 0.35, 0.20), label=CLASS_ID["table"])
+    s.add_box((0.1, 0.0, 0.1), (2.1, 0.45, 0.9), (0.20, 0.35, 0.65), label=CLASS_ID["sofa"])  # sofa seat
+    s.add_box((0.1, 0.45, 0.1), (2.1, 0.85, 0.3), (0.20, 0.35, 0.65), label=CLASS_ID["sofa"])  # sofa back
+    s.add_box((3.4, 0.0, 2.2), (3.9, 1.8, 3.5), (0.85, 0.85, 0.80), label=CLASS_ID["furniture"])  # cabinet
+    s.add_sphere((2.0, 0.87, 1.7), 0.15, (0.90, 0.20, 0.15), label=CLASS_ID["objects"])  # object on the table
+    s.add_box((2.8, 0.0, 0.4), (3.3, 0.9, 0.9), (0.35, 0.60, 0.30), label=CLASS_ID["chair"])  # chair-sized block
+    return s
+
+
+def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """4x4 camera-to-world of an OpenCV camera at ``eye`` looking at ``target`` (y down in the image)."""
+    eye, target, up = (np.asarray(a, float) for a in (eye, target, up))
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, y, z, eye
+    return pose
+
+
+def orbit(center, radius: float, height: float, n: int, look_radius: float, look_height: float,
+          turns: float = 1.0) -> list[np.ndarray]:
+    """Cameras on a circle around ``center`` looking outwards at a wider circle (a room scan)."""
+    cx, cz = center
+    poses = []
+    for a in np.linspace(0, 2 * np.pi * turns, n, endpoint=False):
+        eye = (cx + radius * np.cos(a), height, cz + radius * np.sin(a))
+        target = (cx + look_radius * np.cos(a + 0.3), look_height, cz + look_radius * np.sin(a + 0.3))
+        poses.append(look_at(eye, target))
+    return poses
+
+
+class Renderer:
+    """Renders exact z-depth and shaded colour of a :class:`Scene`."""
+
+    def __init__(self, scene: Scene):
+        import open3d.core as o3c
+
+        self._o3c = o3c
+        self.scene = scene.raycasting_scene()
+        _, _, self.albedo, self.labels = scene.arrays()
+
+    def render(self, intrinsics: Intrinsics, pose: np.ndarray, name: str = "") -> RGBDFrame:
+        o3c = self._o3c
+        k = intrinsics
+        v, u = np.mgrid[0: k.height, 0: k.width]
+        cam = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones(u.shape)], -1).reshape(-1, 3)
+        dirs = cam @ pose[:3, :3].T  # unnormalised: the hit parameter t is the z-depth
+        rays = np.concatenate([np.broadcast_to(pose[:3, 3], dirs.shape), dirs], axis=1)
+        hit = self.scene.cast_rays(o3c.Tensor(rays.astype(np.float32)))
+        t = hit["t_hit"].numpy()
+        ok = np.isfinite(t)
+        depth = np.where(ok, t, 0).astype(np.float32).reshape(k.height, k.width)
+        ids = hit["primitive_ids"].numpy().astype(np.int64)
+        normals = hit["primitive_normals"].numpy()
+        view = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+        shade = 0.35 + 0.65 * np.abs(np.sum(normals * view, axis=1))
+        rgb = np.zeros((len(t), 3))
+        rgb[ok] = self.albedo[ids[ok]] * shade[ok, None]
+        color = np.clip(rgb * 255 + 0.5, 0, 255).astype(np.uint8).reshape(k.height, k.width, 3)
+        return RGBDFrame(color, depth, intrinsics, pose, name=name)
+
+
+def demo_intrinsics(width: int = 320, height: int = 240) -> Intrinsics:
+    """A Kinect-like camera (62 degrees wide) at ``width`` x ``height``."""
+    f = 525.0 * width / 640
+    return Intrinsics(f, f, (width - 1) / 2, (height - 1) / 2, width, height)
+
+
+def demo_poses(n: int = 48) -> list[np.ndarray]:
+    """A two-height loop around the demo room's centre, as a handheld scan would go."""
+    low = orbit((2.0, 1.8), 0.5, 1.2, n // 2, 2.0, 0.6)
+    high = orbit((2.0, 1.8), 0.7, 1.7, n - n // 2, 2.0, 2.0, turns=1.0)
+    return low + high
+
+
+class RenderedSequence(Sequence):
+    """A lazy sequence of frames rendered on access (like a :class:`FrameSequence` from disk)."""
+
+    def __init__(self, scene: Scene, intrinsics: Intrinsics, poses: list[np.ndarray], name: str = "synthetic"):
+        self.scene, self.intrinsics, self.pose_list, self.name = scene, intrinsics, list(poses), name
+        self._renderer = None
+
+    def __len__(self) -> int:
+        return len(self.pose_list)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return RenderedSequence(self.scene, self.intrinsics, self.pose_list[index], self.name)
+        if self._renderer is None:
+            self._renderer = Renderer(self.scene)
+        return self._renderer.render(self.intrinsics, self.pose_list[index], name=f"{self.name}/frame-{index:03d}")
+
+    @property
+    def poses(self) -> np.ndarray:
+        return np.stack(self.pose_list)
+
+
+def demo_frames(n: int = 48, width: int = 320, height: int = 240) -> RenderedSequence:
+    """The embedded demo scan: ``n`` frames of :func:`demo_room`, rendered one at a time."""
+    return RenderedSequence(demo_room(), demo_intrinsics(width, height), demo_poses(n), name="demo")

@@ -1,0 +1,220 @@
+"""The small typed records that the pipeline's stages exchange.
+
+Conventions, written once:
+
+* Camera: OpenCV pinhole, x right, y down, z forward (the viewing direction).
+* ``pose``: 4x4 camera-to-world, metres. ``world = pose @ [x_cam, y_cam, z_cam, 1]``.
+* Depth: float32 metres along the camera's z axis; 0 means invalid.
+* Voxel grids are indexed ``[x, y, z]`` with **y up** (after gravity alignment).
+  ``origin`` is the world position of the *centre* of voxel ``(0, 0, 0)``;
+  voxel ``(i, j, k)`` has its centre at ``origin + voxel_size * axes @ (i, j, k)``.
+  ``axes`` holds the grid's x, y and z directions in world coordinates as columns,
+  so ``axes[:, 1]`` is "up" in the input's world frame.
+
+This module imports numpy only, so every stage (``complete/`` included) can use it
+without Open3D.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+
+#: ScanComplete truncates the (T)SDF at 3 voxels (Dai et al. 2018, Sec. 4).
+TRUNCATION_VOXELS = 3.0
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics of a ``width`` x ``height`` image, in pixels."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def __post_init__(self):
+        values = (self.fx, self.fy, self.cx, self.cy)
+        if not all(np.isfinite(v) for v in values) or self.fx <= 0 or self.fy <= 0:
+            raise InputError(f"intrinsics must have finite fx, fy > 0, got {values}")
+        if self.width <= 0 or self.height <= 0:
+            raise InputError(f"intrinsics need a positive image size, got {self.width}x{self.height}")
+
+    @classmethod
+    def from_matrix(cls, matrix, width: int, height: int, source: str = "intrinsics") -> "Intrinsics":
+        """Build from a 3x3 (or 4x4, as ScanNet writes it) camera matrix."""
+        k = np.asarray(matrix, dtype=np.float64)
+        if k.shape not in ((3, 3), (4, 4)):
+            raise InputError(f"{source}: expected a 3x3 or 4x4 camera matrix, got shape {k.shape}")
+        if not np.all(np.isfinite(k)):
+            raise InputError(f"{source}: camera matrix has non-finite entries")
+        try:
+            return cls(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]), int(width), int(height))
+        except InputError as err:
+            raise InputError(f"{source}: {err}") from None
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """(3, 3) float64 camera matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def resized(self, width: int, height: int) -> "Intrinsics":
+        """The same camera for an image resampled to ``width`` x ``height``."""
+        sx, sy = width / self.width, height / self.height
+        # Pixel centres sit at integer coordinates, so the principal point maps as (c + 0.5) * s - 0.5.
+        return Intrinsics(self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
+                          (self.cy + 0.5) * sy - 0.5, width, height)
+
+
+def check_pose(pose, source: str) -> np.ndarray:
+    """Validate a 4x4 rigid camera-to-world matrix; returns it as float64."""
+    p = np.asarray(pose, dtype=np.float64)
+    if p.shape != (4, 4):
+        raise InputError(f"{source}: expected a 4x4 camera-to-world pose, got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise InputError(f"{source}: pose has non-finite entries (inf or nan)")
+    rotation = p[:3, :3]
+    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-3) or not np.allclose(p[3], [0, 0, 0, 1]):
+        raise InputError(f"{source}: pose is not a rigid transform (rotation not orthonormal "
+                         f"or last row not 0 0 0 1)")
+    return p
+
+
+@dataclass(frozen=True, eq=False)
+class RGBDFrame:
+    """One registered colour and depth image with its camera."""
+
+    color: np.ndarray  #: (H, W, 3) uint8 RGB
+    depth: np.ndarray  #: (H, W) float32 metres along the optical axis, 0 = invalid
+    intrinsics: Intrinsics  #: of the depth image (colour is registered to it)
+    pose: np.ndarray  #: (4, 4) float64 camera-to-world
+    name: str = ""  #: where the frame came from (file name), for messages
+    timestamp: float | None = None  #: seconds, where the dataset records it
+
+    def __post_init__(self):
+        where = self.name or "frame"
+        if self.depth.ndim != 2 or self.depth.dtype != np.float32:
+            raise InputError(f"{where}: depth must be an (H, W) float32 array in metres, "
+                             f"got {self.depth.dtype} of shape {self.depth.shape}")
+        if self.color.ndim != 3 or self.color.shape[2] != 3 or self.color.dtype != np.uint8:
+            raise InputError(f"{where}: color must be an (H, W, 3) uint8 array, "
+                             f"got {self.color.dtype} of shape {self.color.shape}")
+        if self.color.shape[:2] != self.depth.shape:
+            raise InputError(f"{where}: depth is {self.depth.shape[1]}x{self.depth.shape[0]} but color is "
+                             f"{self.color.shape[1]}x{self.color.shape[0]}; they must be registered "
+                             f"at the same size")
+        if (self.intrinsics.height, self.intrinsics.width) != self.depth.shape:
+            raise InputError(f"{where}: intrinsics are for {self.intrinsics.width}x{self.intrinsics.height} "
+                             f"but depth is {self.depth.shape[1]}x{self.depth.shape[0]}")
+        object.__setattr__(self, "pose", check_pose(self.pose, where))
+
+    @property
+    def height(self) -> int:
+        return self.depth.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.depth.shape[1]
+
+
+def _rigid_inverse(m: np.ndarray) -> np.ndarray:
+    inv = np.eye(4)
+    inv[:3, :3] = m[:3, :3].T
+    inv[:3, 3] = -m[:3, :3].T @ m[:3, 3]
+    return inv
+
+
+@dataclass(frozen=True, eq=False)
+class VoxelGrid:
+    """A dense grid in ScanComplete's input encoding (see the module docstring for axes).
+
+    ``tsdf`` is in voxel units, truncated at :data:`TRUNCATION_VOXELS`; positive in
+    front of surfaces. Voxels that are not ``known`` hold ``-TRUNCATION_VOXELS``
+    (as if behind a surface); the ``known`` mask is what tells them apart.
+    """
+
+    tsdf: np.ndarray  #: (X, Y, Z) float32, voxel units, in [-3, 3]
+    known: np.ndarray  #: (X, Y, Z) bool: observed free space or near-surface
+    voxel_size: float  #: metres
+    origin: np.ndarray  #: (3,) world position of the centre of voxel (0, 0, 0), metres
+    axes: np.ndarray = field(default_factory=lambda: np.eye(3))  #: (3, 3) grid x, y, z in world, as columns
+    color: np.ndarray | None = None  #: (X, Y, Z, 3) uint8 fused RGB, or None
+    weight: np.ndarray | None = None  #: (X, Y, Z) float32 fusion weight (0 = no TSDF sample)
+
+    def __post_init__(self):
+        if self.tsdf.ndim != 3 or self.tsdf.dtype != np.float32:
+            raise ValueError(f"tsdf must be (X, Y, Z) float32, got {self.tsdf.dtype} {self.tsdf.shape}")
+        if self.known.shape != self.tsdf.shape or self.known.dtype != bool:
+            raise ValueError(f"known must be a bool array of shape {self.tsdf.shape}, "
+                             f"got {self.known.dtype} {self.known.shape}")
+        if self.color is not None and self.color.shape != self.tsdf.shape + (3,):
+            raise ValueError(f"color must have shape {self.tsdf.shape + (3,)}, got {self.color.shape}")
+        if self.weight is not None and self.weight.shape != self.tsdf.shape:
+            raise ValueError(f"weight must have shape {self.tsdf.shape}, got {self.weight.shape}")
+        if not self.voxel_size > 0:
+            raise ValueError(f"voxel_size must be positive, got {self.voxel_size}")
+        origin = np.asarray(self.origin, dtype=np.float64).reshape(3)
+        axes = np.asarray(self.axes, dtype=np.float64)
+        if axes.shape != (3, 3) or not np.allclose(axes.T @ axes, np.eye(3), atol=1e-6) \
+                or np.linalg.det(axes) < 0:
+            raise ValueError("axes must be a proper rotation matrix (orthonormal columns, det +1)")
+        object.__setattr__(self, "origin", origin)
+        object.__setattr__(self, "axes", axes)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.tsdf.shape
+
+    @property
+    def world_from_grid(self) -> np.ndarray:
+        """(4, 4) maps voxel indices (i, j, k, 1) to world metres; voxel centres at integers."""
+        m = np.eye(4)
+        m[:3, :3] = self.axes * self.voxel_size
+        m[:3, 3] = self.origin
+        return m
+
+    @property
+    def grid_from_world(self) -> np.ndarray:
+        """(4, 4) inverse of :attr:`world_from_grid`."""
+        m = np.eye(4)
+        m[:3, :3] = self.axes.T / self.voxel_size
+        m[:3, 3] = -self.axes.T @ self.origin / self.voxel_size
+        return m
+
+    def world_to_voxel(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) world metres to continuous voxel indices (centres at integers)."""
+        return (np.asarray(points, dtype=np.float64) - self.origin) @ self.axes / self.voxel_size
+
+    def voxel_to_world(self, ijk: np.ndarray) -> np.ndarray:
+        """(N, 3) continuous voxel indices to world metres."""
+        return np.asarray(ijk, dtype=np.float64) * self.voxel_size @ self.axes.T + self.origin
+
+    @property
+    def extent(self) -> np.ndarray:
+        """(3,) size of the grid along its x, y, z axes, metres."""
+        return np.array(self.shape) * self.voxel_size
+
+
+@dataclass(frozen=True, eq=False)
+class GridHierarchy:
+    """The fused grids at ScanComplete's hierarchy levels, finest first.
+
+    Level ``l`` has voxel size ``levels[0].voxel_size * 2**l``, shape ``levels[0].shape // 2**l``
+    and is nested in the finer ones: coarse voxel ``I`` covers fine voxels ``2I`` and ``2I + 1``
+    along each axis.
+    """
+
+    levels: tuple[VoxelGrid, ...]
+    world_from_aligned: np.ndarray  #: (4, 4) rigid: gravity-aligned frame (y up, floor at y=0) to world
+
+    @property
+    def aligned_from_world(self) -> np.ndarray:
+        return _rigid_inverse(self.world_from_aligned)
+
+    @property
+    def finest(self) -> VoxelGrid:
+        return self.levels[0]

@@ -1,0 +1,4 @@
+"""Semantic label set, palettes, class weighting and metrics."""
+from .labels import CLASS_ID, CLASSES, NUM_CLASSES, STRUCTURAL
+
+__all__ = ["CLASSES", "CLASS_ID", "NUM_CLASSES", "STRUCTURAL"]

@@ -1,0 +1,122 @@
+"""Marching cubes (scikit-image) on dense grids into coloured triangle meshes."""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from reconstruct.types import VoxelGrid
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MeshConfig:
+    """How a fused grid becomes a display mesh."""
+
+    min_weight: float = 3.0
+    """Only voxels fused from at least this many frames carry surface (Open3D's default, 3)."""
+    min_component_faces: int = 200
+    """Connected pieces with fewer faces are dropped as sensor noise (0 keeps everything)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A triangle mesh in metres, in the input's world frame."""
+
+    vertices: np.ndarray  #: (N, 3) float32 metres
+    faces: np.ndarray  #: (M, 3) int32 vertex indices, counter-clockwise seen from outside (free space)
+    colors: np.ndarray | None = None  #: (N, 3) uint8 RGB per vertex
+    labels: np.ndarray | None = None  #: (N,) uint8 semantic class per vertex (semantics.CLASSES)
+
+    def __post_init__(self):
+        if self.vertices.ndim != 2 or self.vertices.shape[1] != 3:
+            raise ValueError(f"vertices must be (N, 3), got {self.vertices.shape}")
+        if self.faces.ndim != 2 or self.faces.shape[1] != 3:
+            raise ValueError(f"faces must be (M, 3), got {self.faces.shape}")
+        n = len(self.vertices)
+        if self.colors is not None and self.colors.shape != (n, 3):
+            raise ValueError(f"colors must be ({n}, 3), got {self.colors.shape}")
+        if self.labels is not None and self.labels.shape != (n,):
+            raise ValueError(f"labels must be ({n},), got {self.labels.shape}")
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) min and max corner, metres."""
+        if len(self.vertices) == 0:
+            return np.zeros((2, 3))
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+
+def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np.ndarray | None = None) -> Mesh:
+    """The zero level set of ``grid.tsdf`` as a mesh, in the world frame.
+
+    Triangles are kept only where both ends of each cut edge were ``observed`` (default: voxels with
+    fusion weight of at least ``config.min_weight``, or ``known`` voxels when the grid has no
+    weights), so no surface appears at the border between observed and unobserved space. Vertex
+    colours come from ``grid.color``.
+    """
+    from skimage.measure import marching_cubes
+
+    config = config or MeshConfig()
+    if observed is None:
+        observed = grid.weight >= config.min_weight if grid.weight is not None else grid.known
+    # Unobserved voxels read "free" so marching cubes finds no crossing into them from free space;
+    # crossings from the observed band behind a surface are removed below.
+    volume = np.where(observed, grid.tsdf, np.float32(3.0)).astype(np.float32)
+    if volume.min() > 0 or volume.max() < 0 or min(volume.shape) < 2:
+        return Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
+    vertices, faces, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=False)
+    lo = np.floor(vertices).astype(np.int64)
+    hi = np.minimum(np.ceil(vertices).astype(np.int64), np.array(volume.shape) - 1)
+    ok_vertex = observed[lo[:, 0], lo[:, 1], lo[:, 2]] & observed[hi[:, 0], hi[:, 1], hi[:, 2]]
+    faces = faces[ok_vertex[faces].all(axis=1)]
+    if config.min_component_faces > 0:
+        faces = drop_small_components(faces, len(vertices), config.min_component_faces)
+    used = np.zeros(len(vertices), bool)
+    used[faces] = True
+    remap = np.cumsum(used) - 1
+    vertices, faces = vertices[used], remap[faces].astype(np.int32)
+    colors = None
+    if grid.color is not None:
+        nearest = np.clip(np.rint(vertices).astype(np.int64), 0, np.array(volume.shape) - 1)
+        colors = grid.color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
+    points = grid.voxel_to_world(vertices)
+    # skimage winds faces for a field that grows inwards; ours grows towards free space.
+    return Mesh(points.astype(np.float32), faces[:, ::-1].copy(), colors)
+
+
+def drop_small_components(faces: np.ndarray, n_vertices: int, min_faces: int) -> np.ndarray:
+    """The faces of the edge-connected pieces that have at least ``min_faces`` faces."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if len(faces) == 0:
+        return faces
+    rows = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n_vertices, n_vertices))
+    _, piece = connected_components(graph, directed=False)
+    sizes = np.bincount(piece[faces[:, 0]])
+    return faces[sizes[piece[faces[:, 0]]] >= min_faces]
+
+
+def extract_completion_mesh(result) -> Mesh:
+    """The completed surface (``result.tdf`` at ``result.iso_level``) with per-vertex labels.
+
+    Vertex colours come from the fused colour where the input grid has them.
+    """
+    from skimage.measure import marching_cubes
+
+    tdf, grid = result.tdf, result.grid
+    if tdf.min() > result.iso_level or tdf.max() < result.iso_level:
+        return Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
+    vertices, faces, _, _ = marching_cubes(tdf, level=result.iso_level, allow_degenerate=False)
+    nearest = np.clip(np.rint(vertices).astype(np.int64), 0, np.array(tdf.shape) - 1)
+    labels = result.labels[nearest[:, 0], nearest[:, 1], nearest[:, 2]].astype(np.uint8)
+    colors = None
+    if grid.color is not None:
+        colors = grid.color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
+    # The TDF grows away from the surface on both sides; skimage's winding then faces outwards.
+    return Mesh(grid.voxel_to_world(vertices).astype(np.float32), faces.astype(np.int32), colors, labels)
