@@ -80,9 +80,12 @@ def run(args) -> int:
         frames = load_frames(args.rgbd, format=args.format, stride=args.stride, max_frames=args.max_frames,
                              max_depth=args.max_depth)
     if not args.no_complete:
-        log.warning("scene completion is not available yet (no trained network ships with this version): "
-                    "running reconstruction only")
+        print("sc-reconstruct: note: scene completion is not available yet (no trained network ships with "
+              "this version); running reconstruction only", file=sys.stderr)
     result = Pipeline(config).run(frames)
+    if len(result.mesh.faces) == 0:
+        raise InputError(f"no surface was seen by at least {config.mesh.min_weight:g} frames, so the mesh is "
+                         f"empty; the scan is too sparse or its depth too noisy")
 
     from viz.export import write_mesh
 

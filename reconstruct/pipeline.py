@@ -44,8 +44,8 @@ class PipelineConfig:
     """Display mesh extraction."""
     survey_frames: int = 24
     """Frames (spread over the scan, depth only) fused to find the gravity-aligned frame."""
-    progress: bool = True
-    """Show a tqdm progress bar per stage on stderr."""
+    progress: bool | None = None
+    """Show a tqdm progress bar per stage on stderr; None: only when stderr is a terminal."""
 
 
 @dataclass(eq=False)
@@ -121,7 +121,7 @@ class Pipeline:
         from tqdm import tqdm
 
         return tqdm(iterable, desc=desc, total=total, file=sys.stderr, unit="frame", leave=False,
-                    disable=not self.config.progress, dynamic_ncols=True)
+                    disable=not _show_progress(self.config.progress), dynamic_ncols=True)
 
     def survey(self, frames: Sequence[RGBDFrame]) -> Alignment:
         """The gravity-aligned frame, from a coarse fusion of a few frames' depth."""
@@ -179,6 +179,10 @@ class Pipeline:
         timings["mesh"] = time.perf_counter() - t
         log.info("mesh: %d vertices, %d faces", len(mesh.vertices), len(mesh.faces))
         return PipelineResult(mesh, grids, alignment, timings, fusion.frames_fused, cfg, completion)
+
+
+def _show_progress(setting: bool | None) -> bool:
+    return sys.stderr.isatty() if setting is None else setting
 
 
 def _mesh_config():

@@ -345,6 +345,8 @@ def _read_tum_list(path: Path) -> list[tuple[float, list[str]]]:
         try:
             rows.append((float(parts[0]), parts[1:]))
         except ValueError:
+            if not rows:  # an uncommented header line, as some copies of the index files have
+                continue
             raise InputError(f"{path}:{number}: expected 'timestamp ...', got {line!r}") from None
     return rows
 

@@ -83,8 +83,8 @@ def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np
         nearest = np.clip(np.rint(vertices).astype(np.int64), 0, np.array(volume.shape) - 1)
         colors = grid.color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
     points = grid.voxel_to_world(vertices)
-    # skimage winds faces for a field that grows inwards; ours grows towards free space.
-    return Mesh(points.astype(np.float32), faces[:, ::-1].copy(), colors)
+    # skimage winds faces counter-clockwise seen from the side where the field grows: free space.
+    return Mesh(points.astype(np.float32), faces.astype(np.int32), colors)
 
 
 def drop_small_components(faces: np.ndarray, n_vertices: int, min_faces: int) -> np.ndarray:
@@ -118,5 +118,5 @@ def extract_completion_mesh(result) -> Mesh:
     colors = None
     if grid.color is not None:
         colors = grid.color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
-    # The TDF grows away from the surface on both sides; skimage's winding then faces outwards.
+    # The TDF grows away from the surface, so faces wind counter-clockwise seen from outside it.
     return Mesh(grid.voxel_to_world(vertices).astype(np.float32), faces.astype(np.int32), colors, labels)

@@ -1,0 +1,167 @@
+"""sc-reconstruct end to end, and its handling of bad input (exit code 2, one line, no output)."""
+import numpy as np
+import pytest
+
+from reconstruct.cli import main
+from tests.reconstruct.layouts import WRITERS
+
+# The issue gives the HoloLens room as about 9.3 x 2.7 x 10.2 m; a few noisy voxels at the scan's
+# far edges move a bounding box by a few decimetres.
+HOLOLENS_ROOM_M = np.array([9.3, 2.7, 10.2])
+ROOM_TOLERANCE_M = 0.5
+
+
+@pytest.fixture(scope="module")
+def frames():
+    from reconstruct.synthetic import RenderedSequence, demo_intrinsics, demo_poses, demo_room
+
+    seq = RenderedSequence(demo_room(), demo_intrinsics(80, 60), demo_poses(24))
+    return [seq[i] for i in range(len(seq))]
+
+
+def _fails_cleanly(capsys, args, out_dir, match):
+    code = main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("sc-reconstruct: error:"), err
+    assert match in err[0]
+    assert list(out_dir.iterdir()) == []  # no mesh, no partial file
+    return err[0]
+
+
+@pytest.fixture
+def out_dir(tmp_path):
+    d = tmp_path / "out"
+    d.mkdir()
+    return d
+
+
+def test_hololens_end_to_end(hololens_dir, out_dir, capsys):
+    import trimesh
+
+    out = out_dir / "room.ply"
+    code = main(["--rgbd", str(hololens_dir), "--out", str(out), "--no-complete",
+                 "--save-grids", str(out_dir / "grids")])
+    assert code == 0
+    summary = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "187 frames" in summary and "vertices" in summary and "fuse" in summary
+    mesh = trimesh.load(out, process=False)
+    extent = mesh.bounds[1] - mesh.bounds[0]
+    np.testing.assert_allclose(extent, HOLOLENS_ROOM_M, atol=ROOM_TOLERANCE_M)
+    assert mesh.visual.vertex_colors[:, :3].std() > 10  # fused colour, not a flat default
+    for level, voxel in enumerate([0.047, 0.094, 0.188]):
+        data = np.load(out_dir / "grids" / f"level{level}.npz")
+        assert data["voxel_size"] == pytest.approx(voxel)
+        assert data["input_tsdf"].shape == data["known"].shape
+        assert np.abs(data["input_tsdf"]).max() <= 3.0
+        np.testing.assert_allclose(data["world_from_grid"][:3, 3], data["origin"])
+        # Gravity alignment: the grid's y axis is the world's up (HoloLens world is roughly y-up).
+        assert data["world_from_grid"][1, 1] / voxel > 0.99
+
+
+def test_demo(out_dir, capsys):
+    import trimesh
+
+    out = out_dir / "demo.obj"
+    assert main(["--demo", "--out", str(out)]) == 0
+    assert "completion is not available" in capsys.readouterr().err
+    mesh = trimesh.load(out, process=False, force="mesh")
+    np.testing.assert_allclose(mesh.bounds[1] - mesh.bounds[0], [4.0, 2.6, 3.6], atol=0.1)
+
+
+def test_missing_folder(tmp_path, out_dir, capsys):
+    _fails_cleanly(capsys, ["--rgbd", str(tmp_path / "nope"), "--out", str(out_dir / "m.ply")], out_dir,
+                   "no such folder")
+
+
+def test_unknown_layout(tmp_path, out_dir, capsys):
+    (tmp_path / "scan").mkdir()
+    _fails_cleanly(capsys, ["--rgbd", str(tmp_path / "scan"), "--out", str(out_dir / "m.ply")], out_dir,
+                   "unknown RGB-D layout")
+
+
+def _scan(tmp_path, frames, layout="dvmvs"):
+    root = tmp_path / "scan"
+    WRITERS[layout](root, frames)
+    return root
+
+
+def test_corrupt_image(tmp_path, frames, out_dir, capsys):
+    root = _scan(tmp_path, frames)
+    bad = root / "depth" / "00007.png"
+    bad.write_bytes(bad.read_bytes()[:100])
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--no-complete"], out_dir,
+                   "00007.png: cannot decode image")
+
+
+def test_depth_color_size_mismatch(tmp_path, frames, out_dir, capsys):
+    from PIL import Image
+
+    root = _scan(tmp_path, frames)
+    path = root / "images" / "00003.png"
+    Image.open(path).resize((40, 30)).save(path)
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--no-complete"], out_dir,
+                   "color is 40x30 but its depth")
+
+
+def test_non_finite_pose(tmp_path, frames, out_dir, capsys):
+    root = _scan(tmp_path, frames)
+    poses = np.loadtxt(root / "poses.txt")
+    poses[4, 3] = np.inf
+    np.savetxt(root / "poses.txt", poses)
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
+                   "poses.txt line 5: pose has non-finite")
+
+
+def test_pose_count_mismatch(tmp_path, frames, out_dir, capsys):
+    root = _scan(tmp_path, frames)
+    np.savetxt(root / "poses.txt", np.loadtxt(root / "poses.txt")[:-2])
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
+                   "has 22 poses but there are 24 frames")
+
+
+def test_missing_pose_file(tmp_path, frames, out_dir, capsys):
+    root = _scan(tmp_path, frames, "7scenes")
+    (root / "frame-000003.pose.txt").unlink()
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
+                   "frame-000003.pose.txt: pose file is missing")
+
+
+def test_depth_invalid_everywhere(tmp_path, frames, out_dir, capsys):
+    from reconstruct.types import RGBDFrame
+
+    blank = [RGBDFrame(f.color, np.zeros_like(f.depth), f.intrinsics, f.pose) for f in frames]
+    root = _scan(tmp_path, blank)
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--no-complete"], out_dir,
+                   "depth is invalid everywhere")
+
+
+def test_intrinsics_of_the_wrong_shape(tmp_path, frames, out_dir, capsys):
+    root = _scan(tmp_path, frames)
+    np.savetxt(root / "K.txt", np.ones((2, 3)))
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
+                   "K.txt: expected a 3x3")
+
+
+def test_out_in_a_missing_folder(tmp_path, frames, out_dir, capsys):
+    root = _scan(tmp_path, frames)
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "no" / "m.ply")], out_dir,
+                   "does not exist")
+
+
+def test_existing_out_needs_force(tmp_path, frames, out_dir, capsys):
+    root = _scan(tmp_path, frames)
+    out = out_dir / "m.ply"
+    out.write_text("keep me")
+    code = main(["--rgbd", str(root), "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "already exists; pass --force" in err[0]
+    assert out.read_text() == "keep me"
+    assert main(["--rgbd", str(root), "--out", str(out), "--force", "--no-complete"]) == 0
+    assert out.read_bytes().startswith(b"ply")
+
+
+def test_unsupported_extension(tmp_path, frames, out_dir, capsys):
+    root = _scan(tmp_path, frames)
+    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.stl")], out_dir,
+                   "unsupported mesh extension")

@@ -1,0 +1,77 @@
+"""Pipeline stages, the pluggable completion stage, and saved results."""
+import json
+
+import numpy as np
+import pytest
+
+from complete.types import CompletionResult
+from reconstruct.errors import InputError
+from reconstruct.fusion import FusionConfig
+from reconstruct.pipeline import Pipeline, PipelineConfig
+from reconstruct.synthetic import demo_frames
+
+
+@pytest.fixture(scope="module")
+def result():
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=0.06), progress=False)
+    return Pipeline(config).run(demo_frames(48, 120, 90))
+
+
+def test_result_holds_mesh_grids_and_stage_times(result):
+    assert set(result.timings) == {"survey", "fuse", "export", "mesh"}
+    assert all(t >= 0 for t in result.timings.values())
+    assert result.frames == 48
+    assert [g.voxel_size for g in result.grids.levels] == pytest.approx([0.06, 0.12, 0.24])
+    assert len(result.mesh.faces) > 1000
+    assert result.completion is None
+    assert "48 frames" in result.summary()
+
+
+def test_mesh_is_in_the_input_world_frame(result):
+    lo, hi = result.mesh.bounds
+    np.testing.assert_allclose(lo, [0.0, 0.0, 0.0], atol=0.1)
+    np.testing.assert_allclose(hi, [4.0, 2.6, 3.6], atol=0.1)
+
+
+def test_save_writes_mesh_grids_and_config(result, tmp_path):
+    result.save(tmp_path / "run")
+    names = sorted(p.name for p in (tmp_path / "run").iterdir())
+    assert names == ["level0.npz", "level1.npz", "level2.npz", "mesh.ply", "run.json"]
+    saved = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert saved["config"]["fusion"]["voxel_size"] == 0.06
+    assert saved["stats"]["frames"] == 48
+
+
+class RecordingCompleter:
+    """A test double: fills the TDF from the input and labels everything as wall."""
+
+    def __init__(self):
+        self.calls = []
+
+    def complete(self, grids):
+        self.calls.append(grids)
+        grid = grids.finest
+        tdf = np.abs(np.where(grid.known, grid.tsdf, 3.0)).astype(np.float32)
+        return CompletionResult(tdf, np.full(grid.shape, 10, np.uint8), grid)
+
+
+def test_completion_is_a_pluggable_stage():
+    completer = RecordingCompleter()
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=0.08), progress=False)
+    result = Pipeline(config, completer=completer).run(demo_frames(16, 120, 90))
+    assert len(completer.calls) == 1 and completer.calls[0] is result.grids
+    assert "complete" in result.timings
+    assert result.completion is not None
+    assert result.mesh.labels is not None and set(np.unique(result.mesh.labels)) == {10}
+
+
+def test_one_shot_iterables_are_accepted():
+    frames = demo_frames(48, 80, 60)
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=0.1), progress=False)
+    result = Pipeline(config).run(iter([frames[i] for i in range(len(frames))]))
+    assert result.frames == 48
+
+
+def test_no_frames_is_an_input_error():
+    with pytest.raises(InputError, match="no frames"):
+        Pipeline(PipelineConfig(progress=False)).run([])

@@ -1,0 +1,84 @@
+"""Marching cubes on analytic grids, and mesh export."""
+import numpy as np
+import pytest
+
+from reconstruct.types import VoxelGrid
+from viz.export import write_mesh
+from viz.mesh import Mesh, MeshConfig, drop_small_components, extract_mesh
+
+RADIUS_ATOL = 0.02  # metres: marching cubes on a 2 cm grid is within a fraction of a voxel
+
+
+def sphere_grid(radius=0.3, voxel=0.02, n=40, centre=(0.1, 0.2, 0.3)):
+    origin = np.array(centre) - voxel * (n - 1) / 2
+    ijk = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1)
+    points = origin + voxel * ijk
+    sdf = (np.linalg.norm(points - centre, axis=-1) - radius) / voxel
+    tsdf = np.clip(sdf, -3, 3).astype(np.float32)
+    color = np.zeros((n, n, n, 3), np.uint8)
+    color[..., 0] = 200
+    return VoxelGrid(tsdf, np.ones(tsdf.shape, bool), voxel, origin, np.eye(3), color,
+                     np.full(tsdf.shape, 5.0, np.float32))
+
+
+def test_sphere_vertices_lie_on_the_sphere_and_faces_point_out():
+    grid = sphere_grid()
+    mesh = extract_mesh(grid)
+    centre = np.array([0.1, 0.2, 0.3])
+    r = np.linalg.norm(mesh.vertices - centre, axis=1)
+    assert np.abs(r - 0.3).max() < RADIUS_ATOL
+    v = mesh.vertices[mesh.faces]
+    normals = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    outward = np.einsum("ij,ij->i", normals, v.mean(axis=1) - centre)
+    assert np.mean(outward > 0) > 0.99
+    assert np.all(mesh.colors[:, 0] == 200)
+
+
+def test_no_surface_at_the_border_of_unobserved_space():
+    grid = sphere_grid()
+    weight = grid.weight.copy()
+    weight[:20] = 0  # half the grid never observed
+    half = VoxelGrid(grid.tsdf, grid.known, grid.voxel_size, grid.origin, grid.axes, grid.color, weight)
+    mesh = extract_mesh(half, MeshConfig(min_component_faces=0))
+    # Only the observed half of the sphere remains, nothing on the cut plane x = const.
+    assert mesh.vertices[:, 0].min() >= grid.voxel_to_world([[20, 0, 0]])[0, 0] - 1e-6
+    assert 0 < len(mesh.faces) < len(extract_mesh(grid).faces)
+
+
+def test_rotated_grid_meshes_in_world_coordinates():
+    grid = sphere_grid()
+    a = np.radians(30)
+    axes = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    rotated = VoxelGrid(grid.tsdf, grid.known, grid.voxel_size, grid.origin, axes, grid.color, grid.weight)
+    mesh = extract_mesh(rotated)
+    centre = rotated.voxel_to_world([[19.5, 19.5, 19.5]])[0]
+    assert np.abs(np.linalg.norm(mesh.vertices - centre, axis=1) - 0.3).max() < RADIUS_ATOL
+
+
+def test_small_components_are_dropped():
+    faces = np.array([[0, 1, 2], [1, 2, 3], [4, 5, 6]])
+    kept = drop_small_components(faces, 7, min_faces=2)
+    np.testing.assert_array_equal(kept, faces[:2])
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".obj", ".glb"])
+def test_export_round_trip(tmp_path, suffix):
+    import trimesh
+
+    mesh = extract_mesh(sphere_grid())
+    path = write_mesh(mesh, tmp_path / f"sphere{suffix}")
+    loaded = trimesh.load(path, process=False, force="mesh")
+    assert len(loaded.faces) == len(mesh.faces)
+    np.testing.assert_allclose(loaded.bounds, mesh.bounds, atol=1e-5)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary file left
+
+
+def test_ply_is_binary_with_vertex_colours(tmp_path):
+    path = write_mesh(extract_mesh(sphere_grid()), tmp_path / "s.ply")
+    header = path.read_bytes()[:400]
+    assert b"format binary_little_endian" in header and b"property uchar red" in header
+
+
+def test_mesh_validates_shapes():
+    with pytest.raises(ValueError, match="colors"):
+        Mesh(np.zeros((3, 3), np.float32), np.zeros((1, 3), np.int32), colors=np.zeros((2, 3), np.uint8))
