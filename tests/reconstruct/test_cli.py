@@ -15,7 +15,7 @@ ROOM_TOLERANCE_M = 0.5
 def frames():
     from reconstruct.synthetic import RenderedSequence, demo_intrinsics, demo_poses, demo_room
 
-    seq = RenderedSequence(demo_room(), demo_intrinsics(80, 60), demo_poses(24))
+    seq = RenderedSequence(demo_room(), demo_intrinsics(80, 60), demo_poses(48))
     return [seq[i] for i in range(len(seq))]
 
 
@@ -117,7 +117,7 @@ def test_pose_count_mismatch(tmp_path, frames, out_dir, capsys):
     root = _scan(tmp_path, frames)
     np.savetxt(root / "poses.txt", np.loadtxt(root / "poses.txt")[:-2])
     _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
-                   "has 22 poses but there are 24 frames")
+                   "has 46 poses but there are 48 frames")
 
 
 def test_missing_pose_file(tmp_path, frames, out_dir, capsys):
