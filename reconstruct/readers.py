@@ -312,6 +312,12 @@ def _pair_by_stem(colors: list[Path], depths: list[Path], root: Path) -> list[tu
     return [(by_stem[d.stem], d) for d in depths]
 
 
+def _require(files: list[Path], folder: Path, what: str) -> list[Path]:
+    if not files:
+        raise InputError(f"{folder}: holds no {what} (expected {', '.join(IMAGE_SUFFIXES)} files)")
+    return files
+
+
 def _check_count(poses, n_frames: int, source: Path):
     if len(poses) != n_frames:
         raise InputError(f"{source}: has {len(poses)} poses but there are {n_frames} frames; "
@@ -502,7 +508,7 @@ def _detect_scannet(root: Path) -> bool:
 
 
 def _load_scannet(root: Path):
-    depths = sorted((root / "depth").glob("*.png"), key=_natural_key)
+    depths = _require(sorted((root / "depth").glob("*.png"), key=_natural_key), root / "depth", "depth images")
     colors = _list_images(root / "color")
     pairs = _pair_by_stem(colors, depths, root)
     records = []
@@ -510,7 +516,7 @@ def _load_scannet(root: Path):
         pose_path = root / "pose" / f"{depth_path.stem}.txt"
         pose = check_pose(_load_matrix(pose_path, (4, 4), "pose"), str(pose_path))
         records.append(FrameRecord(color, depth_path, pose))
-    width, height = _image_size(depths[0]) if depths else (0, 0)
+    width, height = _image_size(depths[0])
     intrinsics = _load_intrinsics(root / "intrinsic" / "intrinsic_depth.txt", width, height)
     return records, intrinsics, {"depth_scale": 1000.0, "resize_color": True}
 
@@ -545,7 +551,7 @@ def read_trajectory_log(path: Path) -> list[np.ndarray]:
 def _load_redwood(root: Path):
     logs = sorted(root.glob("*.log"))
     log_path = next((p for p in logs if "traj" in p.name.lower()), logs[0])
-    depths = _list_images(root / "depth")
+    depths = _require(_list_images(root / "depth"), root / "depth", "depth images")
     colors = _list_images(_redwood_color_dir(root))
     if len(colors) != len(depths):
         raise InputError(f"{root}: {len(colors)} color and {len(depths)} depth images; expected as many of each")
@@ -578,7 +584,8 @@ def _detect_dvmvs(root: Path) -> bool:
 
 
 def _load_dvmvs(root: Path):
-    pairs = _pair_by_stem(_list_images(root / "images"), _list_images(root / "depth"), root)
+    depths = _require(_list_images(root / "depth"), root / "depth", "depth images")
+    pairs = _pair_by_stem(_list_images(root / "images"), depths, root)
     try:
         flat = np.loadtxt(root / "poses.txt", dtype=np.float64, ndmin=2)
     except ValueError as err:

@@ -1,0 +1,171 @@
+"""Fusion throughput and memory on the real HoloLens sequence.
+
+Compares, in one run and interleaved (this machine's timings drift between runs):
+
+* ``bare``: a bare Open3D VoxelBlockGrid integrate loop at the finest voxel size, reading included
+  (Open3D's own image reader, one grid, colour);
+* ``pipeline``: ``Pipeline().run()`` without completion, i.e. what ``sc-reconstruct --no-complete``
+  does in-process: survey, fusion at three levels with free-space carving, dense export, mesh;
+  plus writing the mesh.
+
+Then peak RSS of the whole pipeline in fresh processes over the sequence once and three times
+(the same room, three times the frames): it must not grow with the number of frames.
+
+Usage: python benchmarks/bench_fusion.py [--data DIR] [--repeats N] [--out benchmarks/results]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_DATA = REPO.parent / "shared" / "data" / "hololens2_000"
+
+
+def bare_loop(data: Path, voxel: float, max_depth: float) -> float:
+    """Seconds for a plain Open3D integrate loop over every frame, reading included."""
+    import open3d as o3d
+    import open3d.core as o3c
+
+    k = o3c.Tensor(np.loadtxt(data / "K.txt"), o3c.float64)
+    poses = np.loadtxt(data / "poses.txt").reshape(-1, 4, 4)
+    colors = sorted((data / "images").glob("*.png"))
+    depths = sorted((data / "depth").glob("*.png"))
+    t = time.perf_counter()
+    vbg = o3d.t.geometry.VoxelBlockGrid(("tsdf", "weight", "color"), (o3c.float32,) * 3, (1, 1, 3), voxel, 16,
+                                        10000, o3c.Device("CPU:0"))
+    for pose, c, d in zip(poses, colors, depths):
+        color = o3d.t.io.read_image(str(c))
+        depth = o3d.t.io.read_image(str(d))
+        extrinsic = o3c.Tensor(np.linalg.inv(pose), o3c.float64)
+        blocks = vbg.compute_unique_block_coordinates(depth, k, extrinsic, 1000.0, max_depth, 3.0)
+        vbg.integrate(blocks, depth, color, k, k, extrinsic, 1000.0, max_depth, 3.0)
+    return time.perf_counter() - t
+
+
+def pipeline_run(data: Path, voxel: float, max_depth: float, out: Path) -> dict:
+    from reconstruct.fusion import FusionConfig
+    from reconstruct.pipeline import Pipeline, PipelineConfig
+    from reconstruct.readers import load_frames
+    from viz.export import write_mesh
+
+    t = time.perf_counter()
+    frames = load_frames(data)
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=voxel, max_depth=max_depth), progress=False)
+    result = Pipeline(config).run(frames)
+    t_write = time.perf_counter()
+    write_mesh(result.mesh, out)
+    end = time.perf_counter()
+    stages = dict(result.timings, write=end - t_write)
+    return {"total": end - t, "stages": stages, "frames": result.frames,
+            "grid": list(result.grids.finest.shape), "vertices": len(result.mesh.vertices)}
+
+
+def stage_costs(data: Path, voxel: float, max_depth: float) -> dict:
+    """Integration against free-space carving and dense export, on frames decoded beforehand."""
+    from reconstruct.fusion import FusionConfig, TSDFFusion
+    from reconstruct.readers import load_frames
+
+    frames = list(load_frames(data))
+    config = FusionConfig(voxel_size=voxel, max_depth=max_depth)
+    timings = {}
+    for carve in (False, True):
+        fusion = TSDFFusion(config, carve=carve)
+        t = time.perf_counter()
+        for frame in frames:
+            fusion.integrate(frame)
+        timings["integrate_carving" if carve else "integrate_no_carving"] = time.perf_counter() - t
+    t = time.perf_counter()
+    fusion.export()
+    timings["dense_export"] = time.perf_counter() - t
+    timings["carving"] = timings["integrate_carving"] - timings["integrate_no_carving"]
+    return timings
+
+
+def peak_rss_mb(data: Path, repeat: int) -> float:
+    """Peak RSS of a fresh process fusing the sequence ``repeat`` times over."""
+    code = f"""
+import resource, sys
+sys.path.insert(0, {str(REPO)!r})
+from reconstruct.pipeline import Pipeline, PipelineConfig
+from reconstruct.readers import load_frames
+frames = load_frames({str(data)!r})
+frames.records = frames.records * {repeat}
+Pipeline(PipelineConfig(progress=False)).run(frames)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--voxels", type=float, nargs="+", default=[0.047, 0.02])
+    parser.add_argument("--max-depth", type=float, default=4.0)
+    parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
+    args = parser.parse_args(argv)
+    if not args.data.is_dir():
+        print(f"bench_fusion: {args.data} is absent; pass --data", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    import open3d  # noqa: F401  (import cost is outside every timed region)
+    import skimage.measure  # noqa: F401
+    import trimesh  # noqa: F401
+
+    report = {"data": str(args.data), "max_depth": args.max_depth, "runs": {}}
+    for voxel in args.voxels:
+        bare, pipe = [], []
+        bare_loop(args.data, voxel, args.max_depth)  # warm the page cache and Open3D
+        for _ in range(args.repeats):
+            bare.append(bare_loop(args.data, voxel, args.max_depth))
+            pipe.append(pipeline_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply"))
+        n = pipe[0]["frames"]
+        bare_s = statistics.median(bare)
+        pipe_s = statistics.median(p["total"] for p in pipe)
+        stages = {k: statistics.median(p["stages"][k] for p in pipe) for k in pipe[0]["stages"]}
+        costs = stage_costs(args.data, voxel, args.max_depth)
+        report["runs"][f"{voxel * 100:.1f}cm"] = {
+            "frames": n, "grid": pipe[0]["grid"], "vertices": pipe[0]["vertices"],
+            "bare_s": bare, "pipeline_s": [p["total"] for p in pipe],
+            "bare_fps": n / bare_s, "pipeline_fps": n / pipe_s, "ratio": pipe_s / bare_s,
+            "pipeline_stages_s": stages, "stage_costs_s": costs,
+        }
+        print(f"{voxel * 100:.1f} cm: bare {bare_s:.2f} s ({n / bare_s:.0f} fps), pipeline {pipe_s:.2f} s "
+              f"({n / pipe_s:.0f} fps), ratio {pipe_s / bare_s:.2f}; carving {costs['carving']:.2f} s + export "
+              f"{costs['dense_export']:.2f} s vs integration {costs['integrate_no_carving']:.2f} s", file=sys.stderr)
+    (args.out / "bench_mesh.ply").unlink(missing_ok=True)
+    report["peak_rss_mb"] = {f"x{r}": peak_rss_mb(args.data, r) for r in (1, 3)}
+    print(f"peak RSS: {report['peak_rss_mb']}", file=sys.stderr)
+    (args.out / "fusion.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(markdown(report))
+    return 0
+
+
+def markdown(report: dict) -> str:
+    lines = ["| voxel | frames | bare Open3D loop | sc pipeline (3 levels, carving, export, mesh, write) | ratio | "
+             "integration | carving + dense export |", "|---|---|---|---|---|---|---|"]
+    for name, r in report["runs"].items():
+        bare, pipe = statistics.median(r["bare_s"]), statistics.median(r["pipeline_s"])
+        c = r["stage_costs_s"]
+        lines.append(f"| {name} | {r['frames']} | {bare:.2f} s ({r['bare_fps']:.0f} fps) | {pipe:.2f} s "
+                     f"({r['pipeline_fps']:.0f} fps) | {r['ratio']:.2f} | {c['integrate_no_carving']:.2f} s | "
+                     f"{c['carving'] + c['dense_export']:.2f} s |")
+    rss = report["peak_rss_mb"]
+    lines.append("")
+    lines.append(f"Peak RSS at 4.7 cm: {rss['x1']:.0f} MB for the 187 frames, {rss['x3']:.0f} MB for the same "
+                 f"room scanned three times over (561 frames).")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
