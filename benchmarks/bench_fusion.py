@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import statistics
 import subprocess
 import sys
@@ -93,14 +92,15 @@ def stage_costs(data: Path, voxel: float, max_depth: float) -> dict:
 def peak_rss_mb(data: Path, repeat: int) -> float:
     """Peak RSS of a fresh process fusing the sequence ``repeat`` times over."""
     code = f"""
-import resource, sys
+import sys
 sys.path.insert(0, {str(REPO)!r})
 from reconstruct.pipeline import Pipeline, PipelineConfig
 from reconstruct.readers import load_frames
 frames = load_frames({str(data)!r})
 frames.records = frames.records * {repeat}
 Pipeline(PipelineConfig(progress=False)).run(frames)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+# VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the forking parent.
+print(int([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]) / 1024)
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])

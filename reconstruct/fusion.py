@@ -57,7 +57,7 @@ class FusionConfig:
     """Metres of margin around the fused geometry in the exported dense grids."""
     min_surface_weight: float = 2.0
     """Surface samples seen fewer times than this are ignored for the bounds and gravity (outliers)."""
-    initial_blocks: int = 4000
+    initial_blocks: int = 1000
     """Initial capacity of each level's block hashmap; Open3D grows it as needed."""
 
     def __post_init__(self):
@@ -275,41 +275,32 @@ class TSDFFusion:
     def _dense_level(self, level: int, start: np.ndarray, shape: tuple[int, int, int], names=None):
         """Level ``level``'s voxels with lattice indices ``start + [0, shape)`` as dense arrays.
 
-        Returns ``{name: (X, Y, Z[, C]) float32}`` for tsdf (Open3D's, in [-1, 1]), weight and,
-        at level 0, color; unallocated voxels read 0.
+        Returns ``{name: array}`` with tsdf (Open3D's, in [-1, 1]) and weight as (X, Y, Z) float32
+        and, at level 0, color as (X, Y, Z, 3) uint8; unallocated voxels read 0.
         """
         grid, br = self.grids[level], self.config.level_block_resolution(level)
         if names is None:
             names = ["tsdf", "weight"] + (["color"] if level == 0 and self.with_color else [])
-        out = {n: np.zeros(shape + ((3,) if n == "color" else ()), np.float32) for n in names}
+        out = {n: np.zeros(shape + (3,), np.uint8) if n == "color" else np.zeros(shape, np.float32)
+               for n in names}
         hashmap = grid.hashmap()
-        buffers = hashmap.active_buf_indices()
-        keys = hashmap.key_tensor()[buffers].cpu().numpy().astype(np.int64)
-        if len(keys) == 0:
-            return out
-        first = keys * br - start  # where each block's voxel (0, 0, 0) lands in the output
-        inside = np.all((first + br > 0) & (first < np.array(shape)), axis=1)
-        keys, first = keys[inside], first[inside]
-        buffers = buffers.cpu().numpy()[inside]
-        lo_block = first.min(axis=0)
-        # Scatter whole blocks into a block-aligned array, then crop it onto the output window.
-        nb = (first.max(axis=0) - lo_block) // br + 1
-        bx, by, bz = ((first - lo_block) // br).T
-        for name in names:
-            attr = grid.attribute(name).cpu().numpy()[buffers]  # (B, z, y, x, C): Open3D's layout
-            channels = attr.shape[-1]
-            blocks = np.zeros((nb[0], nb[1], nb[2], br, br, br, channels), np.float32)
-            blocks[bx, by, bz] = attr.transpose(0, 3, 2, 1, 4)  # to (B, x, y, z, C)
-            dense = blocks.transpose(0, 3, 1, 4, 2, 5, 6).reshape(tuple(nb * br) + (channels,))
-            src_lo = np.maximum(0, -lo_block)
-            dst_lo = np.maximum(0, lo_block)
-            size = np.minimum(np.array(dense.shape[:3]) - src_lo, np.array(shape) - dst_lo)
-            src = dense[src_lo[0]: src_lo[0] + size[0], src_lo[1]: src_lo[1] + size[1],
-                        src_lo[2]: src_lo[2] + size[2]]
-            dst = out[name]
-            view = dst[dst_lo[0]: dst_lo[0] + size[0], dst_lo[1]: dst_lo[1] + size[1],
-                       dst_lo[2]: dst_lo[2] + size[2]]
-            view[...] = src if name == "color" else src[..., 0]
+        buffers = hashmap.active_buf_indices().cpu().numpy()
+        keys = hashmap.key_tensor().cpu().numpy()[buffers].astype(np.int64)
+        attrs = {n: grid.attribute(n).cpu().numpy() for n in names}  # (capacity, z, y, x, C) views
+        size = np.array(shape)
+        # One slice copy per block and attribute: far cheaper than scattering every voxel.
+        for first, buf in zip((keys * br - start).tolist(), buffers.tolist()):
+            lo = [max(0, -f) for f in first]
+            hi = [min(br, n - f) for f, n in zip(first, size)]
+            if any(h <= l for l, h in zip(lo, hi)):
+                continue
+            window = tuple(slice(f + l, f + h) for f, l, h in zip(first, lo, hi))
+            for name in names:
+                block = attrs[name][buf, lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]].transpose(2, 1, 0, 3)
+                if name == "color":
+                    out[name][window] = block * 255 + 0.5  # float colour in [0, 1] to uint8
+                else:
+                    out[name][window] = block[..., 0]
         return out
 
     def export(self, surface: SurfaceSamples | None = None) -> GridHierarchy:
@@ -341,23 +332,24 @@ class TSDFFusion:
             origin = rotation @ origin_aligned + self.world_from_aligned[:3, 3]
             dense = self._dense_level(level, start, shape)
             seen = dense["weight"] > 0
-            tsdf = np.where(seen, dense["tsdf"] * TRUNCATION_VOXELS, -TRUNCATION_VOXELS).astype(np.float32)
+            tsdf = dense["tsdf"]
+            tsdf *= TRUNCATION_VOXELS
+            tsdf[~seen] = -TRUNCATION_VOXELS
             known = seen
-            free = np.where(seen & (tsdf > 0), tsdf * voxel, -np.inf).astype(np.float32)
+            offset = CHILD_OFFSET * voxel
             if parent_free is not None:
                 # A child is seen through when its parent was observed more than the child's
                 # truncation in front of a surface, less the child's offset from the parent's
                 # centre (moving a point changes its projective distance by at most as much).
-                inherited = upsample2(parent_free) - CHILD_OFFSET * voxel
-                carved = (inherited >= TRUNCATION_VOXELS * voxel) & ~seen
+                carved = upsample2(parent_free >= TRUNCATION_VOXELS * voxel + offset) & ~seen
                 tsdf[carved] = TRUNCATION_VOXELS
                 known = seen | carved
-                free = np.maximum(free, inherited)
-            parent_free = free
-            color = None
-            if "color" in dense:
-                color = np.clip(dense["color"] * 255 + 0.5, 0, 255).astype(np.uint8)
-            levels.append(VoxelGrid(tsdf, known, voxel, origin, rotation, color, dense["weight"]))
+            if level > 0:  # what the next finer level inherits
+                free = np.where(seen & (tsdf > 0), tsdf * voxel, -np.inf).astype(np.float32)
+                if parent_free is not None:
+                    free = np.maximum(free, upsample2(parent_free) - offset)
+                parent_free = free
+            levels.append(VoxelGrid(tsdf, known, voxel, origin, rotation, dense.get("color"), dense["weight"]))
         return GridHierarchy(tuple(reversed(levels)), self.world_from_aligned.copy())
 
 

@@ -44,6 +44,8 @@ class PipelineConfig:
     """Display mesh extraction."""
     survey_frames: int = 24
     """Frames (spread over the scan, depth only) fused to find the gravity-aligned frame."""
+    survey_voxel_size: float = 0.094
+    """Voxel size of the survey fusion, metres (at least the finest level's)."""
     progress: bool | None = None
     """Show a tqdm progress bar per stage on stderr; None: only when stderr is a terminal."""
 
@@ -128,8 +130,7 @@ class Pipeline:
         cfg = self.config
         n = len(frames)
         picks = np.unique(np.linspace(0, n - 1, min(n, max(1, cfg.survey_frames))).round().astype(int))
-        coarse = FusionConfig(voxel_size=cfg.fusion.voxel_size * (2 if cfg.fusion.levels > 1 else 1),
-                              levels=1, max_depth=cfg.fusion.max_depth, device=cfg.fusion.device,
+        coarse = FusionConfig(voxel_size=max(cfg.survey_voxel_size, cfg.fusion.voxel_size), levels=1, max_depth=cfg.fusion.max_depth, device=cfg.fusion.device,
                               min_surface_weight=1.0 if len(picks) < 8 else 2.0)
         fusion = TSDFFusion(coarse, color=False, carve=False)
         depth_only = getattr(frames, "depth_frame", None)

@@ -67,7 +67,8 @@ def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np
     volume = np.where(observed, grid.tsdf, np.float32(3.0)).astype(np.float32)
     if volume.min() > 0 or volume.max() < 0 or min(volume.shape) < 2:
         return Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
-    vertices, faces, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=False)
+    # The mask skips cubes whose first corner is unobserved (a speed-up); the edge test below is exact.
+    vertices, faces, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=False, mask=observed)
     lo = np.floor(vertices).astype(np.int64)
     hi = np.minimum(np.ceil(vertices).astype(np.int64), np.array(volume.shape) - 1)
     ok_vertex = observed[lo[:, 0], lo[:, 1], lo[:, 2]] & observed[hi[:, 0], hi[:, 1], hi[:, 2]]
