@@ -39,6 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ignore depth beyond M metres (default 4.0)")
     p.add_argument("--device", default="cpu", help="Open3D fusion device: cpu, cuda or cuda:N")
     p.add_argument("--no-complete", action="store_true", help="reconstruction only, no scene completion")
+    p.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
+                   help="known gravity direction in the input's world frame (default: estimated)")
+    p.add_argument("--aligned", action="store_true",
+                   help="write the mesh in the gravity-aligned frame (y up, floor at 0) instead of the input's")
     p.add_argument("--save-grids", type=Path, metavar="DIR",
                    help="also write DIR/level0.npz (finest), level1.npz, level2.npz")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out")
@@ -68,7 +72,8 @@ def run(args) -> int:
         raise InputError(f"--stride must be >= 1, got {args.stride}")
     max_depth = args.max_depth if args.max_depth is not None else FusionConfig.max_depth
     fusion = FusionConfig(voxel_size=args.voxel_size, max_depth=max_depth, device=args.device)
-    config = PipelineConfig(fusion=fusion)
+    config = PipelineConfig(fusion=fusion, gravity=tuple(args.gravity) if args.gravity else None,
+                            mesh_frame="aligned" if args.aligned else "world")
     if args.demo:
         from .synthetic import demo_frames
 

@@ -117,10 +117,12 @@ class TSDFFusion:
             identity fuses in the input's world frame.
         color: fuse colour into level 0.
         carve: carve observed free space (off for a quick survey of the surfaces).
+        surface_area_m2: expected visible surface area (from a survey); sizes the block pools up
+            front, since growing an Open3D hashmap copies every block allocated so far.
     """
 
     def __init__(self, config: FusionConfig | None = None, world_from_aligned=None, color: bool = True,
-                 carve: bool = True):
+                 carve: bool = True, surface_area_m2: float | None = None):
         import open3d as o3d
         import open3d.core as o3c
 
@@ -136,12 +138,18 @@ class TSDFFusion:
         # lattice_from_world[l]: world metres to the metric frame of level l's Open3D lattice.
         self.lattice_from_world = []
         for level in range(self.config.levels):
+            blocks = self.config.initial_blocks
+            if surface_area_m2:
+                side = self.config.level_block_resolution(level) * self.config.level_voxel_size(level)
+                # A surface band touches about two blocks per block face of area; carving adds the
+                # blocks of the free space in front.
+                blocks = max(blocks, int(np.ceil(4 * surface_area_m2 / side ** 2)))
             names, dtypes, channels = ["tsdf", "weight"], [o3c.float32, o3c.float32], [1, 1]
             if level == 0 and color:
                 names.append("color"), dtypes.append(o3c.float32), channels.append(3)
             self.grids.append(o3d.t.geometry.VoxelBlockGrid(
                 names, dtypes, channels, self.config.level_voxel_size(level),
-                self.config.level_block_resolution(level), self.config.initial_blocks, self.device))
+                self.config.level_block_resolution(level), blocks, self.device))
             shift = _translation(-np.full(3, self.config.level_shift(level)))
             self.lattice_from_world.append(shift @ self.aligned_from_world)
         self.camera_poses: list[np.ndarray] = []

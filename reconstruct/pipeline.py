@@ -38,6 +38,8 @@ class PipelineConfig:
     """TSDF fusion and grid export."""
     gravity: tuple[float, float, float] | None = None
     """Known gravity direction in the input's world frame (pointing down); estimated if None."""
+    mesh_frame: str = "world"
+    """Frame of the output mesh: 'world' (the input's) or 'aligned' (gravity-aligned, floor at y = 0)."""
     align_walls: bool = True
     """Turn the aligned frame about up so the dominant walls face the grid's x and z axes."""
     mesh: "MeshConfig" = field(default_factory=lambda: _mesh_config())
@@ -118,6 +120,7 @@ class Pipeline:
     def __init__(self, config: PipelineConfig | None = None, completer=None):
         self.config = config or PipelineConfig()
         self.completer = completer
+        self._surface_area: float | None = None  # m^2 seen by the survey
 
     def _progress(self, iterable, desc: str, total: int | None = None):
         from tqdm import tqdm
@@ -139,7 +142,9 @@ class Pipeline:
         if fusion.frames_fused == 0:
             raise InputError(f"depth is invalid everywhere in all {len(picks)} surveyed frames"
                              f"{_where(frames)} (0, or beyond {cfg.fusion.max_depth:g} m)")
-        return estimate_alignment(fusion.surface_samples(0), fusion.camera_poses, cfg.gravity, cfg.align_walls)
+        surface = fusion.surface_samples(0)
+        self._surface_area = len(surface.points) * coarse.voxel_size ** 2
+        return estimate_alignment(surface, fusion.camera_poses, cfg.gravity, cfg.align_walls)
 
     def run(self, frames: Iterable[RGBDFrame]) -> PipelineResult:
         from viz.mesh import extract_completion_mesh, extract_mesh
@@ -157,7 +162,7 @@ class Pipeline:
         timings["survey"] = time.perf_counter() - t
 
         t = time.perf_counter()
-        fusion = TSDFFusion(cfg.fusion, alignment.world_from_aligned)
+        fusion = TSDFFusion(cfg.fusion, alignment.world_from_aligned, surface_area_m2=self._surface_area)
         for frame in self._progress(frames, "fuse", total=len(frames)):
             fusion.integrate(frame)
         if fusion.frames_fused == 0:
@@ -177,6 +182,10 @@ class Pipeline:
 
         t = time.perf_counter()
         mesh = extract_completion_mesh(completion) if completion is not None else extract_mesh(grids.finest, cfg.mesh)
+        if cfg.mesh_frame == "aligned":
+            mesh = mesh.transformed(grids.aligned_from_world)
+        elif cfg.mesh_frame != "world":
+            raise InputError(f"mesh_frame must be 'world' or 'aligned', got {cfg.mesh_frame!r}")
         timings["mesh"] = time.perf_counter() - t
         log.info("mesh: %d vertices, %d faces", len(mesh.vertices), len(mesh.faces))
         return PipelineResult(mesh, grids, alignment, timings, fusion.frames_fused, cfg, completion)

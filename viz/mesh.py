@@ -41,6 +41,12 @@ class Mesh:
         if self.labels is not None and self.labels.shape != (n,):
             raise ValueError(f"labels must be ({n},), got {self.labels.shape}")
 
+    def transformed(self, transform: np.ndarray) -> "Mesh":
+        """The mesh moved by a 4x4 rigid transform."""
+        m = np.asarray(transform, dtype=np.float64)
+        vertices = (self.vertices @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+        return Mesh(vertices, self.faces, self.colors, self.labels)
+
     @property
     def bounds(self) -> np.ndarray:
         """(2, 3) min and max corner, metres."""

@@ -75,3 +75,17 @@ def test_one_shot_iterables_are_accepted():
 def test_no_frames_is_an_input_error():
     with pytest.raises(InputError, match="no frames"):
         Pipeline(PipelineConfig(progress=False)).run([])
+
+
+def test_mesh_in_the_aligned_frame_has_its_floor_at_zero():
+    from reconstruct.synthetic import RenderedSequence, demo_intrinsics, demo_poses, demo_room
+    from tests.reconstruct.test_types import _rotation
+
+    tilt = np.eye(4)
+    tilt[:3, :3] = _rotation((1, 0, 1), 30.0)
+    tilt[:3, 3] = (1.0, 2.0, 3.0)
+    frames = RenderedSequence(demo_room().transformed(tilt), demo_intrinsics(120, 90),
+                              [tilt @ p for p in demo_poses(48)])
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=0.08), mesh_frame="aligned", progress=False)
+    lo, hi = Pipeline(config).run(frames).mesh.bounds
+    assert lo[1] == pytest.approx(0.0, abs=0.1) and hi[1] == pytest.approx(2.6, abs=0.1)
