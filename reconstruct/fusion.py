@@ -102,6 +102,12 @@ class SurfaceSamples:
     normals: np.ndarray  #: (N, 3) float64 unit, pointing out of the surface (towards free space)
 
 
+#: Blocks allocated per block face of surveyed surface. The survey (24 frames, a few surface voxels
+#: each) sees a fraction of the scan; calibrated on the HoloLens scan, where it saw 12 m^2 and
+#: fusion at 2 cm allocated 2,470 level-0 blocks of 32 cm (and twice that for carving).
+BLOCKS_PER_SURVEY_AREA = 30
+
+
 def _translation(offset) -> np.ndarray:
     m = np.eye(4)
     m[:3, 3] = offset
@@ -141,9 +147,8 @@ class TSDFFusion:
             blocks = self.config.initial_blocks
             if surface_area_m2:
                 side = self.config.level_block_resolution(level) * self.config.level_voxel_size(level)
-                # A surface band touches about two blocks per block face of area; carving adds the
-                # blocks of the free space in front.
-                blocks = max(blocks, int(np.ceil(4 * surface_area_m2 / side ** 2)))
+                carving = 2 if carve and level == self.config.levels - 1 else 1
+                blocks = max(blocks, int(np.ceil(BLOCKS_PER_SURVEY_AREA * carving * surface_area_m2 / side ** 2)))
             names, dtypes, channels = ["tsdf", "weight"], [o3c.float32, o3c.float32], [1, 1]
             if level == 0 and color:
                 names.append("color"), dtypes.append(o3c.float32), channels.append(3)
