@@ -71,13 +71,17 @@ def pipeline_run(data: Path, voxel: float, max_depth: float, out: Path) -> dict:
 def stage_costs(data: Path, voxel: float, max_depth: float) -> dict:
     """Integration against free-space carving and dense export, on frames decoded beforehand."""
     from reconstruct.fusion import FusionConfig, TSDFFusion
+    from reconstruct.pipeline import Pipeline, PipelineConfig
     from reconstruct.readers import load_frames
 
     frames = list(load_frames(data))
     config = FusionConfig(voxel_size=voxel, max_depth=max_depth)
+    survey = Pipeline(PipelineConfig(fusion=config, progress=False))
+    alignment = survey.survey(frames)  # sizes the block pools as the pipeline does
     timings = {}
     for carve in (False, True):
-        fusion = TSDFFusion(config, carve=carve)
+        fusion = TSDFFusion(config, alignment.world_from_aligned, carve=carve,
+                            surface_area_m2=survey._surface_area)
         t = time.perf_counter()
         for frame in frames:
             fusion.integrate(frame)
