@@ -76,12 +76,11 @@ def stage_costs(data: Path, voxel: float, max_depth: float) -> dict:
 
     frames = list(load_frames(data))
     config = FusionConfig(voxel_size=voxel, max_depth=max_depth)
-    survey = Pipeline(PipelineConfig(fusion=config, progress=False))
-    alignment = survey.survey(frames)  # sizes the block pools as the pipeline does
+    survey = Pipeline(PipelineConfig(fusion=config, progress=False)).survey(frames)  # sizes the pools
     timings = {}
     for carve in (False, True):
-        fusion = TSDFFusion(config, alignment.world_from_aligned, carve=carve,
-                            surface_area_m2=survey._surface_area)
+        fusion = TSDFFusion(config, survey.alignment.world_from_aligned, carve=carve,
+                            surface_area_m2=survey.surface_area_m2)
         t = time.perf_counter()
         for frame in frames:
             fusion.integrate(frame)

@@ -52,6 +52,14 @@ class PipelineConfig:
     """Show a tqdm progress bar per stage on stderr; None: only when stderr is a terminal."""
 
 
+@dataclass(frozen=True)
+class Survey:
+    """What the survey pass finds before fusion."""
+
+    alignment: Alignment  #: the gravity-aligned frame to fuse in
+    surface_area_m2: float  #: surface seen by the surveyed frames; sizes fusion's block pools
+
+
 @dataclass(eq=False)
 class PipelineResult:
     """A run's outputs; :meth:`save` writes them to a folder."""
@@ -120,7 +128,6 @@ class Pipeline:
     def __init__(self, config: PipelineConfig | None = None, completer=None):
         self.config = config or PipelineConfig()
         self.completer = completer
-        self._surface_area: float | None = None  # m^2 seen by the survey
 
     def _progress(self, iterable, desc: str, total: int | None = None):
         from tqdm import tqdm
@@ -128,12 +135,13 @@ class Pipeline:
         return tqdm(iterable, desc=desc, total=total, file=sys.stderr, unit="frame", leave=False,
                     disable=not _show_progress(self.config.progress), dynamic_ncols=True)
 
-    def survey(self, frames: Sequence[RGBDFrame]) -> Alignment:
-        """The gravity-aligned frame, from a coarse fusion of a few frames' depth."""
+    def survey(self, frames: Sequence[RGBDFrame]) -> Survey:
+        """The gravity-aligned frame and the seen surface, from a coarse fusion of a few frames' depth."""
         cfg = self.config
         n = len(frames)
         picks = np.unique(np.linspace(0, n - 1, min(n, max(1, cfg.survey_frames))).round().astype(int))
-        coarse = FusionConfig(voxel_size=max(cfg.survey_voxel_size, cfg.fusion.voxel_size), levels=1, max_depth=cfg.fusion.max_depth, device=cfg.fusion.device,
+        coarse = FusionConfig(voxel_size=max(cfg.survey_voxel_size, cfg.fusion.voxel_size), levels=1,
+                              max_depth=cfg.fusion.max_depth, device=cfg.fusion.device,
                               min_surface_weight=1.0 if len(picks) < 8 else 2.0)
         fusion = TSDFFusion(coarse, color=False, carve=False)
         depth_only = getattr(frames, "depth_frame", None)
@@ -143,8 +151,8 @@ class Pipeline:
             raise InputError(f"depth is invalid everywhere in all {len(picks)} surveyed frames"
                              f"{_where(frames)} (0, or beyond {cfg.fusion.max_depth:g} m)")
         surface = fusion.surface_samples(0)
-        self._surface_area = len(surface.points) * coarse.voxel_size ** 2
-        return estimate_alignment(surface, fusion.camera_poses, cfg.gravity, cfg.align_walls)
+        alignment = estimate_alignment(surface, fusion.camera_poses, cfg.gravity, cfg.align_walls)
+        return Survey(alignment, len(surface.points) * coarse.voxel_size ** 2)
 
     def run(self, frames: Iterable[RGBDFrame]) -> PipelineResult:
         from viz.mesh import extract_completion_mesh, extract_mesh
@@ -158,11 +166,12 @@ class Pipeline:
             raise InputError("no frames to reconstruct")
         timings: dict[str, float] = {}
         t = time.perf_counter()
-        alignment = self.survey(frames)
+        survey = self.survey(frames)
+        alignment = survey.alignment
         timings["survey"] = time.perf_counter() - t
 
         t = time.perf_counter()
-        fusion = TSDFFusion(cfg.fusion, alignment.world_from_aligned, surface_area_m2=self._surface_area)
+        fusion = TSDFFusion(cfg.fusion, alignment.world_from_aligned, surface_area_m2=survey.surface_area_m2)
         for frame in self._progress(frames, "fuse", total=len(frames)):
             fusion.integrate(frame)
         if fusion.frames_fused == 0:

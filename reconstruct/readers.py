@@ -265,13 +265,18 @@ def _image_size(path: Path) -> tuple[int, int]:
 # ---------------------------------------------------------------------------------------------
 # Metadata helpers
 
-def _load_matrix(path: Path, shape: tuple[int, ...], what: str) -> np.ndarray:
+def _load_numbers(path: Path, what: str) -> np.ndarray:
+    """A text file of whitespace-separated numbers as a 2-D float64 array (one row per line)."""
     if not path.is_file():
         raise InputError(f"{path}: {what} file is missing")
     try:
-        values = np.loadtxt(path, dtype=np.float64, ndmin=2)
+        return np.loadtxt(path, dtype=np.float64, ndmin=2)
     except ValueError as err:
         raise InputError(f"{path}: {what} must be whitespace-separated numbers ({err})") from None
+
+
+def _load_matrix(path: Path, shape: tuple[int, ...], what: str) -> np.ndarray:
+    values = _load_numbers(path, what)
     if values.size != int(np.prod(shape)):
         raise InputError(f"{path}: {what} must hold {'x'.join(map(str, shape))} numbers, "
                          f"got {values.size} (shape {values.shape})")
@@ -279,12 +284,7 @@ def _load_matrix(path: Path, shape: tuple[int, ...], what: str) -> np.ndarray:
 
 
 def _load_intrinsics(path: Path, width: int, height: int) -> Intrinsics:
-    if not path.is_file():
-        raise InputError(f"{path}: intrinsics file is missing")
-    try:
-        k = np.loadtxt(path, dtype=np.float64, ndmin=2)
-    except ValueError as err:
-        raise InputError(f"{path}: intrinsics must be whitespace-separated numbers ({err})") from None
+    k = _load_numbers(path, "intrinsics")
     if k.shape not in ((3, 3), (4, 4)):
         raise InputError(f"{path}: expected a 3x3 (or 4x4) camera matrix, got shape {k.shape}")
     return Intrinsics.from_matrix(k, width, height, source=str(path))
@@ -586,10 +586,7 @@ def _detect_dvmvs(root: Path) -> bool:
 def _load_dvmvs(root: Path):
     depths = _require(_list_images(root / "depth"), root / "depth", "depth images")
     pairs = _pair_by_stem(_list_images(root / "images"), depths, root)
-    try:
-        flat = np.loadtxt(root / "poses.txt", dtype=np.float64, ndmin=2)
-    except ValueError as err:
-        raise InputError(f"{root / 'poses.txt'}: expected 16 numbers per line ({err})") from None
+    flat = _load_numbers(root / "poses.txt", "poses")
     if flat.size and flat.shape[1] != 16:
         raise InputError(f"{root / 'poses.txt'}: expected 16 numbers (a flattened 4x4) per line, "
                          f"got {flat.shape[1]}")

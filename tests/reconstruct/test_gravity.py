@@ -22,7 +22,7 @@ def test_recovers_a_known_rotation(axis, degrees):
     scene = demo_room().transformed(tilt)
     poses = [tilt @ p for p in demo_poses(24)]
     frames = RenderedSequence(scene, demo_intrinsics(160, 120), poses)
-    alignment = Pipeline(PipelineConfig(progress=False)).survey(frames)
+    alignment = Pipeline(PipelineConfig(progress=False)).survey(frames).alignment
     true_up = tilt[:3, :3] @ [0.0, 1.0, 0.0]
     assert _angle(alignment.up, true_up) < UP_TOLERANCE_DEG
     # The floor (y = 0 before the tilt) is at height 0 in the aligned frame.
@@ -36,6 +36,6 @@ def test_recovers_a_known_rotation(axis, degrees):
 def test_given_gravity_is_used_as_is():
     frames = RenderedSequence(demo_room(), demo_intrinsics(160, 120), demo_poses(12))
     g = np.array([0.05, -1.0, 0.0])
-    alignment = Pipeline(PipelineConfig(gravity=tuple(g), progress=False)).survey(frames)
+    alignment = Pipeline(PipelineConfig(gravity=tuple(g), progress=False)).survey(frames).alignment
     assert alignment.method == "given"
     assert _angle(alignment.up, -g) < 1e-6
