@@ -316,20 +316,29 @@ class TSDFFusion:
                     out[name][window] = block[..., 0]
         return out
 
-    def export(self, surface: SurfaceSamples | None = None) -> GridHierarchy:
+    def export(self, surface: SurfaceSamples | None = None, bounds=None) -> GridHierarchy:
         """Dense grids of every level, bounded by the fused geometry plus padding.
+
+        ``bounds``: a (2, 3) min and max corner in the aligned frame, metres, that the grids must
+        cover instead (no padding is added): scenes with known extents, such as training scenes.
 
         The finest grid's shape is a multiple of ``2**levels`` and its first voxel a multiple of
         ``2**(levels-1)`` on the lattice, so every level nests exactly in the finer ones.
         """
         cfg = self.config
-        surface = surface if surface is not None else self.surface_samples()
-        if len(surface.points) == 0:
-            raise InputError(f"no surface was fused from {self.frames_fused} frame(s) with depth: the "
-                             f"depth is empty, or no place was seen at least {cfg.min_surface_weight:g} times")
-        points = surface.points @ self.aligned_from_world[:3, :3].T + self.aligned_from_world[:3, 3]
-        lo = points.min(axis=0) - cfg.padding
-        hi = points.max(axis=0) + cfg.padding
+        if bounds is not None:
+            lo, hi = (np.asarray(b, float) for b in bounds)
+            if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
+                raise InputError(f"export bounds must be a min and a max corner (3 values each, max > min), "
+                                 f"got {bounds!r}")
+        else:
+            surface = surface if surface is not None else self.surface_samples()
+            if len(surface.points) == 0:
+                raise InputError(f"no surface was fused from {self.frames_fused} frame(s) with depth: the "
+                                 f"depth is empty, or no place was seen at least {cfg.min_surface_weight:g} times")
+            points = surface.points @ self.aligned_from_world[:3, :3].T + self.aligned_from_world[:3, 3]
+            lo = points.min(axis=0) - cfg.padding
+            hi = points.max(axis=0) + cfg.padding
         coarsest = 2 ** (cfg.levels - 1)
         start0 = np.floor(lo / (cfg.voxel_size * coarsest)).astype(np.int64) * coarsest
         dims = np.ceil((hi / cfg.voxel_size - start0) / (2 * coarsest)).astype(np.int64) * 2 * coarsest

@@ -125,35 +125,66 @@ def orbit(center, radius: float, height: float, n: int, look_radius: float, look
     return poses
 
 
-class Renderer:
-    """Renders exact z-depth and shaded colour of a :class:`Scene`."""
+@dataclass(frozen=True, eq=False)
+class RenderBuffers:
+    """What one ray-cast view sees, per pixel."""
 
-    def __init__(self, scene: Scene):
+    depth: np.ndarray  #: (H, W) float32 z-depth, metres; 0 where no surface was hit
+    color: np.ndarray  #: (H, W, 3) uint8 shaded albedo
+    triangle: np.ndarray  #: (H, W) int64 index of the triangle hit, -1 where none
+    cos_incidence: np.ndarray  #: (H, W) float32 |cos| of the angle between the ray and the surface normal
+
+
+class Renderer:
+    """Renders exact z-depth and shaded colour of a :class:`Scene`; ``threads`` = 0 uses every core."""
+
+    def __init__(self, scene: Scene, threads: int = 0):
         import open3d.core as o3c
 
         self._o3c = o3c
+        self.threads = threads
         self.scene = scene.raycasting_scene()
         _, _, self.albedo, self.labels = scene.arrays()
+        # Albedo per triangle, float32, with a black sentinel last (read by index -1 = no hit).
+        self._albedo = np.concatenate([self.albedo, np.zeros((1, 3))]).astype(np.float32)
+        self._pixels: dict = {}
 
-    def render(self, intrinsics: Intrinsics, pose: np.ndarray, name: str = "") -> RGBDFrame:
-        o3c = self._o3c
+    def _camera_rays(self, k: Intrinsics):
+        """(H*W, 3) float32 rays through the pixel centres (camera frame, z = 1), and 1 / their length."""
+        if k not in self._pixels:
+            v, u = np.mgrid[0: k.height, 0: k.width]
+            rays = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones(u.shape)], -1).reshape(-1, 3)
+            self._pixels[k] = rays.astype(np.float32), (1 / np.linalg.norm(rays, axis=1)).astype(np.float32)
+        return self._pixels[k]
+
+    def cast(self, intrinsics: Intrinsics, pose: np.ndarray) -> RenderBuffers:
         k = intrinsics
-        v, u = np.mgrid[0: k.height, 0: k.width]
-        cam = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones(u.shape)], -1).reshape(-1, 3)
-        dirs = cam @ pose[:3, :3].T  # unnormalised: the hit parameter t is the z-depth
-        rays = np.concatenate([np.broadcast_to(pose[:3, 3], dirs.shape), dirs], axis=1)
-        hit = self.scene.cast_rays(o3c.Tensor(rays.astype(np.float32)))
+        cam, inv_length = self._camera_rays(k)
+        rays = np.empty((len(cam), 6), np.float32)
+        rays[:, :3] = pose[:3, 3]
+        # Unnormalised directions: the hit parameter t is the z-depth.
+        np.matmul(cam, pose[:3, :3].T.astype(np.float32), out=rays[:, 3:])
+        hit = self.scene.cast_rays(self._o3c.Tensor.from_numpy(rays), nthreads=self.threads)
         t = hit["t_hit"].numpy()
         ok = np.isfinite(t)
-        depth = np.where(ok, t, 0).astype(np.float32).reshape(k.height, k.width)
-        ids = hit["primitive_ids"].numpy().astype(np.int64)
-        normals = hit["primitive_normals"].numpy()
-        view = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-        shade = 0.35 + 0.65 * np.abs(np.sum(normals * view, axis=1))
-        rgb = np.zeros((len(t), 3))
-        rgb[ok] = self.albedo[ids[ok]] * shade[ok, None]
-        color = np.clip(rgb * 255 + 0.5, 0, 255).astype(np.uint8).reshape(k.height, k.width, 3)
-        return RGBDFrame(color, depth, intrinsics, pose, name=name)
+        ids = np.where(ok, hit["primitive_ids"].numpy().astype(np.int64), -1)
+        cos = np.abs(np.einsum("ij,ij->i", hit["primitive_normals"].numpy(), rays[:, 3:])) * inv_length
+        cos[~ok] = 0
+        rgb = self._albedo[ids] * (0.35 + 0.65 * cos)[:, None]  # ids -1 reads the black sentinel
+        shape = (k.height, k.width)
+        return RenderBuffers(np.where(ok, t, 0).astype(np.float32).reshape(shape),
+                             (np.minimum(rgb, 1) * 255 + 0.5).astype(np.uint8).reshape(shape + (3,)),
+                             ids.reshape(shape), cos.reshape(shape))
+
+    def render(self, intrinsics: Intrinsics, pose: np.ndarray, name: str = "") -> RGBDFrame:
+        buffers = self.cast(intrinsics, pose)
+        return RGBDFrame(buffers.color, buffers.depth, intrinsics, pose, name=name)
+
+    def nearest_surface(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unsigned distance (metres) and nearest triangle index of each of (N, 3) points."""
+        result = self.scene.compute_closest_points(self._o3c.Tensor(np.ascontiguousarray(points, np.float32)), nthreads=self.threads)
+        distance = np.linalg.norm(result["points"].numpy() - points, axis=1)
+        return distance, result["primitive_ids"].numpy().astype(np.int64)
 
 
 def demo_intrinsics(width: int = 320, height: int = 240) -> Intrinsics:

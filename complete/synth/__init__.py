@@ -1,0 +1,8 @@
+"""Training data without SUNCG: procedural scenes, virtual scans and ScanComplete training pairs.
+
+:mod:`.scene` and :mod:`.geometry` are pure numpy. Scanning and targets (:mod:`.scan`,
+:mod:`.pairs`) go through ``reconstruct/`` (Open3D), the same fusion code that real scans use.
+"""
+from .scene import PRESETS, SceneConfig, SynthScene, generate_scene
+
+__all__ = ["PRESETS", "SceneConfig", "SynthScene", "generate_scene"]

@@ -1,0 +1,236 @@
+"""ScanComplete training pairs: partial fused input and complete targets on the same grids.
+
+* Input: the virtual scan (:mod:`.scan`) fused by ``reconstruct.fusion.TSDFFusion``, the code that
+  real scans go through, with the same configuration; the grids cover the scene's bounds (plus
+  padding) in the scene's own y-up frame, which is already gravity-aligned.
+* Targets, per level: the TDF (unsigned distance to the complete scene mesh, in voxels, truncated
+  at 3) and the class of the nearest triangle (``empty`` where the TDF is truncated), from Open3D's
+  RaycastingScene closest-point queries at the voxel centres.
+* Crops (Dai et al. 2018, Sec. 4): 32x16x32, 32x32x32 and 32x64x32 voxels (x, y, z) at the
+  18.8, 9.4 and 4.7 cm levels, all 3 m tall, on a 3 m grid over the floor plan with a random
+  offset and height jitter. Crops that hold a non-structural object are kept; 90% of those that
+  hold only walls, floor and ceiling are dropped. Each fine crop also carries the next coarser
+  level's target over the same region (half the voxels per side), the hierarchy's condition.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reconstruct.fusion import CHILD_OFFSET, FusionConfig, upsample2
+from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy
+from semantics.labels import STRUCTURAL
+
+from .scan import ScanConfig, VirtualScan, scan_scene
+from .scene import SceneConfig, SynthScene, generate_scene
+
+
+@dataclass
+class CropConfig:
+    """How training crops are cut from a scene's grids."""
+
+    sizes: tuple[tuple[int, int, int], ...] = ((32, 64, 32), (32, 32, 32), (32, 16, 32))
+    """Crop size (x, y, z) in voxels per level, finest first (Dai et al. 2018: all 3 m tall)."""
+    spacing: float = 3.0
+    """Crop centres lie on a horizontal grid of this spacing, metres, with a random offset."""
+    floor_margin: float = 0.15
+    """A crop's bottom sits this far below the floor, metres, before jitter."""
+    height_jitter: tuple[float, float] = (-0.3, 0.15)
+    """Range of the random vertical shift of each crop, metres."""
+    keep_structural_only: float = 0.1
+    """Fraction of the crops holding only walls, floor and ceiling that are kept."""
+
+
+@dataclass
+class DataConfig:
+    """Everything that decides a generated scene's data; saved in the dataset's manifest."""
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    scan: ScanConfig = field(default_factory=ScanConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    """The same fusion that real scans go through (defaults: 4.7 / 9.4 / 18.8 cm)."""
+    crops: CropConfig = field(default_factory=CropConfig)
+    padding: float = 0.2
+    """Metres of margin around the scene's geometry in the grids."""
+
+
+@dataclass(frozen=True, eq=False)
+class Targets:
+    """Complete-scene targets on one level's grid."""
+
+    tdf: np.ndarray  #: (X, Y, Z) float32 unsigned distance in voxels, truncated at 3
+    labels: np.ndarray  #: (X, Y, Z) uint8 class of the nearest surface; 0 (empty) where tdf = 3
+
+
+@dataclass(eq=False)
+class ScenePair:
+    """One scene's partial input grids and complete targets, all levels, finest first."""
+
+    seed: int
+    scene: SynthScene
+    scan: VirtualScan
+    grids: GridHierarchy
+    targets: tuple[Targets, ...]
+    timings: dict[str, float]  #: seconds per stage: generation, planning, rendering, fusion, targets
+
+
+def grid_bounds(scene: SynthScene, padding: float) -> np.ndarray:
+    """(2, 3) corners that the scene's grids cover."""
+    b = scene.bounds
+    return np.stack([b[0] - padding, b[1] + padding])
+
+
+def fuse_scan(scan, bounds, config: FusionConfig, threads: int | None = None) -> GridHierarchy:
+    """Fuse a scan's frames with ``reconstruct``'s TSDF fusion into grids covering ``bounds``.
+
+    The scene frame is y-up already, so the fusion runs with an identity alignment.
+    """
+    from reconstruct.fusion import TSDFFusion
+
+    extent = np.asarray(bounds[1]) - np.asarray(bounds[0])
+    area = 2 * (extent[0] * extent[2] + extent[1] * (extent[0] + extent[2]))  # walls, floor, ceiling
+    fusion = TSDFFusion(config, np.eye(4), surface_area_m2=0.1 * area)
+    for frame in scan:
+        fusion.integrate(frame)
+    return fusion.export(bounds=bounds)
+
+
+def voxel_centres(grid) -> np.ndarray:
+    """(X*Y*Z, 3) float32 world positions of a grid's voxel centres, in C order."""
+    axes = [np.arange(n, dtype=np.float32) for n in grid.shape]
+    ijk = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    return (ijk * np.float32(grid.voxel_size)) @ grid.axes.T.astype(np.float32) + grid.origin.astype(np.float32)
+
+
+def compute_targets(scene: SynthScene, grids: GridHierarchy, renderer) -> tuple[Targets, ...]:
+    """TDF and nearest-surface labels at every level, coarsest first, refining only near surfaces.
+
+    A child voxel's centre is within ``CHILD_OFFSET`` of its own voxel size from its parent's,
+    and distance is 1-Lipschitz, so a child whose parent is farther than the child's truncation
+    plus that offset is truncated too; only the others are queried.
+    """
+    out = []
+    parent = None  # metres, per voxel of the next coarser level
+    for grid in reversed(grids.levels):
+        vs = grid.voxel_size
+        distance = np.full(grid.shape, np.inf, np.float32)
+        triangle = np.full(grid.shape, -1, np.int64)
+        query = np.ones(grid.shape, bool) if parent is None else upsample2(parent) < (TRUNCATION_VOXELS + CHILD_OFFSET) * vs
+        points = voxel_centres(grid).reshape(grid.shape + (3,))[query]
+        if len(points):
+            d, tri = renderer.nearest_surface(points)
+            distance[query], triangle[query] = d, tri
+        tdf = np.minimum(distance / vs, TRUNCATION_VOXELS).astype(np.float32)
+        labels = np.where(tdf < TRUNCATION_VOXELS, scene.labels[np.maximum(triangle, 0)], 0).astype(np.uint8)
+        out.append(Targets(tdf, labels))
+        parent = distance
+    return tuple(reversed(out))
+
+
+def make_pair(seed: int, config: DataConfig | None = None, threads: int = 0) -> ScenePair:
+    """Generate, scan, fuse and label the scene of ``seed``: a pure function of its arguments."""
+    config = config or DataConfig()
+    timings = {}
+    t = time.perf_counter()
+    scene = generate_scene(seed, config.scene)
+    timings["generation"] = time.perf_counter() - t
+    t = time.perf_counter()
+    scan = scan_scene(scene, config.scan, threads=threads)
+    timings["planning"] = time.perf_counter() - t
+    t = time.perf_counter()
+    frames = [scan[i] for i in range(len(scan))]
+    timings["rendering"] = time.perf_counter() - t
+    t = time.perf_counter()
+    grids = fuse_scan(frames, grid_bounds(scene, config.padding), config.fusion)
+    timings["fusion"] = time.perf_counter() - t
+    t = time.perf_counter()
+    targets = compute_targets(scene, grids, scan.renderer)
+    timings["targets"] = time.perf_counter() - t
+    return ScenePair(int(seed), scene, scan, grids, targets, timings)
+
+
+# -- crops -----------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Crops:
+    """Crops of one level, stacked: N crops of size (X, Y, Z)."""
+
+    level: int
+    input_tsdf: np.ndarray  #: (N, X, Y, Z) float32 voxels, in [-3, 3]; -3 where unknown
+    known: np.ndarray  #: (N, X, Y, Z) bool
+    target_tdf: np.ndarray  #: (N, X, Y, Z) float32 voxels, in [0, 3]
+    target_labels: np.ndarray  #: (N, X, Y, Z) uint8
+    coarse_tdf: np.ndarray | None  #: (N, X/2, Y/2, Z/2) float32: the next coarser level's target
+    coarse_labels: np.ndarray | None  #: (N, X/2, Y/2, Z/2) uint8
+    start: np.ndarray  #: (N, 3) int64 index of each crop's voxel 0 in the level's grid (may be < 0)
+    origin: np.ndarray  #: (N, 3) float64 world position of each crop's voxel 0 centre, metres
+
+    def __len__(self) -> int:
+        return len(self.start)
+
+
+def window(array: np.ndarray, start, size, fill) -> np.ndarray:
+    """``array[start : start + size]`` on all three axes, ``fill`` where it leaves the array."""
+    out = np.full(tuple(size) + array.shape[3:], fill, array.dtype)
+    src = tuple(slice(max(0, s), min(n, s + c)) for s, c, n in zip(start, size, array.shape))
+    dst = tuple(slice(r.start - s, r.stop - s) for r, s in zip(src, start))
+    if all(r.stop > r.start for r in src):
+        out[dst] = array[src]
+    return out
+
+
+def has_objects(labels: np.ndarray, tdf: np.ndarray) -> bool:
+    """True if a crop's target holds surface of a non-structural class."""
+    surface = labels[tdf < 1.0]
+    return bool(np.any((surface != 0) & ~np.isin(surface, list(STRUCTURAL))))
+
+
+def sample_crops(pair: ScenePair, config: CropConfig, rng) -> list[Crops]:
+    """Training crops of every level, finest first (see the module docstring for the rules)."""
+    grids, targets = pair.grids.levels, pair.targets
+    out = []
+    for level, (grid, target, size) in enumerate(zip(grids, targets, config.sizes)):
+        vs = grid.voxel_size
+        size = np.array(size)
+        origin = grid.origin  # scene frame: axes are the identity
+        lo, hi = pair.scene.bounds[0], pair.scene.bounds[1]
+        offset = rng.uniform(0, config.spacing, 2)
+        xs = np.arange(lo[0] + offset[0] - config.spacing, hi[0] + config.spacing / 2, config.spacing)
+        zs = np.arange(lo[2] + offset[1] - config.spacing, hi[2] + config.spacing / 2, config.spacing)
+        records = []
+        for cx in xs:
+            for cz in zs:
+                bottom = -config.floor_margin + rng.uniform(*config.height_jitter)
+                corner = np.array([cx - size[0] * vs / 2, bottom, cz - size[2] * vs / 2])
+                start = np.round((corner - origin) / vs).astype(np.int64)
+                start -= start % 2  # even, so the crop nests in the coarser level's voxels
+                if np.any(start + size <= 0) or np.any(start >= np.array(grid.shape)):
+                    continue
+                tdf = window(target.tdf, start, size, np.float32(TRUNCATION_VOXELS))
+                labels = window(target.labels, start, size, np.uint8(0))
+                if not np.any(tdf < 1.0):
+                    continue  # nothing but empty space
+                keep = has_objects(labels, tdf) or rng.random() < config.keep_structural_only
+                if keep:
+                    records.append((start, tdf, labels))
+        out.append(_stack_crops(level, records, grid, pair, size))
+    return out
+
+
+def _stack_crops(level, records, grid, pair, size) -> Crops:
+    n = len(records)
+    coarse = level + 1 < len(pair.grids.levels)
+    half = tuple(size // 2)
+    starts = np.array([r[0] for r in records], np.int64).reshape(n, 3)
+    stack = lambda arrays, shape, dtype: (np.stack(arrays) if arrays else np.zeros((0,) + tuple(shape), dtype))  # noqa: E731
+    inputs = [window(grid.tsdf, s, size, np.float32(-TRUNCATION_VOXELS)) for s in starts]
+    known = [window(grid.known, s, size, False) for s in starts]
+    coarse_tdf = coarse_labels = None
+    if coarse:
+        parent = pair.targets[level + 1]
+        coarse_tdf = stack([window(parent.tdf, s // 2, half, np.float32(TRUNCATION_VOXELS)) for s in starts], half, np.float32)
+        coarse_labels = stack([window(parent.labels, s // 2, half, np.uint8(0)) for s in starts], half, np.uint8)
+    return Crops(level, stack(inputs, size, np.float32), stack(known, size, bool),
+                 stack([r[1] for r in records], size, np.float32), stack([r[2] for r in records], size, np.uint8),
+                 coarse_tdf, coarse_labels, starts, grid.origin + starts * grid.voxel_size)
