@@ -1,4 +1,9 @@
-"""Writing meshes through trimesh: binary PLY, OBJ or GLB, chosen by the file extension."""
+"""Writing and reading meshes through trimesh: binary PLY, OBJ or GLB, chosen by the file extension.
+
+Semantic labels travel only in PLY, as a per-vertex ``uchar label`` property (class ids of
+``semantics.CLASSES``) after the position and colour properties; OBJ and GLB files hold geometry
+and colour.
+"""
 from __future__ import annotations
 
 import os
@@ -23,20 +28,70 @@ def mesh_format(path) -> str:
     return MESH_FORMATS[suffix]
 
 
-def to_trimesh(mesh: Mesh):
+def to_trimesh(mesh: Mesh, labels: bool = False):
+    """A trimesh.Trimesh; ``labels`` also attaches them as the vertex attribute ``label``, which
+    trimesh's PLY exporter writes as a vertex property."""
     import trimesh
 
     colors = None
     if mesh.colors is not None:
         colors = np.concatenate([mesh.colors, np.full((len(mesh.colors), 1), 255, np.uint8)], axis=1)
-    return trimesh.Trimesh(mesh.vertices, mesh.faces, vertex_colors=colors, process=False)
+    out = trimesh.Trimesh(mesh.vertices, mesh.faces, vertex_colors=colors, process=False)
+    if labels and mesh.labels is not None:
+        out.vertex_attributes["label"] = mesh.labels.astype(np.uint8)
+    return out
 
 
 def write_mesh(mesh: Mesh, path) -> Path:
-    """Write ``mesh`` to ``path`` (format from the extension) under a temporary name, then rename."""
+    """Write ``mesh`` to ``path`` (format from the extension) under a temporary name, then rename.
+
+    PLY files carry ``mesh.labels`` as the vertex property ``label``; other formats drop them.
+    """
     path = Path(path)
     file_type = mesh_format(path)
-    data = to_trimesh(mesh).export(file_type=file_type)
+    data = to_trimesh(mesh, labels=file_type == "ply").export(file_type=file_type)
     with atomic_path(path) as tmp:
         Path(tmp).write_bytes(data if isinstance(data, bytes) else data.encode())
     return path
+
+
+def read_mesh(path) -> Mesh:
+    """A mesh written by :func:`write_mesh` (or any triangle mesh trimesh reads), vertex order kept.
+
+    Colours come from per-vertex colours when the file has them; labels from a PLY vertex
+    property ``label``. Raises InputError for a missing, unreadable or face-less file, or labels
+    outside the label set.
+    """
+    import trimesh
+
+    from semantics.labels import NUM_CLASSES
+
+    path = Path(path)
+    file_type = mesh_format(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such mesh file")
+    try:
+        loaded = trimesh.load(path, file_type=file_type, process=False, force="mesh")
+    except Exception as err:  # trimesh raises many types for malformed files
+        raise InputError(f"{path}: cannot read it as a {file_type.upper()} mesh ({err})") from None
+    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))))
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+        raise InputError(f"{path}: has no triangles; expected a triangle mesh, got "
+                         f"{type(loaded).__name__} with {len(faces)} faces")
+    vertices = np.asarray(loaded.vertices, dtype=np.float32)
+    colors = None
+    visual = getattr(loaded, "visual", None)
+    if visual is not None and visual.kind == "vertex":
+        colors = np.asarray(visual.vertex_colors)[:, :3].astype(np.uint8)
+    labels = None
+    if file_type == "ply":
+        raw = loaded.metadata.get("_ply_raw", {}).get("vertex", {}).get("data")
+        if raw is not None and raw.dtype.names and "label" in raw.dtype.names:
+            values = np.asarray(raw["label"]).reshape(-1)
+            if len(values) != len(vertices):
+                raise InputError(f"{path}: {len(values)} labels for {len(vertices)} vertices")
+            if len(values) and (values.min() < 0 or values.max() >= NUM_CLASSES):
+                raise InputError(f"{path}: vertex labels must be class ids in [0, {NUM_CLASSES - 1}], "
+                                 f"got values in [{values.min()}, {values.max()}]")
+            labels = values.astype(np.uint8)
+    return Mesh(vertices, faces.astype(np.int32), colors, labels)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reconstruct.types import VoxelGrid
+from semantics.labels import CLASSES, NUM_CLASSES
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +41,8 @@ class Mesh:
             raise ValueError(f"colors must be ({n}, 3), got {self.colors.shape}")
         if self.labels is not None and self.labels.shape != (n,):
             raise ValueError(f"labels must be ({n},), got {self.labels.shape}")
+        if self.labels is not None and n and int(self.labels.max()) >= NUM_CLASSES:
+            raise ValueError(f"labels must be class ids below {NUM_CLASSES}, got {int(self.labels.max())}")
 
     def transformed(self, transform: np.ndarray) -> "Mesh":
         """The mesh moved by a 4x4 rigid transform."""
@@ -53,6 +56,35 @@ class Mesh:
         if len(self.vertices) == 0:
             return np.zeros((2, 3))
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+
+def mesh_stats(mesh: Mesh) -> dict:
+    """The numbers that accompany a mesh: counts, bounding box (metres, in the mesh's frame) and,
+    for a labelled mesh, vertices per class (every class, zeros included)."""
+    lo, hi = mesh.bounds
+    stats = {
+        "vertices": int(len(mesh.vertices)),
+        "faces": int(len(mesh.faces)),
+        "bounds_min": [round(float(v), 4) for v in lo],
+        "bounds_max": [round(float(v), 4) for v in hi],
+        "extent": [round(float(v), 4) for v in hi - lo],
+    }
+    if mesh.labels is not None:
+        counts = np.bincount(mesh.labels, minlength=NUM_CLASSES)
+        stats["label_histogram"] = {name: int(counts[i]) for i, name in enumerate(CLASSES)}
+    return stats
+
+
+def describe_mesh(stats: dict) -> str:
+    """One line for a CLI summary from :func:`mesh_stats`."""
+    extent = " x ".join(f"{v:.2f}" for v in stats["extent"])
+    line = f"{stats['vertices']} vertices, {stats['faces']} faces, box {extent} m"
+    histogram = stats.get("label_histogram")
+    if histogram:
+        total = max(1, sum(histogram.values()))
+        top = sorted(((n, name) for name, n in histogram.items() if n), reverse=True)
+        line += "; labels " + ", ".join(f"{name} {100 * n / total:.0f}%" for n, name in top)
+    return line
 
 
 def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np.ndarray | None = None) -> Mesh:
