@@ -2,7 +2,9 @@
 
 Exit codes: 0 success, 2 bad input (one line on stderr saying what and where), 3 a missing
 dependency, 1 anything unexpected. Outputs are written under temporary names and renamed when
-complete, so a failed run leaves no output file behind.
+complete, so a failed run leaves no output file behind. Next to the mesh, ``<out>.json`` holds the
+run's numbers (vertices, faces, bounding box, label histogram, seconds per stage), the resolved
+config and the mesh's ``aligned_from_world`` transform (which ``sc-render`` reads).
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import time
 from pathlib import Path
 
 from .errors import DependencyError, InputError, ScanCompleteError
+from .io import write_json
 
 log = logging.getLogger("sc-reconstruct")
 
@@ -45,7 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the mesh in the gravity-aligned frame (y up, floor at 0) instead of the input's")
     p.add_argument("--save-grids", type=Path, metavar="DIR",
                    help="also write DIR/level0.npz (finest), level1.npz, level2.npz")
-    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    p.add_argument("--snapshot", type=Path, metavar="PNG",
+                   help="also write a side-by-side image: fused input | completed geometry | semantic labels "
+                        "(the fused input alone while completion is unavailable)")
+    p.add_argument("--snapshot-view", default="persp", choices=("top", "persp"),
+                   help="camera of --snapshot: bird's-eye (ceiling cut away) or three-quarter (default %(default)s)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out, --snapshot and their JSON")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     return p
 
@@ -57,10 +65,19 @@ def _check_outputs(args) -> None:
     mesh_format(out)
     if not out.parent.is_dir():
         raise InputError(f"{out}: the output folder {out.parent} does not exist")
-    if out.exists() and not args.force:
-        raise InputError(f"{out}: already exists; pass --force to overwrite it")
+    for path in (out, _sidecar(out)):
+        if path.exists() and not args.force:
+            raise InputError(f"{path}: already exists; pass --force to overwrite it")
+    if args.snapshot is not None:
+        from viz.cli import check_output
+
+        check_output(args.snapshot, args.force, "--snapshot")
     if args.save_grids is not None and args.save_grids.exists() and not args.save_grids.is_dir():
         raise InputError(f"{args.save_grids}: --save-grids must be a folder, and this is a file")
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name + ".json")
 
 
 def run(args) -> int:
@@ -68,6 +85,10 @@ def run(args) -> int:
     from .pipeline import Pipeline, PipelineConfig
 
     _check_outputs(args)
+    if args.snapshot is not None:
+        from viz.render import require_offscreen
+
+        require_offscreen()  # before fusion, not after it
     if args.stride < 1:
         raise InputError(f"--stride must be >= 1, got {args.stride}")
     max_depth = args.max_depth if args.max_depth is not None else FusionConfig.max_depth
@@ -92,14 +113,35 @@ def run(args) -> int:
         raise InputError(f"no surface was seen by at least {config.mesh.min_weight:g} frames, so the mesh is "
                          f"empty; the scan is too sparse or its depth too noisy")
 
+    from dataclasses import asdict
+
+    import numpy as np
+
     from viz.export import write_mesh
 
+    image = None
+    if args.snapshot is not None:
+        from viz.render import RenderConfig
+        from viz.snapshot import pipeline_snapshot
+
+        t = time.perf_counter()
+        image = pipeline_snapshot(result, RenderConfig(view=args.snapshot_view))
+        result.timings["snapshot"] = time.perf_counter() - t
     t = time.perf_counter()
     if args.save_grids is not None:
         result.save_grids(args.save_grids)
     write_mesh(result.mesh, args.out)
+    if image is not None:
+        from viz.snapshot import write_png
+
+        write_png(image, args.snapshot)
     result.timings["write"] = time.perf_counter() - t
-    print(f"sc-reconstruct: {result.summary()} -> {args.out}", file=sys.stderr)
+    aligned_from_world = np.eye(4) if config.mesh_frame == "aligned" else result.grids.aligned_from_world
+    write_json({"mesh": str(args.out), "snapshot": str(args.snapshot) if image is not None else None,
+                "frame": config.mesh_frame, "aligned_from_world": aligned_from_world,
+                "stats": result.stats(), "config": asdict(config)}, _sidecar(args.out))
+    outputs = f"{args.out}" + (f", {args.snapshot}" if image is not None else "")
+    print(f"sc-reconstruct: {result.summary()} -> {outputs} ({_sidecar(args.out).name})", file=sys.stderr)
     return 0
 
 

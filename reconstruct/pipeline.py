@@ -73,16 +73,18 @@ class PipelineResult:
     completion: object | None = None  #: complete.CompletionResult, when a completer ran
 
     def stats(self) -> dict:
+        """Numbers of the run: frames, grid, the mesh's (:func:`viz.mesh.mesh_stats`: counts, bounding
+        box in the mesh's frame, label histogram when labelled), alignment and seconds per stage."""
+        from viz.mesh import mesh_stats
+
         finest = self.grids.finest
         return {
             "frames": self.frames,
             "grid_shape": list(finest.shape),
             "voxel_size": finest.voxel_size,
             "known_voxels": int(finest.known.sum()),
-            "vertices": int(len(self.mesh.vertices)),
-            "faces": int(len(self.mesh.faces)),
-            "bounds_min": self.mesh.bounds[0].tolist(),
-            "bounds_max": self.mesh.bounds[1].tolist(),
+            **mesh_stats(self.mesh),
+            "mesh_frame": self.config.mesh_frame,
             "up": self.alignment.up.tolist(),
             "alignment_method": self.alignment.method,
             "completed": self.completion is not None,
@@ -90,12 +92,14 @@ class PipelineResult:
         }
 
     def summary(self) -> str:
-        """One line: frames, voxels, vertices, seconds per stage."""
+        """One line: frames, voxels, the mesh's numbers (vertices, faces, box, labels), seconds per stage."""
+        from viz.mesh import describe_mesh, mesh_stats
+
         finest = self.grids.finest
         stages = ", ".join(f"{k} {v:.2f}s" for k, v in self.timings.items())
         shape = "x".join(map(str, finest.shape))
         return (f"{self.frames} frames, {shape} voxels at {finest.voxel_size * 100:.1f} cm "
-                f"({int(finest.known.sum())} known), {len(self.mesh.vertices)} vertices; {stages}")
+                f"({int(finest.known.sum())} known), {describe_mesh(mesh_stats(self.mesh))}; {stages}")
 
     def save_grids(self, folder) -> list[Path]:
         """``level0.npz`` (finest), ``level1.npz``, ... in ``folder`` (created if missing)."""
