@@ -311,7 +311,8 @@ class TSDFFusion:
             for name in names:
                 block = attrs[name][buf, lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]].transpose(2, 1, 0, 3)
                 if name == "color":
-                    out[name][window] = block * 255 + 0.5  # float colour in [0, 1] to uint8
+                    # Open3D keeps fused colour in [0, 255] even when frames are float in [0, 1].
+                    out[name][window] = np.clip(block + 0.5, 0, 255)
                 else:
                     out[name][window] = block[..., 0]
         return out

@@ -113,3 +113,22 @@ def test_frame_with_no_valid_depth_is_skipped(room_frames):
     assert fusion.frames_fused == 0
     with pytest.raises(InputError, match="no surface was fused"):
         fusion.export()
+
+
+COLOR_WITHIN_FRACTION = 0.9  # voxels at the seams between two albedos blend both colours
+
+
+def test_fused_colour_is_the_shaded_albedo(fused, room_scene):
+    """Level-0 colour near surfaces is the nearest triangle's albedo times the renderer's shading
+    (0.35 to 1), the same factor on every channel."""
+    import open3d.core as o3c
+
+    grid = fused.levels[0]
+    ijk, points = _centres(grid)
+    near = (grid.weight.reshape(-1) > 0) & (np.abs(grid.tsdf.reshape(-1)) < 0.5)
+    closest = room_scene.raycasting_scene().compute_closest_points(o3c.Tensor(points[near].astype(np.float32)))
+    albedo = room_scene.arrays()[2][closest["primitive_ids"].numpy()]
+    ratio = grid.color.reshape(-1, 3)[near] / 255.0 / albedo
+    consistent = (np.ptp(ratio, axis=1) < 0.1) & (ratio.min(axis=1) > 0.3) & (ratio.max(axis=1) < 1.05)
+    assert near.sum() > 1000
+    assert consistent.mean() >= COLOR_WITHIN_FRACTION, np.percentile(np.ptp(ratio, axis=1), [50, 90])
