@@ -9,6 +9,13 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SC_SHARED_DATA", REPO.parent / "shared" / "data"))
+#: Where tests write what CI should keep (golden-image failures); gitignored.
+ARTIFACTS = Path(os.environ.get("SC_TEST_ARTIFACTS", REPO / "test-artifacts"))
+
+
+def pytest_addoption(parser):
+    parser.addoption("--update-goldens", action="store_true", default=False,
+                     help="rewrite the golden images in tests/viz/goldens from the current renders")
 
 
 def shared_data(name: str) -> Path:

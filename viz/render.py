@@ -283,13 +283,13 @@ def _egl_display_works() -> bool:
 
 
 def _osmesa_loads() -> bool:
+    from ctypes.util import find_library
+
     try:
         ctypes.CDLL("libOSMesa.so.8")
         return True
     except OSError:
-        import ctypes.util
-
-        return ctypes.util.find_library("OSMesa") is not None
+        return find_library("OSMesa") is not None
 
 
 def select_platform() -> str:
@@ -354,6 +354,33 @@ def _single_sample(gl_renderer) -> None:
     gl_renderer._configure_main_framebuffer = configure_without_msaa
 
 
+_live_egl_contexts = 0
+
+
+def _share_egl_display(platform) -> None:
+    """Terminate the EGL display only when its last context goes. pyrender terminates it whenever a
+    renderer is deleted, and every renderer on a device shares one display, so deleting one would
+    destroy the contexts of all the others."""
+    global _live_egl_contexts
+    _live_egl_contexts += 1
+
+    def delete_context():
+        global _live_egl_contexts
+        from OpenGL.EGL import eglDestroyContext, eglTerminate
+
+        if platform._egl_display is None:
+            return
+        if platform._egl_context is not None:
+            eglDestroyContext(platform._egl_display, platform._egl_context)
+            platform._egl_context = None
+        _live_egl_contexts -= 1
+        if _live_egl_contexts == 0:
+            eglTerminate(platform._egl_display)
+        platform._egl_display = None
+
+    platform.delete_context = delete_context
+
+
 class Renderer:
     """An offscreen OpenGL context reused across images; use it as a context manager or call
     :meth:`close`. The context is made on the first render and remade only when the image size
@@ -375,6 +402,8 @@ class Renderer:
             gl = pyrender.OffscreenRenderer(*size)
         except Exception as err:  # ImportError, AssertionError, ValueError... from pyrender's platforms
             raise DependencyError(_missing_context_message(platform, err)) from err
+        if hasattr(gl._platform, "_egl_display"):
+            _share_egl_display(gl._platform)
         if not antialias:
             _single_sample(gl._renderer)
         self._gl, self._key = gl, key
