@@ -1,0 +1,218 @@
+"""Dataset generation: one compressed shard per scene, a manifest, resumable, spread over processes.
+
+Layout of a dataset folder::
+
+    DIR/manifest.json          code version, config, split, seed, counts, class histograms, shards
+    DIR/scene-000000.npz       one shard per scene (numpy .npz, deflate-compressed)
+    ...
+
+A train or val shard holds, for each level ``l`` (0 = finest, 4.7 cm), the stacked crops:
+``l{l}_input_tsdf`` (N, X, Y, Z) float16 voxels (-3 where unknown), ``l{l}_known`` bool,
+``l{l}_target_tdf`` float16, ``l{l}_target_labels`` uint8, ``l{l}_start`` (N, 3) int64,
+``l{l}_origin`` (N, 3) float64 metres, and for l < 2 ``l{l}_coarse_tdf`` / ``l{l}_coarse_labels``
+(the next coarser level's target over the crop). A test shard holds whole-scene volumes under the
+same names without the leading N axis. Every shard has ``meta``: a JSON string with the scene's
+seed, rooms, extent, frame count, crop counts, class histograms and stage timings.
+
+Each scene is a pure function of (base seed, split, index) through :func:`scene_seed`, and
+:func:`generate_shard` is a pure function of its :class:`ShardJob`: that is all a cluster engine
+needs. With Ray: ``ray.get([ray.remote(generate_shard).remote(job) for job in jobs])``; with Dask:
+``client.gather(client.map(generate_shard, jobs))``; then :func:`write_manifest` indexes the folder.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from reconstruct.errors import InputError
+from reconstruct.io import atomic_path, write_json
+from semantics.labels import CLASSES, NUM_CLASSES
+
+from .pairs import DataConfig, make_pair, sample_crops
+
+log = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+SPLITS = ("train", "val", "test")
+MANIFEST = "manifest.json"
+
+
+def scene_seed(base_seed: int, split: str, index: int) -> int:
+    """The seed of scene ``index`` of ``split``; splits never share scenes."""
+    if split not in SPLITS:
+        raise InputError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
+    state = np.random.SeedSequence([int(base_seed), SPLITS.index(split), int(index)]).generate_state(1)
+    return int(state[0])
+
+
+def shard_name(index: int) -> str:
+    return f"scene-{index:06d}.npz"
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    """Everything one scene's shard depends on."""
+
+    out: str  #: dataset folder
+    index: int
+    seed: int
+    split: str
+    config: DataConfig
+    threads: int = 0  #: ray-casting threads (0: all cores)
+
+
+def generate_shard(job: ShardJob) -> dict:
+    """Generate one scene and write its shard (atomically); returns the shard's metadata."""
+    pair = make_pair(job.seed, job.config, threads=job.threads)
+    arrays = {}
+    crops_per_level = []
+    histograms = []
+    if job.split == "test":
+        for level, (grid, target) in enumerate(zip(pair.grids.levels, pair.targets)):
+            arrays.update({f"l{level}_input_tsdf": grid.tsdf.astype(np.float16), f"l{level}_known": grid.known,
+                           f"l{level}_target_tdf": target.tdf.astype(np.float16),
+                           f"l{level}_target_labels": target.labels,
+                           f"l{level}_origin": grid.origin, f"l{level}_voxel_size": np.float64(grid.voxel_size)})
+            histograms.append(np.bincount(target.labels.ravel(), minlength=NUM_CLASSES).tolist())
+            crops_per_level.append(0)
+    else:
+        rng = np.random.default_rng(np.random.SeedSequence([job.seed, 0xC209]))
+        for crops in sample_crops(pair, job.config.crops, rng):
+            lv = crops.level
+            arrays.update({f"l{lv}_input_tsdf": crops.input_tsdf.astype(np.float16), f"l{lv}_known": crops.known,
+                           f"l{lv}_target_tdf": crops.target_tdf.astype(np.float16),
+                           f"l{lv}_target_labels": crops.target_labels, f"l{lv}_start": crops.start,
+                           f"l{lv}_origin": crops.origin})
+            if crops.coarse_tdf is not None:
+                arrays[f"l{lv}_coarse_tdf"] = crops.coarse_tdf.astype(np.float16)
+                arrays[f"l{lv}_coarse_labels"] = crops.coarse_labels
+            histograms.append(np.bincount(crops.target_labels.ravel(), minlength=NUM_CLASSES).tolist())
+            crops_per_level.append(len(crops))
+    meta = {
+        "file": shard_name(job.index), "index": job.index, "seed": job.seed, "split": job.split,
+        "rooms": [r.kind for r in pair.scene.rooms], "extent_m": np.round(pair.scene.extent, 3).tolist(),
+        "frames": len(pair.scan), "grid_shapes": [list(g.shape) for g in pair.grids.levels],
+        "crops": crops_per_level, "class_histogram": histograms,
+        "seconds": {k: round(v, 3) for k, v in pair.timings.items()},
+    }
+    arrays["meta"] = np.array(json.dumps(meta))
+    path = Path(job.out) / shard_name(job.index)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+    return meta
+
+
+def read_meta(path) -> dict:
+    """A shard's metadata (reads only that member)."""
+    with np.load(path) as data:
+        return json.loads(str(data["meta"]))
+
+
+def code_version() -> str:
+    """The package version, plus the git commit when running from a checkout."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("scancomplete-toolkit")
+    except PackageNotFoundError:
+        v = "unknown"
+    head = Path(__file__).resolve().parents[2] / ".git"
+    try:
+        ref = (head / "HEAD").read_text().strip()
+        commit = (head / ref[5:]).read_text().strip() if ref.startswith("ref: ") else ref
+        v += f"+g{commit[:10]}"
+    except OSError:
+        pass
+    return v
+
+
+def write_manifest(out, split: str, base_seed: int, scenes: int, config: DataConfig) -> dict:
+    """Index every finished shard in ``out`` into ``out/manifest.json``; returns the manifest."""
+    out = Path(out)
+    shards = [read_meta(out / shard_name(i)) for i in range(scenes) if (out / shard_name(i)).exists()]
+    levels = config.fusion.levels
+    histogram = np.zeros((levels, NUM_CLASSES), np.int64)
+    for s in shards:
+        histogram += np.asarray(s["class_histogram"], np.int64)
+    manifest = {
+        "format_version": FORMAT_VERSION, "code_version": code_version(), "split": split, "seed": base_seed,
+        "scenes_requested": scenes, "config": asdict(config),
+        "counts": {"scenes": len(shards), "frames": sum(s["frames"] for s in shards),
+                   "crops": [sum(s["crops"][lv] for s in shards) for lv in range(levels)]},
+        "class_histogram": {f"level{lv}": dict(zip(CLASSES, histogram[lv].tolist())) for lv in range(levels)},
+        "shards": shards,
+    }
+    write_json(manifest, out / MANIFEST)
+    return manifest
+
+
+def check_resume(out: Path, split: str, base_seed: int, config: DataConfig) -> None:
+    """Refuse to add scenes to a folder generated with another split, seed or config."""
+    path = out / MANIFEST
+    if not path.exists():
+        return
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"{path}: not a readable manifest ({err}); remove it to re-index the folder") from None
+    new_config = json.loads(json.dumps(asdict(config)))
+    for key, mine in (("split", split), ("seed", base_seed), ("config", new_config)):
+        if old.get(key) != mine:
+            raise InputError(f"{out}: holds data generated with a different {key} "
+                             f"({old.get(key)!r} there); use another --out, or the same settings to resume")
+
+
+def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers: int = 1,
+             config: DataConfig | None = None, progress: bool | None = None) -> dict:
+    """Generate ``scenes`` scenes into ``out``, skipping those already there; returns the manifest."""
+    from tqdm import tqdm
+
+    config = config or DataConfig()
+    out = Path(out)
+    if scenes < 1:
+        raise InputError(f"--scenes must be at least 1, got {scenes}")
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: --out must be a folder, and this is a file")
+    out.mkdir(parents=True, exist_ok=True)
+    check_resume(out, split, base_seed, config)
+    todo = [i for i in range(scenes) if not (out / shard_name(i)).exists()]
+    if len(todo) < scenes:
+        log.info("%s: %d of %d scenes already there; generating the other %d", out, scenes - len(todo), scenes, len(todo))
+    threads = 1 if workers > 1 else 0
+    jobs = [ShardJob(str(out), i, scene_seed(base_seed, split, i), split, config, threads) for i in todo]
+    bar = tqdm(total=scenes, initial=scenes - len(todo), desc=f"sc-datagen {split}", unit="scene", file=sys.stderr,
+               disable=(not sys.stderr.isatty()) if progress is None else not progress, dynamic_ncols=True)
+    manifest_every = max(1, len(jobs) // 100)
+    with bar:
+        if workers == 1:
+            results = map(generate_shard, jobs)
+            pool = None
+        else:
+            pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_single_threaded)
+            results = pool.map(generate_shard, jobs)
+        try:
+            for done, meta in enumerate(results, 1):
+                bar.update()
+                bar.set_postfix_str(f"{meta['file']}: {sum(meta['crops'])} crops")
+                if done % manifest_every == 0:
+                    write_manifest(out, split, base_seed, scenes, config)
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+    return write_manifest(out, split, base_seed, scenes, config)
+
+
+def _single_threaded() -> None:
+    """Worker processes: one thread each for OpenMP/Open3D, so K workers use K cores."""
+    os.environ["OMP_NUM_THREADS"] = "1"
