@@ -35,6 +35,8 @@ class SceneConfig:
     """Range of the number of rooms (inclusive); the count is drawn favouring small apartments."""
     room_area: tuple[float, float] = (9.0, 30.0)
     """Range of the mean room area, m^2 (9 m^2: a 3 x 3 m room; 8 rooms of 30 m^2 span about 15.5 x 15.5 m)."""
+    aspect: tuple[float, float] = (0.6, 1.0)
+    """Range of the footprint's short side over its long side."""
     min_room_side: float = 2.4
     """No room is narrower than this, metres."""
     wall_thickness: tuple[float, float] = (0.10, 0.20)
@@ -57,8 +59,8 @@ class SceneConfig:
 PRESETS = {
     "default": SceneConfig(),
     "two-room": SceneConfig(rooms=(2, 2), room_area=(12.0, 18.0)),
-    "small": SceneConfig(rooms=(1, 1), room_area=(9.0, 9.0)),
-    "large": SceneConfig(rooms=(8, 8), room_area=(30.0, 30.0)),
+    "small": SceneConfig(rooms=(1, 1), room_area=(9.0, 9.0), aspect=(1.0, 1.0)),  # a 3 x 3 m room
+    "large": SceneConfig(rooms=(8, 8), room_area=(30.0, 30.0), aspect=(1.0, 1.0)),  # 15.5 x 15.5 m
 }
 
 ROOM_KINDS = ("living", "bedroom", "dining", "office", "kitchen")
@@ -418,7 +420,7 @@ class _RoomLayout:
         rect = self._rect(parts)
         if check and not self._free(rect, ignore=ignore):
             return None
-        self.b.add(parts, item.label, item.color, footprint=rect)
+        self.b.add(parts, item.label, item.color, footprint=rect if occupy else None)
         if occupy:
             self.occupied.append(rect)
         for h, sx0, sx1, sz0, sz1 in item.surfaces:
@@ -488,7 +490,7 @@ class _RoomLayout:
         cx, cz = (rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2
         hx, hz = (rect[2] - rect[0]) / 2, (rect[3] - rect[1]) / 2
         template = chair(rng)
-        seat = 0.46
+        seat = max(p.vertices[:, 2].max() for p in template.parts)  # the chair's depth
         table_index = len(self.occupied) - 1
         for axis in (0, 1):
             length = 2 * (hz if axis == 0 else hx)  # chairs on the x sides line up along z
@@ -566,7 +568,10 @@ class _RoomLayout:
             yaw, anchor, rect = placed[1]
             facing = np.array([np.sin(yaw), np.cos(yaw)])
             depth = abs(np.dot([rect[2] - rect[0], rect[3] - rect[1]], np.abs(facing)))
-            self.put(chair(self.rng), yaw + np.pi, np.asarray(anchor) + facing * (depth + 0.35),
+            seat = chair(self.rng)
+            seat_depth = max(p.vertices[:, 2].max() for p in seat.parts)
+            # The chair's front edge 8 cm under the desk's top, its back to the room.
+            self.put(seat, yaw + np.pi, np.asarray(anchor) + facing * (depth + seat_depth - 0.08),
                      ignore=(len(self.occupied) - 1,))
 
 
@@ -583,7 +588,7 @@ def generate_scene(seed: int, config: SceneConfig | None = None) -> SynthScene:
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5C5E]))
     n = _room_count(rng, config)
     area = n * rng.uniform(*config.room_area)
-    aspect = rng.uniform(0.6, 1.0)
+    aspect = rng.uniform(*config.aspect)
     width = max(np.sqrt(area * aspect), config.min_room_side)
     depth = max(area / width, config.min_room_side)
     if rng.random() < 0.5:
