@@ -27,6 +27,19 @@ def shared_data(name: str) -> Path:
 
 
 @pytest.fixture(scope="session")
+def offscreen():
+    """Skip, saying why, when no offscreen OpenGL context can be created here (set
+    SC_REQUIRE_OFFSCREEN=1 to fail instead, as CI should)."""
+    from viz.render import offscreen_error
+
+    reason = offscreen_error()
+    if reason is not None:
+        if os.environ.get("SC_REQUIRE_OFFSCREEN"):
+            pytest.fail(reason)
+        pytest.skip(f"no offscreen OpenGL context: {reason}")
+
+
+@pytest.fixture(scope="session")
 def hololens_dir() -> Path:
     return shared_data("hololens2_000")
 

@@ -165,3 +165,45 @@ def test_unsupported_extension(tmp_path, frames, out_dir, capsys):
     root = _scan(tmp_path, frames)
     _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.stl")], out_dir,
                    "unsupported mesh extension")
+
+
+def test_demo_snapshot_and_numbers(offscreen, out_dir, capsys):
+    import json
+
+    import trimesh
+    from PIL import Image
+
+    from viz.cli import main as render_main
+    from viz.snapshot import FONT_SIZE, GAP
+
+    out, snapshot = out_dir / "demo.ply", out_dir / "demo.png"
+    assert main(["--demo", "--out", str(out), "--snapshot", str(snapshot)]) == 0
+    summary = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "faces, box 4.0" in summary and "snapshot" in summary and str(snapshot) in summary
+    assert sorted(p.name for p in out_dir.iterdir()) == ["demo.ply", "demo.ply.json", "demo.png"]
+    # Without completion, the fused input alone: one 640x480 panel under its title.
+    image = np.asarray(Image.open(snapshot).convert("RGB"))
+    assert image.shape == (480 + FONT_SIZE + 3 * GAP, 640 + 2 * GAP, 3)
+    assert (image != 255).any(axis=2).mean() > 0.1  # walls and what the scan saw of the floor
+    meta = json.loads((out_dir / "demo.ply.json").read_text())
+    mesh = trimesh.load(out, process=False)
+    assert meta["stats"]["vertices"] == len(mesh.vertices) and meta["stats"]["faces"] == len(mesh.faces)
+    np.testing.assert_allclose(meta["stats"]["extent"], [4.0, 2.6, 3.6], atol=0.1)
+    assert meta["snapshot"] == str(snapshot) and np.asarray(meta["aligned_from_world"]).shape == (4, 4)
+    # sc-render reads the mesh's frame from that JSON.
+    assert render_main([str(out), "--out", str(out_dir / "top.png"), "--view", "top", "--size", "160x120"]) == 0
+    assert "(demo.ply.json)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, existing, match", [("s.jpg", None, "must be a .png"),
+                                                   ("no/s.png", None, "does not exist"),
+                                                   ("s.png", "s.png", "already exists; pass --force"),
+                                                   ("s.png", "m.ply.json", "already exists; pass --force")])
+def test_bad_snapshot_fails_before_fusion(tmp_path, frames, out_dir, capsys, name, existing, match):
+    root = _scan(tmp_path, frames)
+    if existing:
+        (out_dir / existing).write_text("keep me")
+    code = main(["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--snapshot", str(out_dir / name)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and match in err[0], err
+    assert sorted(p.name for p in out_dir.iterdir()) == ([existing] if existing else [])

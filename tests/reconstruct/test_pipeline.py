@@ -89,3 +89,33 @@ def test_mesh_in_the_aligned_frame_has_its_floor_at_zero():
     config = PipelineConfig(fusion=FusionConfig(voxel_size=0.08), mesh_frame="aligned", progress=False)
     lo, hi = Pipeline(config).run(frames).mesh.bounds
     assert lo[1] == pytest.approx(0.0, abs=0.1) and hi[1] == pytest.approx(2.6, abs=0.1)
+
+
+def test_a_completed_run_snapshots_three_panels_and_writes_labels(offscreen, tmp_path):
+    from semantics.labels import CLASS_ID
+    from semantics.palette import PALETTE
+    from viz.export import read_mesh
+    from viz.render import RenderConfig
+    from viz.snapshot import GAP, pipeline_snapshot
+
+    class FloorAndWalls(RecordingCompleter):
+        def complete(self, grids):
+            done = super().complete(grids)
+            grid = done.grid
+            ijk = np.stack(np.meshgrid(*[np.arange(n) for n in grid.shape], indexing="ij"), -1).reshape(-1, 3)
+            height = grid.voxel_to_world(ijk)[:, 1].reshape(grid.shape)  # the demo's world is y-up
+            labels = np.where(height < 0.2, CLASS_ID["floor"], CLASS_ID["wall"]).astype(np.uint8)
+            return CompletionResult(done.tdf, labels, done.grid)
+
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=0.08), progress=False)
+    result = Pipeline(config, completer=FloorAndWalls()).run(demo_frames(16, 120, 90))
+    unshaded = RenderConfig(size=(160, 120), view="top", ambient=1.0, diffuse=0.0, antialias=False)
+    figure = pipeline_snapshot(result, unshaded)
+    assert figure.shape[1] == 3 * 160 + 4 * GAP
+    semantic = figure[:, 2 * (160 + GAP) + GAP:][:, :160]
+    for name in ("floor", "wall"):
+        assert np.all(semantic == PALETTE[CLASS_ID[name]], axis=2).sum() > 100, name
+    result.save(tmp_path / "run")
+    labels = read_mesh(tmp_path / "run" / "mesh.ply").labels
+    assert set(np.unique(labels)) == {CLASS_ID["floor"], CLASS_ID["wall"]}
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["stats"]["label_histogram"]["floor"] > 0

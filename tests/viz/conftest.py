@@ -1,8 +1,6 @@
 """A fixed labelled room built from boxes (numpy only), an offscreen context, and golden images."""
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
@@ -63,19 +61,6 @@ def labelled_room() -> Mesh:
 @pytest.fixture
 def room() -> Mesh:
     return labelled_room()
-
-
-@pytest.fixture(scope="session")
-def offscreen():
-    """Skip, saying why, when no offscreen OpenGL context can be created here (set
-    SC_REQUIRE_OFFSCREEN=1 to fail instead, as CI should)."""
-    from viz.render import offscreen_error
-
-    reason = offscreen_error()
-    if reason is not None:
-        if os.environ.get("SC_REQUIRE_OFFSCREEN"):
-            pytest.fail(reason)
-        pytest.skip(f"no offscreen OpenGL context: {reason}")
 
 
 @pytest.fixture(scope="session")
