@@ -25,6 +25,7 @@ import json
 import logging
 import os
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -72,6 +73,7 @@ class ShardJob:
 def generate_shard(job: ShardJob) -> dict:
     """Generate one scene and write its shard (atomically); returns the shard's metadata."""
     pair = make_pair(job.seed, job.config, threads=job.threads)
+    t = time.perf_counter()
     arrays = {}
     crops_per_level = []
     histograms = []
@@ -101,11 +103,12 @@ def generate_shard(job: ShardJob) -> dict:
         "rooms": [r.kind for r in pair.scene.rooms], "extent_m": np.round(pair.scene.extent, 3).tolist(),
         "frames": len(pair.scan), "grid_shapes": [list(g.shape) for g in pair.grids.levels],
         "crops": crops_per_level, "class_histogram": histograms,
-        "seconds": {k: round(v, 3) for k, v in pair.timings.items()},
     }
-    arrays["meta"] = np.array(json.dumps(meta))
     path = Path(job.out) / shard_name(job.index)
     with atomic_path(path) as tmp:
+        pair.timings["crops"] = time.perf_counter() - t  # cutting and packing; the write itself follows
+        meta["seconds"] = {k: round(v, 3) for k, v in pair.timings.items()}
+        arrays["meta"] = np.array(json.dumps(meta))
         with open(tmp, "wb") as f:
             np.savez_compressed(f, **arrays)
     return meta
