@@ -46,7 +46,8 @@ class RenderConfig:
     size: tuple[int, int] = (640, 480)
     """Image width and height, pixels."""
     view: str = "persp"
-    """'top': bird's-eye view straight down; 'persp': three-quarter view from above a corner."""
+    """'top': bird's-eye view straight down (see :func:`view_rotation`); 'persp': three-quarter view
+    from above a corner."""
     ceiling_cut: float | None = 2.0
     """Faces higher than this above the floor (the lowest point of the framed box, aligned y) are
     cut away, so rooms can be seen into; metres. None keeps everything."""
@@ -118,11 +119,20 @@ class Camera:
         return np.stack([u, v], axis=1), depth
 
 
-def view_rotation(config: RenderConfig) -> np.ndarray:
+def view_rotation(config: RenderConfig, bounds: np.ndarray | None = None) -> np.ndarray:
     """(3, 3) camera-to-aligned rotation of ``config.view``: columns are the camera's x (right),
-    y (up in the image) and z (back, towards the viewer)."""
+    y (up in the image) and z (back, towards the viewer).
+
+    The top view has x to the right and -z up in the image, turned by 90 degrees (z to the right,
+    x up) when that puts the longer horizontal side of ``bounds`` along the image's longer side.
+    """
     if config.view == "top":
         back, image_up = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, -1.0])
+        if bounds is not None:
+            extent = np.ptp(np.asarray(bounds, np.float64), axis=0)
+            width, height = config.size
+            if (extent[2] > extent[0]) != (height > width) and extent[0] != extent[2] and width != height:
+                image_up = np.array([1.0, 0.0, 0.0])
     else:
         az, el = np.radians(config.azimuth_deg), np.radians(config.elevation_deg)
         back = np.array([np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)])
@@ -137,7 +147,7 @@ def frame_camera(bounds: np.ndarray, config: RenderConfig) -> Camera:
     corners, aligned frame, metres), leaving ``config.margin`` free on its tightest side."""
     lo, hi = np.asarray(bounds, np.float64)
     width, height = config.size
-    rotation = view_rotation(config)
+    rotation = view_rotation(config, np.array([lo, hi]))
     centre = (lo + hi) / 2
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     q = (corners - centre) @ rotation  # corners in camera axes, relative to the box centre

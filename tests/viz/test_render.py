@@ -52,6 +52,13 @@ def test_camera_frames_the_whole_box_and_fills_the_image(view, shape, size):
     assert slack.min() <= config.margin + 0.01
 
 
+@pytest.mark.parametrize("size, right", [((160, 120), (0, 0, 1)), ((120, 160), (1, 0, 0))])
+def test_top_view_puts_the_longer_side_along_the_longer_image_side(size, right):
+    camera = frame_camera(np.array([[0.0, 0.0, 0.0], [1.0, 0.1, 3.0]]), RenderConfig(size=size, view="top"))
+    np.testing.assert_allclose(camera.pose[:3, 0], right, atol=1e-12)
+    np.testing.assert_allclose(camera.pose[:3, 2], (0, 1, 0), atol=1e-12)  # looking straight down
+
+
 @pytest.mark.parametrize("view", ["top", "persp"])
 def test_rendered_silhouette_matches_the_projected_box(renderer, view):
     lo, hi = np.array([0.5, 0.0, -0.4]), np.array([1.5, 0.8, 0.6])
