@@ -393,16 +393,16 @@ def _share_egl_display(platform) -> None:
 
 class Renderer:
     """An offscreen OpenGL context reused across images; use it as a context manager or call
-    :meth:`close`. The context is made on the first render and remade only when the image size
-    or the anti-aliasing setting changes."""
+    :meth:`close`. The context is made on the first render and remade only when the
+    anti-aliasing setting changes (a new image size only resizes its framebuffers)."""
 
     def __init__(self):
         self._gl = None
-        self._key = None
+        self._antialias = None
 
     def _context(self, size: tuple[int, int], antialias: bool):
-        key = (tuple(size), bool(antialias))
-        if self._gl is not None and self._key == key:
+        if self._gl is not None and self._antialias == bool(antialias):
+            self._gl.viewport_width, self._gl.viewport_height = size
             return self._gl
         self.close()
         platform = select_platform()
@@ -416,7 +416,7 @@ class Renderer:
             _share_egl_display(gl._platform)
         if not antialias:
             _single_sample(gl._renderer)
-        self._gl, self._key = gl, key
+        self._gl, self._antialias = gl, bool(antialias)
         return gl
 
     def render(self, mesh: Mesh, config: RenderConfig | None = None, color: str = "rgb",
@@ -458,7 +458,7 @@ class Renderer:
     def close(self) -> None:
         """Free the OpenGL context."""
         if self._gl is not None:
-            gl, self._gl, self._key = self._gl, None, None
+            gl, self._gl, self._antialias = self._gl, None, None
             gl.delete()
 
     def __enter__(self) -> "Renderer":

@@ -199,3 +199,11 @@ def test_without_a_context_the_error_names_the_packages(tmp_path):
     if message == "None":
         pytest.skip("OSMesa is installed here, so a context was made without EGL")
     assert "libegl1 libegl-mesa0 libgl1-mesa-dri" in message and "libosmesa6" in message
+
+
+def test_one_renderer_serves_several_sizes(renderer, room):
+    from viz.render import render_mesh
+
+    for size in [(160, 120), (90, 70), (160, 120)]:
+        config = RenderConfig(**{**GOLDEN, "size": size})
+        np.testing.assert_array_equal(renderer.render(room, config), render_mesh(room, config))
