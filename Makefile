@@ -32,7 +32,7 @@ demo: setup
 	$(BIN)/sc-reconstruct --demo --out demo.ply --force
 
 test: setup
-	PYOPENGL_PLATFORM=egl $(BIN)/python -m pytest -q
+	PYOPENGL_PLATFORM=egl SC_REQUIRE_OFFSCREEN=1 $(BIN)/python -m pytest -q
 
 bench: setup
 	$(BIN)/python benchmarks/bench_fusion.py
