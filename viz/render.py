@@ -317,8 +317,8 @@ def _missing_context_message(platform: str, err: BaseException) -> str:
     reason = " ".join(str(err).split()) or type(err).__name__
     return (f"cannot create an offscreen OpenGL context with PYOPENGL_PLATFORM={platform} "
             f"({type(err).__name__}: {reason}); install Mesa's EGL and software driver "
-            f"(apt-get install {EGL_PACKAGES}) or OSMesa (apt-get install {OSMESA_PACKAGES}, "
-            f"and set PYOPENGL_PLATFORM=osmesa)")
+            f"(apt-get install {EGL_PACKAGES}) or OSMesa (apt-get install {OSMESA_PACKAGES}; viz uses it "
+            f"when PYOPENGL_PLATFORM is unset and EGL fails, or when it is set to osmesa)")
 
 
 def offscreen_error() -> str | None:
@@ -351,7 +351,11 @@ def _single_sample(gl_renderer) -> None:
     0.1.45 hard-codes 4x multisampling and has no switch for it)."""
     import pyrender.renderer as module
 
-    configure = gl_renderer._configure_main_framebuffer
+    configure = getattr(gl_renderer, "_configure_main_framebuffer", None)
+    if configure is None or not hasattr(module, "glRenderbufferStorageMultisample"):
+        log.warning("this pyrender version has no framebuffer hook to turn multisampling off; "
+                    "images stay anti-aliased")
+        return
 
     def configure_without_msaa():
         multisample = module.glRenderbufferStorageMultisample

@@ -100,3 +100,28 @@ def test_semantic_needs_labels(tmp_path, capsys):
     mesh = write_mesh(Mesh(room.vertices, room.faces, room.colors), tmp_path / "plain.obj")
     _fails_cleanly(capsys, [str(mesh), "--out", str(tmp_path / "v.png"), "--color", "semantic"], tmp_path,
                    "no per-vertex 'label' property")
+
+
+@pytest.mark.parametrize("module", ["viz.cli", "reconstruct.cli"])
+def test_without_a_context_both_clis_exit_3_naming_the_packages(room_ply, tmp_path, module):
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    out = tmp_path / "out"
+    out.mkdir()
+    args = ([str(room_ply), "--out", str(out / "v.png")] if module == "viz.cli" else
+            ["--demo", "--out", str(out / "m.ply"), "--snapshot", str(out / "s.png")])
+    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    env["__EGL_VENDOR_LIBRARY_FILENAMES"] = str(tmp_path / "none.json")  # EGL without a driver
+    run = subprocess.run([sys.executable, "-m", module, *args], cwd=REPO, env=env, capture_output=True,
+                         text=True, timeout=120)
+    if run.returncode == 0:
+        pytest.skip("OSMesa is installed here, so a context was made without EGL")
+    err = run.stderr.strip().splitlines()
+    assert run.returncode == 3, run.stderr
+    assert "missing dependency" in err[-1] and "libegl-mesa0" in err[-1] and "libosmesa6" in err[-1]
+    assert "note: scene completion" not in run.stderr  # refused before any work
+    assert list(out.iterdir()) == []
