@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import DependencyError, InputError, ScanCompleteError
+from .errors import InputError, run_command
 from .io import write_json
 
 log = logging.getLogger("sc-reconstruct")
@@ -146,24 +146,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    try:
-        return run(args)
-    except InputError as err:
-        print(f"sc-reconstruct: error: {err}", file=sys.stderr)
-        return 2
-    except DependencyError as err:
-        print(f"sc-reconstruct: missing dependency: {err}", file=sys.stderr)
-        return 3
-    except ScanCompleteError as err:
-        print(f"sc-reconstruct: error: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("sc-reconstruct: interrupted", file=sys.stderr)
-        return 130
+    return run_command("sc-reconstruct", build_parser(), run, argv)
 
 
 if __name__ == "__main__":

@@ -19,3 +19,29 @@ class DependencyError(ScanCompleteError):
 
 class CheckpointError(ScanCompleteError):
     """A model checkpoint is missing, of the wrong format version or the wrong config."""
+
+
+def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupted") -> int:
+    """A console script's ``main``: parse ``argv``, set up logging (``-v``), call ``run(args)``,
+    and turn the toolkit's errors into one line on stderr and an exit code: 2 for bad input, 3 for
+    a missing dependency, 1 for any other toolkit error, 130 when interrupted."""
+    import logging
+    import sys
+
+    args = parser.parse_args(argv)
+    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(getattr(args, "verbose", 0), 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return run(args)
+    except InputError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2
+    except DependencyError as err:
+        print(f"{prog}: missing dependency: {err}", file=sys.stderr)
+        return 3
+    except ScanCompleteError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{prog}: {interrupted}", file=sys.stderr)
+        return 130

@@ -18,6 +18,7 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from .fusion import FusionConfig, TSDFFusion
 from .gravity import Alignment, estimate_alignment
 from .io import save_grid, write_json
 from .types import GridHierarchy, RGBDFrame
+
+if TYPE_CHECKING:  # viz imports scikit-image and trimesh: only for the annotation
+    from viz.mesh import MeshConfig
 
 log = logging.getLogger(__name__)
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct.errors import DependencyError, InputError, ScanCompleteError
+from reconstruct.errors import InputError, run_command
 
 log = logging.getLogger("sc-render")
 
@@ -162,24 +162,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    try:
-        return run(args)
-    except InputError as err:
-        print(f"sc-render: error: {err}", file=sys.stderr)
-        return 2
-    except DependencyError as err:
-        print(f"sc-render: missing dependency: {err}", file=sys.stderr)
-        return 3
-    except ScanCompleteError as err:
-        print(f"sc-render: error: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("sc-render: interrupted", file=sys.stderr)
-        return 130
+    return run_command("sc-render", build_parser(), run, argv)
 
 
 if __name__ == "__main__":

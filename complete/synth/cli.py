@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from reconstruct.errors import DependencyError, InputError, ScanCompleteError
+from reconstruct.errors import InputError, run_command
 
 log = logging.getLogger("sc-datagen")
 
@@ -104,23 +104,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    try:
-        return run(args)
-    except InputError as err:
-        print(f"sc-datagen: error: {err}", file=sys.stderr)
-        return 2
-    except DependencyError as err:
-        print(f"sc-datagen: missing dependency: {err}", file=sys.stderr)
-        return 3
-    except ScanCompleteError as err:
-        print(f"sc-datagen: error: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("sc-datagen: interrupted; finished scenes are kept, run the same command to resume", file=sys.stderr)
-        return 130
+    return run_command("sc-datagen", build_parser(), run, argv, interrupted="interrupted; finished scenes are kept, run the same command to resume")
 
 
 if __name__ == "__main__":
