@@ -4,19 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from complete.synth import geometry
 from semantics.labels import CLASS_ID
 from viz.mesh import Mesh
-
-#: Box corners in bit order (x, y, z) and 12 triangles wound counter-clockwise seen from outside.
-_BOX_CORNERS = np.array([[i & 1, (i >> 1) & 1, (i >> 2) & 1] for i in range(8)], np.float64)
-_BOX_FACES = np.array([
-    [0, 4, 6], [0, 6, 2],  # x = 0
-    [1, 3, 7], [1, 7, 5],  # x = 1
-    [0, 1, 5], [0, 5, 4],  # y = 0
-    [2, 6, 7], [2, 7, 3],  # y = 1
-    [0, 2, 3], [0, 3, 1],  # z = 0
-    [4, 5, 7], [4, 7, 6],  # z = 1
-], np.int32)
 
 #: The room's parts: (lo, hi) corners in metres in the aligned frame (y up, floor top at y = 0).
 ROOM_PARTS = [
@@ -39,8 +29,8 @@ ROOM_CEILING = 2.5
 
 def box(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     """(8, 3) float32 vertices and (12, 3) int32 outward-wound faces of an axis-aligned box."""
-    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-    return (lo + _BOX_CORNERS * (hi - lo)).astype(np.float32), _BOX_FACES.copy()
+    part = geometry.box(lo, hi)
+    return part.vertices.astype(np.float32), part.triangles
 
 
 def labelled_room() -> Mesh:
