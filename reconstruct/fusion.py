@@ -211,8 +211,9 @@ class TSDFFusion:
     def _carving_samples(self, frame: RGBDFrame, lattice_pose: np.ndarray, level: int):
         """Points along camera rays, from the camera to the truncation band behind the surface.
 
-        Spaced a quarter block apart along each ray, so every block that a ray crosses gets a
-        sample (allocation radius: one voxel).
+        Spaced at most two voxels (and half a block) apart along each ray, so every point of a ray
+        is within one voxel of a sample and the allocation radius of one voxel reaches its block.
+        Each ray gets only the samples it needs.
         """
         o3d, o3c, cfg = self._o3d, self._o3c, self.config
         voxel = cfg.level_voxel_size(level)
@@ -229,12 +230,14 @@ class TSDFFusion:
         rays, depth = rays[keep], depth[keep].astype(np.float64)
         if len(depth) == 0:
             rays, depth = np.zeros((1, 3)), np.zeros(1)
-        step = block / 4
+        step = min(block / 2, voxel * 2)
         far = np.minimum(depth + TRUNCATION_VOXELS * voxel, cfg.max_depth)
-        t = np.arange(int(np.ceil(far.max() / step)) + 1) * step
-        t = np.minimum(t[None, :], far[:, None])  # repeats of `far` are harmless duplicates
-        points = (rays[:, None, :] * t[:, :, None]).reshape(-1, 3)
-        points = points @ lattice_pose[:3, :3].T + lattice_pose[:3, 3]
+        count = np.ceil(far / step).astype(np.int64) + 1  # samples 0, step, ..., and far itself
+        ray = np.repeat(np.arange(len(far)), count)
+        first = np.repeat(np.cumsum(count) - count, count)
+        t = np.minimum((np.arange(len(ray)) - first) * step, far[ray])
+        directions = rays @ lattice_pose[:3, :3].T  # z-depth 1 along each ray, lattice frame
+        points = directions[ray] * t[:, None] + lattice_pose[:3, 3]
         return o3d.t.geometry.PointCloud(o3c.Tensor(points.astype(np.float32)).to(self.device))
 
     # -- read-out ------------------------------------------------------------------------------
@@ -300,21 +303,22 @@ class TSDFFusion:
         buffers = hashmap.active_buf_indices().cpu().numpy()
         keys = hashmap.key_tensor().cpu().numpy()[buffers].astype(np.int64)
         attrs = {n: grid.attribute(n).cpu().numpy() for n in names}  # (capacity, z, y, x, C) views
+        if "color" in attrs:
+            # Open3D keeps fused colour in [0, 255] even when frames are float in [0, 1]; converted
+            # for all active blocks at once, then copied block by block like the others.
+            attrs["color"] = np.clip(attrs["color"][buffers] + 0.5, 0, 255).astype(np.uint8)
         size = np.array(shape)
         # One slice copy per block and attribute: far cheaper than scattering every voxel.
-        for first, buf in zip((keys * br - start).tolist(), buffers.tolist()):
+        for index, (first, buf) in enumerate(zip((keys * br - start).tolist(), buffers.tolist())):
             lo = [max(0, -f) for f in first]
             hi = [min(br, n - f) for f, n in zip(first, size)]
             if any(h <= l for l, h in zip(lo, hi)):
                 continue
             window = tuple(slice(f + l, f + h) for f, l, h in zip(first, lo, hi))
             for name in names:
-                block = attrs[name][buf, lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]].transpose(2, 1, 0, 3)
-                if name == "color":
-                    # Open3D keeps fused colour in [0, 255] even when frames are float in [0, 1].
-                    out[name][window] = np.clip(block + 0.5, 0, 255)
-                else:
-                    out[name][window] = block[..., 0]
+                row = index if name == "color" else buf
+                block = attrs[name][row, lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]].transpose(2, 1, 0, 3)
+                out[name][window] = block if name == "color" else block[..., 0]
         return out
 
     def export(self, surface: SurfaceSamples | None = None, bounds=None) -> GridHierarchy:

@@ -90,27 +90,18 @@ def describe_mesh(stats: dict) -> str:
 def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np.ndarray | None = None) -> Mesh:
     """The zero level set of ``grid.tsdf`` as a mesh, in the world frame.
 
-    Triangles are kept only where both ends of each cut edge were ``observed`` (default: voxels with
-    fusion weight of at least ``config.min_weight``, or ``known`` voxels when the grid has no
-    weights), so no surface appears at the border between observed and unobserved space. Vertex
-    colours come from ``grid.color``.
+    Triangles are made only in cells whose eight corner voxels were all ``observed`` (default:
+    voxels with fusion weight of at least ``config.min_weight``, or ``known`` voxels when the grid
+    has no weights), so no surface appears at the border between observed and unobserved space.
+    Vertex colours come from ``grid.color``.
     """
-    from skimage.measure import marching_cubes
-
     config = config or MeshConfig()
     if observed is None:
         observed = grid.weight >= config.min_weight if grid.weight is not None else grid.known
-    # Unobserved voxels read "free" so marching cubes finds no crossing into them from free space;
-    # crossings from the observed band behind a surface are removed below.
-    volume = np.where(observed, grid.tsdf, np.float32(3.0)).astype(np.float32)
-    if volume.min() > 0 or volume.max() < 0 or min(volume.shape) < 2:
-        return Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
-    # The mask skips cubes whose first corner is unobserved (a speed-up); the edge test below is exact.
-    vertices, faces, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=False, mask=observed)
-    lo = np.floor(vertices).astype(np.int64)
-    hi = np.minimum(np.ceil(vertices).astype(np.int64), np.array(volume.shape) - 1)
-    ok_vertex = observed[lo[:, 0], lo[:, 1], lo[:, 2]] & observed[hi[:, 0], hi[:, 1], hi[:, 2]]
-    faces = faces[ok_vertex[faces].all(axis=1)]
+    # Unobserved voxels read "free"; cells with an unobserved corner are skipped altogether (the
+    # mask), so no surface appears at the border between observed and unobserved space.
+    volume = np.where(observed, grid.tsdf, np.float32(3.0))
+    vertices, faces = _marching_cubes_observed(volume, observed)
     if config.min_component_faces > 0:
         faces = drop_small_components(faces, len(vertices), config.min_component_faces)
     used = np.zeros(len(vertices), bool)
@@ -124,6 +115,47 @@ def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np
     points = grid.voxel_to_world(vertices)
     # skimage winds faces counter-clockwise seen from the side where the field grows: free space.
     return Mesh(points.astype(np.float32), faces.astype(np.int32), colors)
+
+
+def observed_cells(observed: np.ndarray) -> np.ndarray:
+    """The mask that makes scikit-image's ``marching_cubes`` visit only the cells whose eight
+    corners are all observed.
+
+    scikit-image visits the cell with lower corner (i, j, k) when ``mask[i + 1, j + 1, k + 1]``
+    holds (checked in tests/viz/test_mesh.py), so the mask is ``observed`` eroded towards
+    higher indices.
+    """
+    cells = observed.copy()
+    for axis in range(3):
+        lower = [slice(None)] * 3
+        upper = [slice(None)] * 3
+        lower[axis], upper[axis] = slice(None, -1), slice(1, None)
+        cells[tuple(upper)] &= cells[tuple(lower)]  # numpy buffers overlapping in-place operands
+        first = [slice(None)] * 3
+        first[axis] = 0
+        cells[tuple(first)] = False  # no cell has its upper corner on the first layer
+    return cells
+
+
+def _marching_cubes_observed(volume: np.ndarray, observed: np.ndarray):
+    """Vertices (N, 3) in voxel coordinates and faces (M, 3) of the zero crossings in the cells
+    whose corners are all observed; faces whose corners coincide are dropped."""
+    from skimage.measure import marching_cubes
+
+    empty = np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64)
+    if min(volume.shape) < 2 or not (volume < 0).any():
+        return empty
+    try:
+        # allow_degenerate=True skips scikit-image's vertex merging pass; the few zero-area faces
+        # (where the surface passes exactly through a voxel centre) are dropped below.
+        vertices, faces, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=True,
+                                               mask=observed_cells(observed))
+    except RuntimeError:  # no crossing in any observed cell
+        return empty
+    corners = vertices[faces]
+    flat = (np.all(corners[:, 0] == corners[:, 1], axis=1) | np.all(corners[:, 1] == corners[:, 2], axis=1)
+            | np.all(corners[:, 0] == corners[:, 2], axis=1))
+    return vertices, faces[~flat]
 
 
 def drop_small_components(faces: np.ndarray, n_vertices: int, min_faces: int) -> np.ndarray:

@@ -4,7 +4,7 @@ import pytest
 
 from reconstruct.types import VoxelGrid
 from viz.export import write_mesh
-from viz.mesh import Mesh, MeshConfig, drop_small_components, extract_mesh
+from viz.mesh import Mesh, MeshConfig, drop_small_components, extract_mesh, observed_cells
 
 RADIUS_ATOL = 0.02  # metres: marching cubes on a 2 cm grid is within a fraction of a voxel
 
@@ -82,3 +82,28 @@ def test_ply_is_binary_with_vertex_colours(tmp_path):
 def test_mesh_validates_shapes():
     with pytest.raises(ValueError, match="colors"):
         Mesh(np.zeros((3, 3), np.float32), np.zeros((1, 3), np.int32), colors=np.zeros((2, 3), np.uint8))
+
+
+def _face_set(vertices, faces):
+    return np.sort(np.round(vertices[faces].reshape(-1, 9), 4), axis=0)
+
+
+def test_observed_cell_mask_matches_a_per_cell_reference():
+    """The fast path (scikit-image with the eroded mask) against the slow obvious one: marching
+    cubes on the whole volume, then keep the faces whose cell has eight observed corners."""
+    from skimage.measure import marching_cubes
+
+    rng = np.random.default_rng(3)
+    x = np.linspace(-1, 1, 24)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    volume = (np.sqrt(X ** 2 + 1.3 * Y ** 2 + Z ** 2) - 0.7 + 0.05 * np.sin(7 * X)).astype(np.float32)
+    observed = rng.random(volume.shape) > 0.15
+    v_all, f_all, _, _ = marching_cubes(volume, 0.0, allow_degenerate=True)
+    cell = np.floor(v_all[f_all].mean(axis=1)).astype(int)
+    corners_seen = np.ones(len(cell), bool)
+    for offset in np.ndindex(2, 2, 2):
+        c = cell + offset
+        corners_seen &= observed[c[:, 0], c[:, 1], c[:, 2]]
+    v, f, _, _ = marching_cubes(volume, 0.0, allow_degenerate=True, mask=observed_cells(observed))
+    assert 0 < len(f) < len(f_all)
+    np.testing.assert_array_equal(_face_set(v, f), _face_set(v_all, f_all[corners_seen]))
