@@ -194,10 +194,14 @@ def demo_intrinsics(width: int = 320, height: int = 240) -> Intrinsics:
 
 
 def demo_poses(n: int = 48) -> list[np.ndarray]:
-    """A two-height loop around the demo room's centre, as a handheld scan would go."""
-    low = orbit((2.0, 1.8), 0.5, 1.2, n // 2, 2.0, 0.6)
-    high = orbit((2.0, 1.8), 0.7, 1.7, n - n // 2, 2.0, 2.0, turns=1.0)
-    return low + high
+    """A handheld-style scan of the demo room in three loops: near the centre looking out at the
+    furniture along the walls, then up at the walls and ceiling, then from further out looking in
+    and down across the room (so the table in the middle is seen too)."""
+    loop = 3 * n // 8
+    low = orbit((2.0, 1.8), 0.5, 1.2, loop, 2.0, 0.6)
+    high = orbit((2.0, 1.8), 0.7, 1.7, loop, 2.0, 2.0)
+    inward = orbit((2.0, 1.8), 1.2, 1.7, n - 2 * loop, -1.0, 0.4)
+    return low + high + inward
 
 
 class RenderedSequence(Sequence):
