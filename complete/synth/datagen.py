@@ -18,6 +18,10 @@ Each scene is a pure function of (base seed, split, index) through :func:`scene_
 :func:`generate_shard` is a pure function of its :class:`ShardJob`: that is all a cluster engine
 needs. With Ray: ``ray.get([ray.remote(generate_shard).remote(job) for job in jobs])``; with Dask:
 ``client.gather(client.map(generate_shard, jobs))``; then :func:`write_manifest` indexes the folder.
+
+Shards are written under a temporary name and renamed when complete, so an interrupted run leaves
+only finished shards (and, if killed hard, a hidden ``.partial`` file that the next run deletes).
+Run one generator per folder at a time; a cluster writes shards of disjoint indices.
 """
 from __future__ import annotations
 
@@ -189,6 +193,7 @@ def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers
         raise InputError(f"{out}: --out must be a folder, and this is a file")
     out.mkdir(parents=True, exist_ok=True)
     check_resume(out, split, base_seed, config)
+    remove_stale_partials(out)
     todo = [i for i in range(scenes) if not (out / shard_name(i)).exists()]
     if len(todo) < scenes:
         log.info("%s: %d of %d scenes already there; generating the other %d", out, scenes - len(todo), scenes, len(todo))
@@ -214,6 +219,25 @@ def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers
             if pool is not None:
                 pool.shutdown(cancel_futures=True)
     return write_manifest(out, split, base_seed, scenes, config)
+
+
+def remove_stale_partials(out: Path) -> list[Path]:
+    """Delete half-written shards left by runs that were killed (their process is gone)."""
+    removed = []
+    for path in out.glob(".scene-*.partial-*"):
+        try:
+            pid = int(path.name.split(".partial-")[1].split(".")[0])
+            os.kill(pid, 0)
+            continue  # still being written by a live process
+        except (ValueError, IndexError, ProcessLookupError):
+            pass
+        except PermissionError:
+            continue
+        path.unlink(missing_ok=True)
+        removed.append(path)
+    if removed:
+        log.info("%s: removed %d half-written shard(s) of killed runs", out, len(removed))
+    return removed
 
 
 def _single_threaded() -> None:

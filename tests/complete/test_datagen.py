@@ -78,6 +78,15 @@ def test_resume_skips_finished_scenes(train_split, tmp_path):
     assert read_meta(out / shard_name(2))["seed"] == scene_seed(3, "train", 2)
 
 
+def test_resume_removes_shards_half_written_by_killed_runs(train_split, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(train_split[0], out)
+    dead = out / ".scene-000001.npz.partial-999999999.npz"  # no such process
+    dead.write_bytes(b"half a shard")
+    generate(out, 2, base_seed=3, split="train", config=small_config())
+    assert not dead.exists()
+
+
 def test_resume_refuses_other_settings(train_split):
     out, _ = train_split
     with pytest.raises(InputError, match="different seed"):
