@@ -29,7 +29,7 @@ venv: $(BIN)/python
 setup: system venv
 
 demo: setup
-	$(BIN)/sc-reconstruct --demo --out demo.ply --force
+	$(BIN)/sc-reconstruct --demo --out demo.ply --snapshot demo.png --force
 
 test: setup
 	PYOPENGL_PLATFORM=egl SC_REQUIRE_OFFSCREEN=1 $(BIN)/python -m pytest -q
@@ -38,4 +38,4 @@ bench: setup
 	$(BIN)/python benchmarks/bench_fusion.py
 
 clean:
-	rm -rf $(VENV) *.egg-info demo.ply
+	rm -rf $(VENV) *.egg-info demo.ply demo.ply.json demo.png
