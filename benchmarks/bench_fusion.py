@@ -29,8 +29,9 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "hololens2_000"
 
 
-def bare_loop(data: Path, voxel: float, max_depth: float) -> float:
-    """Seconds for a plain Open3D integrate loop over every frame, reading included."""
+def bare_loop(data: Path, voxel: float, max_depth: float, block_resolution: int = 16) -> float:
+    """Seconds for a plain Open3D integrate loop over every frame, reading included (Open3D's
+    usual 16^3 blocks unless told otherwise)."""
     import open3d as o3d
     import open3d.core as o3c
 
@@ -39,8 +40,8 @@ def bare_loop(data: Path, voxel: float, max_depth: float) -> float:
     colors = sorted((data / "images").glob("*.png"))
     depths = sorted((data / "depth").glob("*.png"))
     t = time.perf_counter()
-    vbg = o3d.t.geometry.VoxelBlockGrid(("tsdf", "weight", "color"), (o3c.float32,) * 3, (1, 1, 3), voxel, 16,
-                                        10000, o3c.Device("CPU:0"))
+    vbg = o3d.t.geometry.VoxelBlockGrid(("tsdf", "weight", "color"), (o3c.float32,) * 3, (1, 1, 3), voxel,
+                                        block_resolution, 10000, o3c.Device("CPU:0"))
     for pose, c, d in zip(poses, colors, depths):
         color = o3d.t.io.read_image(str(c))
         depth = o3d.t.io.read_image(str(d))
@@ -127,10 +128,12 @@ def main(argv=None) -> int:
 
     report = {"data": str(args.data), "max_depth": args.max_depth, "runs": {}}
     for voxel in args.voxels:
-        bare, pipe = [], []
+        bare, bare8, pipe = [], [], []
         bare_loop(args.data, voxel, args.max_depth)  # warm the page cache and Open3D
         for _ in range(args.repeats):
             bare.append(bare_loop(args.data, voxel, args.max_depth))
+            # For reference: the same loop with the pipeline's level-0 block size.
+            bare8.append(bare_loop(args.data, voxel, args.max_depth, block_resolution=8))
             pipe.append(pipeline_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply"))
         n = pipe[0]["frames"]
         bare_s = statistics.median(bare)
@@ -139,7 +142,8 @@ def main(argv=None) -> int:
         costs = stage_costs(args.data, voxel, args.max_depth)
         report["runs"][f"{voxel * 100:.1f}cm"] = {
             "frames": n, "grid": pipe[0]["grid"], "vertices": pipe[0]["vertices"],
-            "bare_s": bare, "pipeline_s": [p["total"] for p in pipe],
+            "bare_s": bare, "bare_8_s": bare8, "pipeline_s": [p["total"] for p in pipe],
+            "ratio_to_bare_8": pipe_s / statistics.median(bare8),
             "bare_fps": n / bare_s, "pipeline_fps": n / pipe_s, "ratio": pipe_s / bare_s,
             "pipeline_stages_s": stages, "stage_costs_s": costs,
         }
@@ -156,12 +160,14 @@ def main(argv=None) -> int:
 
 def markdown(report: dict) -> str:
     lines = ["| voxel | frames | bare Open3D loop | sc pipeline (3 levels, carving, export, mesh, write) | ratio | "
-             "integration | carving + dense export |", "|---|---|---|---|---|---|---|"]
+             "bare loop with 8^3 blocks (ratio) | integration | carving + dense export |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, r in report["runs"].items():
         bare, pipe = statistics.median(r["bare_s"]), statistics.median(r["pipeline_s"])
         c = r["stage_costs_s"]
         lines.append(f"| {name} | {r['frames']} | {bare:.2f} s ({r['bare_fps']:.0f} fps) | {pipe:.2f} s "
-                     f"({r['pipeline_fps']:.0f} fps) | {r['ratio']:.2f} | {c['integrate_no_carving']:.2f} s | "
+                     f"({r['pipeline_fps']:.0f} fps) | {r['ratio']:.2f} | {statistics.median(r['bare_8_s']):.2f} s "
+                     f"({r['ratio_to_bare_8']:.2f}) | {c['integrate_no_carving']:.2f} s | "
                      f"{c['carving'] + c['dense_export']:.2f} s |")
     rss = report["peak_rss_mb"]
     lines.append("")

@@ -20,8 +20,11 @@ observed free space from their parents: a voxel is free when its parent's observ
 front of the surface exceeds its own truncation plus its offset from the parent's centre
 (see :meth:`TSDFFusion.export`).
 
-Block allocation runs on a strided copy of the depth image (blocks are 75 cm wide at every level
-by default, far wider than a pixel's footprint); integration uses the full image.
+Block allocation runs on a strided copy of the depth image (blocks are 8 voxels wide at level 0
+by default, 38 cm at 4.7 cm voxels, far wider than a pixel's footprint); integration uses the full
+image. Open3D's kernel visits every voxel of every block in view, and the truncation band is only
+6 voxels thick, so 8^3 blocks integrate faster than Open3D's usual 16^3 (1.3-1.6x on the HoloLens
+scan, see benchmarks/bench_fusion.py).
 """
 from __future__ import annotations
 
@@ -46,8 +49,9 @@ class FusionConfig:
     """Number of hierarchy levels (ScanComplete uses 3: 4.7, 9.4 and 18.8 cm)."""
     max_depth: float = 4.0
     """Depth beyond this many metres is ignored (Kinect-class and HoloLens depth degrade past 4 m)."""
-    block_resolution: int = 16
-    """Voxels per side of a level-0 Open3D voxel block; coarser levels keep the block's size in metres."""
+    block_resolution: int = 8
+    """Voxels per side of a level-0 Open3D voxel block; coarser levels keep the block's size in
+    metres, down to 4 voxels per side."""
     device: str = "cpu"
     """Open3D device for fusion: 'cpu', 'cuda' or 'cuda:N'."""
     carve_pixel_stride: int = 0
