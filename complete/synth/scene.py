@@ -510,7 +510,10 @@ class _RoomLayout:
 
     def furnish(self, kind: str, scale: float):
         rng = self.rng
-        optional = lambda k: int(rng.poisson(k * scale))  # noqa: E731
+        x0, z0, x1, z1 = self.inner
+        # Bigger rooms hold more optional pieces: the rates below are for a 12 m^2 room.
+        density = scale * max(1.0, (x1 - x0) * (z1 - z0) / 12.0)
+        optional = lambda k: int(rng.poisson(k * density))  # noqa: E731
         if kind == "bedroom":
             placed = self.against_wall(bed(rng))
             if placed:
