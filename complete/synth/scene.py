@@ -294,7 +294,7 @@ def small_object(rng, max_w: float, max_d: float, floor: bool = False) -> Item:
 
 # -- layout ------------------------------------------------------------------------------------------
 class _SceneBuilder:
-    def __init__(self, seed: int):
+    def __init__(self):
         self.parts: list[Part] = []
         self.labels: list[int] = []
         self.colors: list[tuple] = []
@@ -361,7 +361,7 @@ def _shared_walls(rects, min_overlap: float):
     return pairs
 
 
-def _wall(builder, rng, axis, line, lo, hi, height, thickness, openings, color, window_color) -> None:
+def _wall(builder, axis, line, lo, hi, height, thickness, openings, color, window_color) -> None:
     """A wall on ``axis = line`` (axis 0: a wall of constant x, running along z) from ``lo`` to
     ``hi``, with openings (start, end, bottom, top, is_window) along it."""
     t = thickness / 2
@@ -470,10 +470,9 @@ class _RoomLayout:
                            obj.label, obj.color)
                 break
 
-    def along_wall(self, side, placed, item: Item, gap=0.05):
+    def along_wall(self, placed, item: Item, gap=0.05):
         """``item`` against the same wall right beside a placed piece (left or right)."""
         yaw, anchor, rect = placed
-        x0, z0, x1, z1 = self.inner
         along = np.array([np.cos(yaw), -np.sin(yaw)])  # local +x in the world's (x, z)
         width = abs(np.dot([rect[2] - rect[0], rect[3] - rect[1]], np.abs(along)))
         v = np.concatenate([p.vertices for p in item.parts])
@@ -518,7 +517,7 @@ class _RoomLayout:
             placed = self.against_wall(bed(rng))
             if placed:
                 for _ in range(int(rng.integers(1, 3))):
-                    self.along_wall(placed[0], placed[1], cabinet(rng, "nightstand"))
+                    self.along_wall(placed[1], cabinet(rng, "nightstand"))
             for _ in range(1 + optional(0.6)):
                 self.against_wall(cabinet(rng, rng.choice(["dresser", "wardrobe"])))
             if rng.random() < 0.4 * scale:
@@ -605,7 +604,7 @@ def generate_scene(seed: int, config: SceneConfig | None = None) -> SynthScene:
 
     height = rng.uniform(*config.ceiling_height)
     wall_t = rng.uniform(*config.wall_thickness)
-    b = _SceneBuilder(seed)
+    b = _SceneBuilder()
     wall_color, window_color = _neutral(rng, 0.7, 0.95), _neutral(rng, 0.8, 1.0)
     floor_color, ceiling_color = (_wood(rng) if rng.random() < 0.6 else _neutral(rng, 0.4, 0.8)), _neutral(rng, 0.85, 1.0)
     slab = 0.1
@@ -653,7 +652,7 @@ def generate_scene(seed: int, config: SceneConfig | None = None) -> SynthScene:
         for lo, hi in _union(spans):
             ops = [o for o in openings.get((axis, line), []) if lo <= o[0] and o[1] <= hi]
             lo_t, hi_t = lo - wall_t / 2, hi + wall_t / 2  # close the corners
-            _wall(b, rng, axis, line, lo_t, hi_t, height, wall_t, ops, wall_color, window_color)
+            _wall(b, axis, line, lo_t, hi_t, height, wall_t, ops, wall_color, window_color)
 
     for i, room in enumerate(rooms):
         _RoomLayout(b, rng, room, wall_t, keep_out[i]).furnish(room.kind, config.furniture_scale)
