@@ -36,6 +36,7 @@ test: setup
 
 bench: setup
 	$(BIN)/python benchmarks/bench_fusion.py
+	$(BIN)/python benchmarks/bench_datagen.py
 
 clean:
 	rm -rf $(VENV) *.egg-info demo.ply demo.ply.json demo.png
