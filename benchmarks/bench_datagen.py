@@ -26,6 +26,8 @@ STAGES = ("generation", "planning", "rendering", "fusion", "targets", "crops", "
 
 
 def main() -> None:
+    import open3d as o3d
+
     from complete.synth.datagen import ShardJob, generate_shard, scene_seed
     from complete.synth.pairs import DataConfig
     from complete.synth.scene import PRESETS
@@ -34,6 +36,8 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=5)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "datagen.json")
     args = parser.parse_args()
+    # Open3D parallelises with TBB, which OMP_NUM_THREADS does not limit.
+    o3d.utility.set_max_threads(1)
     config = DataConfig(scene=PRESETS["two-room"])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -48,7 +52,8 @@ def main() -> None:
                          "crops_per_level": meta["crops"], "shard_mb": round(size / 1e6, 2),
                          "total_s": round(wall, 2), **stages})
     median = {k: float(np.median([r[k] for r in rows])) for k in STAGES + ("total_s", "frames", "shard_mb")}
-    result = {"machine": f"{os.cpu_count()} cores, OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}",
+    result = {"machine": f"{os.cpu_count()} cores; one thread: OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, "
+                         f"Open3D max threads {o3d.utility.get_max_threads()}, ray casting 1",
               "scenes": rows, "median": median,
               "hours_for_5000_scenes_one_core": round(5000 * median["total_s"] / 3600, 1)}
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -241,5 +241,8 @@ def remove_stale_partials(out: Path) -> list[Path]:
 
 
 def _single_threaded() -> None:
-    """Worker processes: one thread each for OpenMP/Open3D, so K workers use K cores."""
+    """Worker processes: one thread each (OpenMP and Open3D's TBB), so K workers use K cores."""
     os.environ["OMP_NUM_THREADS"] = "1"
+    import open3d as o3d
+
+    o3d.utility.set_max_threads(1)
