@@ -143,8 +143,8 @@ def _marching_cubes_observed(volume: np.ndarray, observed: np.ndarray):
     from skimage.measure import marching_cubes
 
     empty = np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64)
-    if min(volume.shape) < 2 or not (volume < 0).any():
-        return empty
+    if min(volume.shape) < 2 or not (volume < 0).any() or volume.max() < 0:
+        return empty  # no zero crossing anywhere
     try:
         # allow_degenerate=True skips scikit-image's vertex merging pass; the few zero-area faces
         # (where the surface passes exactly through a voxel centre) are dropped below.

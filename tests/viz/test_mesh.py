@@ -107,3 +107,9 @@ def test_observed_cell_mask_matches_a_per_cell_reference():
     v, f, _, _ = marching_cubes(volume, 0.0, allow_degenerate=True, mask=observed_cells(observed))
     assert 0 < len(f) < len(f_all)
     np.testing.assert_array_equal(_face_set(v, f), _face_set(v_all, f_all[corners_seen]))
+
+
+def test_grid_behind_surfaces_everywhere_gives_an_empty_mesh():
+    tsdf = np.full((6, 6, 6), -2.0, np.float32)
+    grid = VoxelGrid(tsdf, np.ones(tsdf.shape, bool), 0.05, np.zeros(3))
+    assert len(extract_mesh(grid).faces) == 0
