@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from .errors import InputError, run_command
-from .io import write_json
+from .io import check_new_outputs, sidecar, write_json
 
 log = logging.getLogger("sc-reconstruct")
 
@@ -61,23 +61,14 @@ def build_parser() -> argparse.ArgumentParser:
 def _check_outputs(args) -> None:
     from viz.export import mesh_format
 
-    out = args.out
-    mesh_format(out)
-    if not out.parent.is_dir():
-        raise InputError(f"{out}: the output folder {out.parent} does not exist")
-    for path in (out, _sidecar(out)):
-        if path.exists() and not args.force:
-            raise InputError(f"{path}: already exists; pass --force to overwrite it")
+    mesh_format(args.out)
+    check_new_outputs(args.out, sidecar(args.out), force=args.force)
     if args.snapshot is not None:
         from viz.cli import check_output
 
         check_output(args.snapshot, args.force, "--snapshot")
     if args.save_grids is not None and args.save_grids.exists() and not args.save_grids.is_dir():
         raise InputError(f"{args.save_grids}: --save-grids must be a folder, and this is a file")
-
-
-def _sidecar(path: Path) -> Path:
-    return path.with_name(path.name + ".json")
 
 
 def run(args) -> int:
@@ -139,9 +130,9 @@ def run(args) -> int:
     aligned_from_world = np.eye(4) if config.mesh_frame == "aligned" else result.grids.aligned_from_world
     write_json({"mesh": str(args.out), "snapshot": str(args.snapshot) if image is not None else None,
                 "frame": config.mesh_frame, "aligned_from_world": aligned_from_world,
-                "stats": result.stats(), "config": asdict(config)}, _sidecar(args.out))
+                "stats": result.stats(), "config": asdict(config)}, sidecar(args.out))
     outputs = f"{args.out}" + (f", {args.snapshot}" if image is not None else "")
-    print(f"sc-reconstruct: {result.summary()} -> {outputs} ({_sidecar(args.out).name})", file=sys.stderr)
+    print(f"sc-reconstruct: {result.summary()} -> {outputs} ({sidecar(args.out).name})", file=sys.stderr)
     return 0
 
 

@@ -26,6 +26,22 @@ def atomic_path(path):
             tmp.unlink()
 
 
+def sidecar(path) -> Path:
+    """The JSON written next to an output file: ``room.ply`` -> ``room.ply.json``."""
+    path = Path(path)
+    return path.with_name(path.name + ".json")
+
+
+def check_new_outputs(*paths, force: bool = False) -> None:
+    """Outputs about to be written: their folder exists, and none is there yet unless ``force``."""
+    first = Path(paths[0])
+    if not first.parent.is_dir():
+        raise InputError(f"{first}: the output folder {first.parent} does not exist")
+    for path in paths:
+        if Path(path).exists() and not force:
+            raise InputError(f"{path}: already exists; pass --force to overwrite it")
+
+
 def write_json(data, path) -> Path:
     with atomic_path(path) as tmp:
         Path(tmp).write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from reconstruct.errors import InputError, run_command
+from reconstruct.io import check_new_outputs, sidecar
 
 log = logging.getLogger("sc-render")
 
@@ -96,11 +97,6 @@ def up_transform(axis: str) -> np.ndarray:
     return m
 
 
-def sidecar(path: Path) -> Path:
-    """The JSON written next to an output file: ``room.ply`` -> ``room.ply.json``."""
-    return path.with_name(path.name + ".json")
-
-
 def mesh_frame(mesh_path: Path, up: str | None) -> tuple[np.ndarray, str]:
     """(aligned_from_world, where it came from) for the mesh at ``mesh_path``."""
     if up is not None:
@@ -122,11 +118,7 @@ def check_output(out: Path, force: bool, option: str = "--out") -> None:
     """An image output and its JSON: .png, in an existing folder, not there yet unless ``force``."""
     if out.suffix.lower() != ".png":
         raise InputError(f"{out}: {option} must be a .png file")
-    if not out.parent.is_dir():
-        raise InputError(f"{out}: the output folder {out.parent} does not exist")
-    for path in (out, sidecar(out)):
-        if path.exists() and not force:
-            raise InputError(f"{path}: already exists; pass --force to overwrite it")
+    check_new_outputs(out, sidecar(out), force=force)
 
 
 def run(args) -> int:

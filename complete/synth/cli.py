@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from reconstruct.errors import InputError, run_command
+from reconstruct.io import check_new_outputs
 
 log = logging.getLogger("sc-datagen")
 
@@ -60,10 +61,7 @@ def preview(seed: int, out: Path, preset: str = "default", force: bool = False) 
 
     if out.suffix.lower() != ".png":
         raise InputError(f"{out}: --preview writes a PNG; expected a .png file name")
-    if not out.parent.is_dir():
-        raise InputError(f"{out}: the output folder {out.parent} does not exist")
-    if out.exists() and not force:
-        raise InputError(f"{out}: already exists; pass --force to overwrite it")
+    check_new_outputs(out, force=force)
     require_offscreen()
     from .pairs import make_pair
 
