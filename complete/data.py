@@ -32,6 +32,21 @@ def read_manifest(root) -> dict:
     return manifest
 
 
+def _sample(arrays, level: int, index=Ellipsis) -> dict:
+    """Tensors of one crop (``index``) or of a whole volume (``Ellipsis``) of level ``level``."""
+    p = f"l{level}_"
+    sample = {
+        "input": torch.from_numpy(np.stack([arrays[p + "input_tsdf"][index].astype(np.float32) / 3,
+                                            arrays[p + "known"][index].astype(np.float32)])),
+        "target_tdf": torch.from_numpy(arrays[p + "target_tdf"][index].astype(np.float32)[None]),
+        "target_labels": torch.from_numpy(arrays[p + "target_labels"][index].astype(np.int64)),
+    }
+    if p + "coarse_tdf" in arrays:
+        sample["coarse_tdf"] = torch.from_numpy(arrays[p + "coarse_tdf"][index].astype(np.float32)[None])
+        sample["coarse_labels"] = torch.from_numpy(arrays[p + "coarse_labels"][index].astype(np.int64))
+    return sample
+
+
 class _ShardCache:
     """The last ``size`` shards' arrays of one level, decoded."""
 
@@ -88,18 +103,7 @@ class CropDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict:
         name, k = self.index[i]
-        a = self._cache.get(name)
-        p = f"l{self.level}_"
-        sample = {
-            "input": torch.from_numpy(np.stack([a[p + "input_tsdf"][k].astype(np.float32) / 3,
-                                                a[p + "known"][k].astype(np.float32)])),
-            "target_tdf": torch.from_numpy(a[p + "target_tdf"][k].astype(np.float32)[None]),
-            "target_labels": torch.from_numpy(a[p + "target_labels"][k].astype(np.int64)),
-        }
-        if p + "coarse_tdf" in a:
-            sample["coarse_tdf"] = torch.from_numpy(a[p + "coarse_tdf"][k].astype(np.float32)[None])
-            sample["coarse_labels"] = torch.from_numpy(a[p + "coarse_labels"][k].astype(np.int64))
-        return sample
+        return _sample(self._cache.get(name), self.level, k)
 
     def shard_order(self, generator: torch.Generator | None = None) -> list[int]:
         """All sample indices, shards in random order and samples shuffled within each shard:
@@ -132,14 +136,5 @@ class SceneDataset(Dataset):
 
     def __getitem__(self, i: int) -> list[dict]:
         with np.load(self.root / self.shards[i]) as a:
-            out = []
-            for lv in range(self.levels):
-                p = f"l{lv}_"
-                out.append({
-                    "input": torch.from_numpy(np.stack([a[p + "input_tsdf"].astype(np.float32) / 3,
-                                                        a[p + "known"].astype(np.float32)])),
-                    "target_tdf": torch.from_numpy(a[p + "target_tdf"].astype(np.float32)[None]),
-                    "target_labels": torch.from_numpy(a[p + "target_labels"].astype(np.int64)),
-                    "origin": a[p + "origin"], "voxel_size": float(a[p + "voxel_size"]),
-                })
-            return out
+            return [dict(_sample(a, lv), origin=a[f"l{lv}_origin"], voxel_size=float(a[f"l{lv}_voxel_size"]))
+                    for lv in range(self.levels)]

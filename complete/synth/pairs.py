@@ -82,7 +82,7 @@ def grid_bounds(scene: SynthScene, padding: float) -> np.ndarray:
     return np.stack([b[0] - padding, b[1] + padding])
 
 
-def fuse_scan(scan, bounds, config: FusionConfig, threads: int | None = None) -> GridHierarchy:
+def fuse_scan(scan, bounds, config: FusionConfig) -> GridHierarchy:
     """Fuse a scan's frames with ``reconstruct``'s TSDF fusion into grids covering ``bounds``.
 
     The scene frame is y-up already, so the fusion runs with an identity alignment.
@@ -97,11 +97,10 @@ def fuse_scan(scan, bounds, config: FusionConfig, threads: int | None = None) ->
     return fusion.export(bounds=bounds)
 
 
-def voxel_centres(grid) -> np.ndarray:
-    """(X*Y*Z, 3) float32 world positions of a grid's voxel centres, in C order."""
-    axes = [np.arange(n, dtype=np.float32) for n in grid.shape]
-    ijk = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    return (ijk * np.float32(grid.voxel_size)) @ grid.axes.T.astype(np.float32) + grid.origin.astype(np.float32)
+def voxel_centres(grid, mask: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) float32 world positions of a grid's voxel centres (those in ``mask``), in C order."""
+    ijk = np.argwhere(np.ones(grid.shape, bool) if mask is None else mask)
+    return grid.voxel_to_world(ijk).astype(np.float32)
 
 
 def compute_targets(scene: SynthScene, grids: GridHierarchy, renderer) -> tuple[Targets, ...]:
@@ -118,7 +117,7 @@ def compute_targets(scene: SynthScene, grids: GridHierarchy, renderer) -> tuple[
         distance = np.full(grid.shape, np.inf, np.float32)
         triangle = np.full(grid.shape, -1, np.int64)
         query = np.ones(grid.shape, bool) if parent is None else upsample2(parent) < (TRUNCATION_VOXELS + CHILD_OFFSET) * vs
-        points = voxel_centres(grid).reshape(grid.shape + (3,))[query]
+        points = voxel_centres(grid, query)
         if len(points):
             d, tri = renderer.nearest_surface(points)
             distance[query], triangle[query] = d, tri

@@ -1,8 +1,8 @@
 """Virtual scanning of procedural scenes, as ScanComplete describes it (Dai et al. 2018, Sec. 4).
 
 Cameras. The floor plan is cut into 1.5 m regions; in each region we draw candidate cameras and
-keep the one with the best view score, which favours pixels on objects over pixels on bare walls,
-floor and ceiling (the paper picks views "by a score favouring object views"). Each kept camera
+keep the one with the best view score: the surface area it sees, where area on objects counts
+ten times area on bare walls, floor and ceiling (the paper favours views of objects). Each kept camera
 records a short sweep (``frames_per_view`` frames turning about the vertical axis), as a handheld
 sensor would. Views are sparse, so furniture leaves occlusion holes behind it, as in real scans.
 
@@ -64,8 +64,12 @@ class SensorConfig:
 
     @property
     def intrinsics(self) -> Intrinsics:
-        f = self.focal * self.width / 640
-        return Intrinsics(f, f, (self.width - 1) / 2, (self.height - 1) / 2, self.width, self.height)
+        return self.intrinsics_at(self.width, self.height)
+
+    def intrinsics_at(self, width: int, height: int) -> Intrinsics:
+        """The sensor's field of view at another image size."""
+        f = self.focal * width / 640
+        return Intrinsics(f, f, (width - 1) / 2, (height - 1) / 2, width, height)
 
 
 def apply_sensor(depth: np.ndarray, cos_incidence: np.ndarray, config: SensorConfig, rng) -> np.ndarray:
@@ -178,7 +182,7 @@ def plan_views(scene: SynthScene, config: ScanConfig, rng, renderer) -> list[np.
     lo, hi = scene.bounds[0][[0, 2]], scene.bounds[1][[0, 2]]
     cells = np.ceil((hi - lo) / config.region_size).astype(int)
     w, h = config.score_size
-    small = Intrinsics(*(np.array([config.sensor.focal * w / 640] * 2)), (w - 1) / 2, (h - 1) / 2, w, h)
+    small = config.sensor.intrinsics_at(w, h)
     structural = np.isin(scene.labels, list(STRUCTURAL))
     poses = []
     for ci in range(cells[0]):
