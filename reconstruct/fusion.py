@@ -108,7 +108,8 @@ class SurfaceSamples:
 
 #: Blocks allocated per block face of surveyed surface. The survey (24 frames, a few surface voxels
 #: each) sees a fraction of the scan; calibrated on the HoloLens scan, where it saw 12 m^2 and
-#: fusion at 2 cm allocated 2,470 level-0 blocks of 32 cm (and twice that for carving).
+#: fusion at 2 cm allocated 2,470 level-0 blocks of 16^3 voxels (32 cm; twice that for carving).
+#: With today's 8^3 blocks (16 cm) it allocates 9,679 against the 14,000 this factor reserves.
 BLOCKS_PER_SURVEY_AREA = 30
 
 

@@ -144,9 +144,9 @@ class Renderer:
         self._o3c = o3c
         self.threads = threads
         self.scene = scene.raycasting_scene()
-        _, _, self.albedo, self.labels = scene.arrays()
+        _, _, albedo, self.labels = scene.arrays()
         # Albedo per triangle, float32, with a black sentinel last (read by index -1 = no hit).
-        self._albedo = np.concatenate([self.albedo, np.zeros((1, 3))]).astype(np.float32)
+        self._albedo = np.concatenate([albedo, np.zeros((1, 3))]).astype(np.float32)
         self._pixels: dict = {}
 
     def _camera_rays(self, k: Intrinsics):
