@@ -474,7 +474,7 @@ class _RoomLayout:
         """``item`` against the same wall right beside a placed piece (left or right)."""
         yaw, anchor, rect = placed
         along = np.array([np.cos(yaw), -np.sin(yaw)])  # local +x in the world's (x, z)
-        width = abs(np.dot([rect[2] - rect[0], rect[3] - rect[1]], np.abs(along)))
+        width = _extent_along(rect, along)
         v = np.concatenate([p.vertices for p in item.parts])
         w = v[:, 0].max() - v[:, 0].min()
         for sign in self.rng.permutation([-1, 1]):
@@ -528,7 +528,7 @@ class _RoomLayout:
                 yaw, anchor, rect = placed[1]
                 facing = np.array([np.sin(yaw), np.cos(yaw)])
                 coffee = table(rng, "coffee")
-                depth = abs(np.dot([rect[2] - rect[0], rect[3] - rect[1]], np.abs(facing)))
+                depth = _extent_along(rect, facing)
                 self.put(coffee, yaw, np.asarray(anchor) + facing * (depth + rng.uniform(0.35, 0.5)))
             h_stand = rng.uniform(0.4, 0.6)
             stand = _low(cabinet(rng, "cabinet"), h_stand)
@@ -569,12 +569,17 @@ class _RoomLayout:
         if placed:
             yaw, anchor, rect = placed[1]
             facing = np.array([np.sin(yaw), np.cos(yaw)])
-            depth = abs(np.dot([rect[2] - rect[0], rect[3] - rect[1]], np.abs(facing)))
+            depth = _extent_along(rect, facing)
             seat = chair(self.rng)
             seat_depth = max(p.vertices[:, 2].max() for p in seat.parts)
             # The chair's front edge 8 cm under the desk's top, its back to the room.
             self.put(seat, yaw + np.pi, np.asarray(anchor) + facing * (depth + seat_depth - 0.08),
                      ignore=(len(self.occupied) - 1,))
+
+
+def _extent_along(rect, direction) -> float:
+    """Size of a footprint (x0, z0, x1, z1) along an axis-aligned unit ``direction`` (x, z)."""
+    return float(np.dot([rect[2] - rect[0], rect[3] - rect[1]], np.abs(direction)))
 
 
 def _low(item: Item, height: float) -> Item:
