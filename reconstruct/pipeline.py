@@ -152,9 +152,10 @@ class Pipeline:
                               max_depth=cfg.fusion.max_depth, device=cfg.fusion.device,
                               min_surface_weight=1.0 if len(picks) < 8 else 2.0)
         fusion = TSDFFusion(coarse, color=False, carve=False)
-        depth_only = getattr(frames, "depth_frame", None)
-        for i in self._progress(picks, "survey"):
-            fusion.integrate(depth_only(int(i)) if depth_only else frames[int(i)])
+        depth_only = getattr(frames, "depth_frames", None)
+        picked = depth_only(picks) if depth_only else (frames[int(i)] for i in picks)
+        for frame in self._progress(picked, "survey", total=len(picks)):
+            fusion.integrate(frame)
         if fusion.frames_fused == 0:
             raise InputError(f"depth is invalid everywhere in all {len(picks)} surveyed frames"
                              f"{_where(frames)} (0, or beyond {cfg.fusion.max_depth:g} m)")

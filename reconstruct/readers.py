@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import re
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -104,19 +106,20 @@ def decode_frame(record: FrameRecord, options: DecodeOptions) -> RGBDFrame:
 class FrameSequence(Sequence):
     """A lazy, re-iterable sequence of :class:`RGBDFrame`: images are decoded on access.
 
-    Iterating decodes ahead in ``workers`` background threads (PNG and JPEG decoding is up to half
-    of a reconstruction's time). ``workers=0`` decodes in the calling thread.
+    Iterating decodes a batch of frames at a time on ``workers`` threads (PNG and JPEG decoding is
+    up to half of a reconstruction's time, and the decoders release the GIL), then hands them out
+    one by one; ``workers=0`` decodes in the calling thread. See :func:`decode_batches`.
     """
 
     def __init__(self, records: list[FrameRecord], options: DecodeOptions, format: str = "",
-                 root: Path | None = None, workers: int = 1):
+                 root: Path | None = None, workers: int | None = None):
         if not records:
             raise InputError(f"{root}: no frames found ({format} layout)")
         self.records = records
         self.options = options
         self.format = format
         self.root = root
-        self.workers = workers
+        self.workers = default_workers() if workers is None else workers
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -131,11 +134,7 @@ class FrameSequence(Sequence):
         return decode_frame(self.records[index], self.options)
 
     def __iter__(self) -> Iterator[RGBDFrame]:
-        if self.workers > 0 and len(self.records) > 1:
-            yield from prefetch(self.records, self.options, self.workers)
-        else:
-            for record in self.records:
-                yield decode_frame(record, self.options)
+        yield from decode_batches(self.records, partial(decode_frame, options=self.options), self.workers)
 
     def depth_frame(self, index: int) -> RGBDFrame:
         """Frame ``index`` with its depth only (colour left black): half the decoding work."""
@@ -144,6 +143,10 @@ class FrameSequence(Sequence):
         color = np.broadcast_to(np.zeros((1, 1, 3), np.uint8), depth.shape + (3,))
         return RGBDFrame(color, depth, self.intrinsics, record.pose, name=str(record.depth_path),
                          timestamp=record.timestamp)
+
+    def depth_frames(self, indices) -> Iterator[RGBDFrame]:
+        """:meth:`depth_frame` of each index in turn, decoded in batches like iteration."""
+        yield from decode_batches([int(i) for i in indices], self.depth_frame, self.workers)
 
     @property
     def poses(self) -> np.ndarray:
@@ -154,44 +157,32 @@ class FrameSequence(Sequence):
         return f"FrameSequence({self.format}, {len(self)} frames, {self.root})"
 
 
-#: Frames decoded ahead of the consumer; bounds memory (about 1.5 MB a VGA frame).
-PREFETCH_DEPTH = 4
-_DONE = object()
+#: Frames each decoding thread decodes per batch; a batch holds about 1.5 MB per VGA frame.
+FRAMES_PER_WORKER = 8
 
 
-def prefetch(records: list[FrameRecord], options: DecodeOptions, workers: int = 1) -> Iterator[RGBDFrame]:
-    """Decode ``records`` in ``workers`` background threads, yielding frames in order.
+def default_workers() -> int:
+    """Decoding threads: one per core, up to 8."""
+    return max(1, min(8, os.cpu_count() or 1))
 
-    The PNG / JPEG decoders release the GIL, so decoding overlaps the consumer's work.
+
+def decode_batches(items: list, decode, workers: int) -> Iterator:
+    """``decode(item)`` for each item, in order: ``FRAMES_PER_WORKER * workers`` items at a time,
+    decoded on ``workers`` threads, then yielded.
+
+    A batch is decoded while the consumer waits, not while it works. Open3D's integration already
+    keeps every core busy (its TBB threads), and decoding beside it slowed a 2-core run down:
+    3.6 s against 3.0-3.2 s in batches for the HoloLens scan at 2 cm.
     """
-    import queue
-    import threading
+    if workers < 1 or len(items) < 2:
+        yield from map(decode, items)
+        return
     from concurrent.futures import ThreadPoolExecutor
 
-    pending: queue.Queue = queue.Queue(PREFETCH_DEPTH)
-    stop = threading.Event()
-
-    def submit_all(pool):
-        for record in records:
-            if stop.is_set():
-                break
-            pending.put(pool.submit(decode_frame, record, options))
-        pending.put(_DONE)
-
-    with ThreadPoolExecutor(max(1, workers), thread_name_prefix="decode") as pool:
-        feeder = threading.Thread(target=submit_all, args=(pool,), daemon=True)
-        feeder.start()
-        try:
-            while (future := pending.get()) is not _DONE:
-                yield future.result()
-        finally:
-            stop.set()
-            while feeder.is_alive():  # unblock the feeder so the pool can shut down
-                try:
-                    pending.get(timeout=0.05)
-                except queue.Empty:
-                    pass
-            feeder.join()
+    size = FRAMES_PER_WORKER * workers
+    with ThreadPoolExecutor(workers, thread_name_prefix="decode") as pool:
+        for start in range(0, len(items), size):
+            yield from pool.map(decode, items[start:start + size])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -621,7 +612,7 @@ def detect_format(path: Path) -> str:
 
 def load_frames(path, format: str = "auto", stride: int = 1, max_frames: int | None = None,
                 depth_scale: float | None = None, max_depth: float | None = None,
-                workers: int = 1) -> FrameSequence:
+                workers: int | None = None) -> FrameSequence:
     """Open an RGB-D sequence; returns a lazy :class:`FrameSequence`.
 
     Args:
@@ -631,7 +622,8 @@ def load_frames(path, format: str = "auto", stride: int = 1, max_frames: int | N
         max_frames: keep at most this many frames (after ``stride``).
         depth_scale: raw depth units per metre; the layout's default (1000, or 5000 for TUM) if None.
         max_depth: depth beyond this many metres is treated as invalid.
-        workers: background threads that decode images ahead while iterating (0: none).
+        workers: threads that decode each batch of frames while iterating (0: decode in the
+            calling thread; None: one per core, up to 8).
     """
     root = Path(path)
     if not root.is_dir():

@@ -45,12 +45,21 @@ def test_stride_max_frames_and_depth_options(tmp_path, frames):
     assert seq[0].depth.max() <= 1.0
 
 
-def test_prefetching_iteration_matches_direct_access(tmp_path, frames):
+def test_batched_iteration_matches_direct_access(tmp_path, frames, monkeypatch):
+    from reconstruct import readers
+
+    monkeypatch.setattr(readers, "FRAMES_PER_WORKER", 1)  # batches of 2: several batches, one short
     WRITERS["7scenes"](tmp_path / "p", frames)
     seq = load_frames(tmp_path / "p", workers=2)
-    for i, frame in enumerate(seq):
+    assert len(seq) > 2 and len(seq) % 2 == 1
+    decoded = list(seq)
+    assert len(decoded) == len(seq)
+    for i, frame in enumerate(decoded):
         np.testing.assert_array_equal(frame.depth, seq[i].depth)
         np.testing.assert_array_equal(frame.color, seq[i].color)
+    survey = list(seq.depth_frames([2, 0]))
+    np.testing.assert_array_equal(survey[0].depth, seq[2].depth)
+    np.testing.assert_array_equal(survey[1].depth, seq[0].depth)
 
 
 def test_7scenes_65535_is_invalid_depth(tmp_path, frames):
