@@ -127,7 +127,7 @@ def run(args) -> int:
 
         write_png(image, args.snapshot)
     result.timings["write"] = time.perf_counter() - t
-    aligned_from_world = np.eye(4) if config.mesh_frame == "aligned" else result.grids.aligned_from_world
+    aligned_from_world = np.eye(4) if config.mesh_frame == "aligned" else result.alignment.aligned_from_world
     write_json({"mesh": str(args.out), "snapshot": str(args.snapshot) if image is not None else None,
                 "frame": config.mesh_frame, "aligned_from_world": aligned_from_world,
                 "stats": result.stats(), "config": asdict(config)}, sidecar(args.out))

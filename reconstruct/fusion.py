@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import DependencyError, InputError
-from .types import TRUNCATION_VOXELS, GridHierarchy, RGBDFrame, VoxelGrid
+from .types import TRUNCATION_VOXELS, BlockGrid, GridHierarchy, RGBDFrame, VoxelGrid
 
 log = logging.getLogger(__name__)
 
@@ -282,6 +282,38 @@ class TSDFFusion:
         world_from_lattice = np.linalg.inv(self.lattice_from_world[level])
         return SurfaceSamples(points @ world_from_lattice[:3, :3].T + world_from_lattice[:3, 3],
                               normals @ world_from_lattice[:3, :3].T)
+
+    def blocks(self, level: int = 0, color: bool = True) -> BlockGrid:
+        """Level ``level``'s allocated blocks, copied out of Open3D: tsdf in voxel units, and the
+        fused colour at level 0 (unless ``color`` is False)."""
+        cfg = self.config
+        grid = self.grids[level]
+        hashmap = grid.hashmap()
+        index = hashmap.active_buf_indices()
+        keys = self._active(hashmap.key_tensor(), index).astype(np.int64)
+        # Open3D lays a block out as (z, y, x, channel); ours are [x, y, z].
+        tsdf = self._active(grid.attribute("tsdf"), index)[..., 0].transpose(0, 3, 2, 1)
+        tsdf = np.ascontiguousarray(tsdf * np.float32(TRUNCATION_VOXELS))
+        weight = np.ascontiguousarray(self._active(grid.attribute("weight"), index)[..., 0].transpose(0, 3, 2, 1))
+        rgb = None
+        if color and level == 0 and self.with_color:
+            # Open3D keeps fused colour in [0, 255] even when frames are float in [0, 1].
+            rgb = np.clip(self._active(grid.attribute("color"), index) + 0.5, 0, 255).astype(np.uint8)
+            rgb = np.ascontiguousarray(rgb.transpose(0, 3, 2, 1, 4))
+        rotation = self.world_from_aligned[:3, :3]
+        origin = rotation @ np.full(3, cfg.level_shift(level)) + self.world_from_aligned[:3, 3]
+        return BlockGrid(keys, tsdf, weight, cfg.level_voxel_size(level), origin, rotation, rgb)
+
+    def fused_voxels(self, level: int = 0) -> int:
+        """Voxels of level ``level`` that received a TSDF sample."""
+        hashmap = self.grids[level].hashmap()
+        return int(np.count_nonzero(self._active(self.grids[level].attribute("weight"), hashmap.active_buf_indices())))
+
+    def _active(self, tensor, index) -> np.ndarray:
+        """The rows ``index`` (active buffer indices) of an Open3D tensor, as a numpy array."""
+        if self.device.get_type() == self._o3c.Device.DeviceType.CPU:
+            return tensor.numpy()[index.numpy()]  # numpy's gather is ~20x faster than Open3D's on CPU
+        return tensor[index.to(self._o3c.int64)].cpu().numpy()
 
     def _block_bounds(self, level: int):
         """(start, shape) in lattice voxels of the box around every allocated block of a level."""

@@ -6,16 +6,22 @@
 1. survey: a few frames, depth only, fused at a coarse voxel size to find the gravity-aligned
    frame (:mod:`reconstruct.gravity`);
 2. fuse: every frame, fused at all hierarchy levels directly in the aligned frame;
-3. export: dense grids in ScanComplete's encoding (:meth:`TSDFFusion.export`);
+3. export: dense grids in ScanComplete's encoding (:meth:`TSDFFusion.export`), when something
+   asks for them: the completion stage, :meth:`PipelineResult.save_grids`, or
+   :attr:`PipelineResult.grids`;
 4. complete: the pluggable completion stage, when a completer is given;
-5. mesh: marching cubes, written back in the input's world frame.
+5. mesh: marching cubes, written back in the input's world frame: on the completed grid, or else
+   straight on the finest level's sparse blocks (:func:`viz.mesh.extract_block_mesh`).
+
+A mesh-only run never builds the dense grids: for the HoloLens room at 2 cm, the finest is a
+40M-voxel box (500 MB) of which 5M voxels were fused.
 """
 from __future__ import annotations
 
 import logging
 import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -66,27 +72,50 @@ class Survey:
 
 @dataclass(eq=False)
 class PipelineResult:
-    """A run's outputs; :meth:`save` writes them to a folder."""
+    """A run's outputs; :meth:`save` writes them to a folder.
+
+    The dense grids are exported from the fusion the first time :attr:`grids` is read (and the
+    time it takes is added to ``timings['export']``); a run with completion has read them already.
+    """
 
     mesh: object  #: viz.mesh.Mesh in the input's world frame
-    grids: GridHierarchy  #: the fused grids, finest first
     alignment: Alignment
     timings: dict[str, float]  #: seconds per stage
     frames: int  #: frames fused (frames with no valid depth are skipped)
     config: PipelineConfig
+    fused_voxels: int  #: finest-level voxels that received a TSDF sample
+    export: Callable[[], GridHierarchy] = field(repr=False)  #: builds the dense grids
     completion: object | None = None  #: complete.CompletionResult, when a completer ran
+    _grids: GridHierarchy | None = field(default=None, repr=False)
+
+    @property
+    def grids(self) -> GridHierarchy:
+        """The fused grids in ScanComplete's encoding, finest first (exported on first use)."""
+        if self._grids is None:
+            t = time.perf_counter()
+            self._grids = self.export()
+            self.timings["export"] = time.perf_counter() - t
+        return self._grids
+
+    @property
+    def grids_exported(self) -> bool:
+        return self._grids is not None
 
     def stats(self) -> dict:
-        """Numbers of the run: frames, grid, the mesh's (:func:`viz.mesh.mesh_stats`: counts, bounding
-        box in the mesh's frame, label histogram when labelled), alignment and seconds per stage."""
+        """Numbers of the run: frames, fused voxels, the grid (once exported), the mesh's
+        (:func:`viz.mesh.mesh_stats`: counts, bounding box in the mesh's frame, label histogram
+        when labelled), alignment and seconds per stage."""
         from viz.mesh import mesh_stats
 
-        finest = self.grids.finest
+        grid = {}
+        if self.grids_exported:
+            finest = self.grids.finest
+            grid = {"grid_shape": list(finest.shape), "known_voxels": int(finest.known.sum())}
         return {
             "frames": self.frames,
-            "grid_shape": list(finest.shape),
-            "voxel_size": finest.voxel_size,
-            "known_voxels": int(finest.known.sum()),
+            "voxel_size": self.config.fusion.voxel_size,
+            "fused_voxels": self.fused_voxels,
+            **grid,
             **mesh_stats(self.mesh),
             "mesh_frame": self.config.mesh_frame,
             "up": self.alignment.up.tolist(),
@@ -96,14 +125,16 @@ class PipelineResult:
         }
 
     def summary(self) -> str:
-        """One line: frames, voxels, the mesh's numbers (vertices, faces, box, labels), seconds per stage."""
+        """One line: frames, voxels (fused; the grid's when exported), the mesh's numbers (vertices,
+        faces, box, labels), seconds per stage."""
         from viz.mesh import describe_mesh, mesh_stats
 
-        finest = self.grids.finest
         stages = ", ".join(f"{k} {v:.2f}s" for k, v in self.timings.items())
-        shape = "x".join(map(str, finest.shape))
-        return (f"{self.frames} frames, {shape} voxels at {finest.voxel_size * 100:.1f} cm "
-                f"({int(finest.known.sum())} known), {describe_mesh(mesh_stats(self.mesh))}; {stages}")
+        voxels = f"{self.fused_voxels} voxels fused at {self.config.fusion.voxel_size * 100:.1f} cm"
+        if self.grids_exported:
+            finest = self.grids.finest
+            voxels += f" (grid {'x'.join(map(str, finest.shape))}, {int(finest.known.sum())} known)"
+        return f"{self.frames} frames, {voxels}, {describe_mesh(mesh_stats(self.mesh))}; {stages}"
 
     def save_grids(self, folder) -> list[Path]:
         """``level0.npz`` (finest), ``level1.npz``, ... in ``folder`` (created if missing)."""
@@ -164,7 +195,7 @@ class Pipeline:
         return Survey(alignment, len(surface.points) * coarse.voxel_size ** 2)
 
     def run(self, frames: Iterable[RGBDFrame]) -> PipelineResult:
-        from viz.mesh import extract_completion_mesh, extract_mesh
+        from viz.mesh import extract_block_mesh, extract_completion_mesh
 
         cfg = self.config
         if not isinstance(frames, Sequence):
@@ -188,25 +219,29 @@ class Pipeline:
                              f"(0, or beyond {cfg.fusion.max_depth:g} m)")
         timings["fuse"] = time.perf_counter() - t
 
+        result = PipelineResult(None, alignment, timings, fusion.frames_fused, cfg, 0, fusion.export)
         t = time.perf_counter()
-        grids = fusion.export()
-        timings["export"] = time.perf_counter() - t
-
-        completion = None
         if self.completer is not None:
+            result.fused_voxels = fusion.fused_voxels(0)
+            grids = result.grids  # exported here, and timed as 'export'
             t = time.perf_counter()
-            completion = self.completer.complete(grids)
+            result.completion = self.completer.complete(grids)
             timings["complete"] = time.perf_counter() - t
-
-        t = time.perf_counter()
-        mesh = extract_completion_mesh(completion) if completion is not None else extract_mesh(grids.finest, cfg.mesh)
+            t = time.perf_counter()
+            mesh = extract_completion_mesh(result.completion)
+        else:
+            blocks = fusion.blocks(0)
+            result.fused_voxels = int(np.count_nonzero(blocks.weight))
+            mesh = extract_block_mesh(blocks, cfg.mesh)
+            del blocks
         if cfg.mesh_frame == "aligned":
-            mesh = mesh.transformed(grids.aligned_from_world)
+            mesh = mesh.transformed(alignment.aligned_from_world)
         elif cfg.mesh_frame != "world":
             raise InputError(f"mesh_frame must be 'world' or 'aligned', got {cfg.mesh_frame!r}")
         timings["mesh"] = time.perf_counter() - t
         log.info("mesh: %d vertices, %d faces", len(mesh.vertices), len(mesh.faces))
-        return PipelineResult(mesh, grids, alignment, timings, fusion.frames_fused, cfg, completion)
+        result.mesh = mesh
+        return result
 
 
 def _show_progress(setting: bool | None) -> bool:

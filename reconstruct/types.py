@@ -200,6 +200,50 @@ class VoxelGrid:
 
 
 @dataclass(frozen=True, eq=False)
+class BlockGrid:
+    """One fused level as Open3D keeps it: only its allocated blocks of ``b^3`` voxels (sparse).
+
+    Voxel ``(i, j, k)`` of block ``n`` is the lattice voxel ``keys[n] * b + (i, j, k)``, whose centre
+    is at ``origin + voxel_size * axes @ lattice_index`` (the same conventions as :class:`VoxelGrid`;
+    lattice voxel 0 need not be allocated). Voxels outside every block were never fused; voxels
+    inside one with zero weight were not seen either.
+    """
+
+    keys: np.ndarray  #: (N, 3) int64 block coordinates
+    tsdf: np.ndarray  #: (N, b, b, b) float32 voxel units in [-3, 3], indexed [block, x, y, z]
+    weight: np.ndarray  #: (N, b, b, b) float32 fusion weight (0 = no TSDF sample)
+    voxel_size: float  #: metres
+    origin: np.ndarray  #: (3,) world position of the centre of lattice voxel (0, 0, 0), metres
+    axes: np.ndarray = field(default_factory=lambda: np.eye(3))  #: (3, 3) lattice x, y, z in world, as columns
+    color: np.ndarray | None = None  #: (N, b, b, b, 3) uint8 fused RGB, or None
+
+    def __post_init__(self):
+        n = len(self.keys)
+        if self.keys.shape != (n, 3) or not np.issubdtype(self.keys.dtype, np.integer):
+            raise ValueError(f"keys must be (N, 3) integers, got {self.keys.dtype} {self.keys.shape}")
+        b = self.tsdf.shape[1] if self.tsdf.ndim == 4 else 0
+        if self.tsdf.shape != (n, b, b, b) or b == 0 or self.tsdf.dtype != np.float32:
+            raise ValueError(f"tsdf must be ({n}, b, b, b) float32, got {self.tsdf.dtype} {self.tsdf.shape}")
+        if self.weight.shape != self.tsdf.shape:
+            raise ValueError(f"weight must have shape {self.tsdf.shape}, got {self.weight.shape}")
+        if self.color is not None and self.color.shape != self.tsdf.shape + (3,):
+            raise ValueError(f"color must have shape {self.tsdf.shape + (3,)}, got {self.color.shape}")
+        object.__setattr__(self, "origin", np.asarray(self.origin, dtype=np.float64).reshape(3))
+        object.__setattr__(self, "axes", np.asarray(self.axes, dtype=np.float64))
+
+    @property
+    def block_resolution(self) -> int:
+        return self.tsdf.shape[1]
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def voxel_to_world(self, ijk: np.ndarray) -> np.ndarray:
+        """(N, 3) continuous lattice indices to world metres."""
+        return np.asarray(ijk, dtype=np.float64) * self.voxel_size @ self.axes.T + self.origin
+
+
+@dataclass(frozen=True, eq=False)
 class GridHierarchy:
     """The fused grids at ScanComplete's hierarchy levels, finest first.
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reconstruct.types import VoxelGrid
+from reconstruct.types import BlockGrid, VoxelGrid
 from semantics.labels import CLASSES, NUM_CLASSES
 
 log = logging.getLogger(__name__)
@@ -101,45 +101,182 @@ def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np
     # Unobserved voxels read "free"; cells with an unobserved corner are skipped altogether (the
     # mask), so no surface appears at the border between observed and unobserved space.
     volume = np.where(observed, grid.tsdf, np.float32(3.0))
-    vertices, faces = _marching_cubes_observed(volume, observed)
+    vertices, faces = _marching_cubes_cells(volume, observed_cells(observed))
+    colors = None
+    if grid.color is not None:
+        nearest = np.clip(np.rint(vertices).astype(np.int64), 0, np.array(volume.shape) - 1)
+        colors = grid.color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
+    return _finish(vertices, faces, colors, grid.voxel_to_world, config)
+
+
+def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> Mesh:
+    """The zero level set of a sparse :class:`BlockGrid` as a mesh, in the world frame: the surface
+    :func:`extract_mesh` finds in a dense grid that covers every block (tested), at the cost of the
+    blocks rather than of their bounding box (7M voxels instead of 40M for the HoloLens room at 2 cm).
+
+    Each block is padded to ``(b+1)^3`` voxels with the first layers of its +x, +y and +z neighbours,
+    so that every cell whose corners are fused lies in one padded block. The padded blocks are laid
+    side by side in a cube for a single scikit-image call (a cube, not a row, keeps the float32
+    vertex coordinates small and precise); cells across the seams between them are masked out, and
+    the vertices that two neighbouring blocks both find are welded (:func:`weld_block_faces`).
+    """
+    config = config or MeshConfig()
+    n, b = len(blocks), blocks.block_resolution
+    if n == 0:
+        return _finish(np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, blocks.voxel_to_world, config)
+    index = BlockIndex(blocks.keys)
+    tsdf, observed = pad_blocks(blocks.keys, [blocks.tsdf, blocks.weight >= config.min_weight],
+                                [np.float32(3.0), False], index)
+    tsdf[~observed] = 3.0  # unobserved voxels read "free", as in extract_mesh
+    # Only blocks with observed voxels on both sides of the surface can hold any of it.
+    crossing = np.nonzero(np.any(tsdf < 0, axis=(1, 2, 3)) & np.any(observed & (tsdf >= 0), axis=(1, 2, 3)))[0]
+    n = len(crossing)
+    if n == 0:
+        return _finish(np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, blocks.voxel_to_world, config)
+    a = int(np.ceil(n ** (1 / 3)))
+    layout = np.array([a, a, -(-n // (a * a))])  # blocks along x, y and z of the cube
+    spare = int(layout.prod()) - n  # empty blocks that fill the cube
+    keys = blocks.keys[crossing]
+    tsdf = np.concatenate([tsdf[crossing], np.full((spare,) + tsdf.shape[1:], 3.0, np.float32)])
+    observed = np.concatenate([observed[crossing], np.zeros((spare,) + observed.shape[1:], bool)])
+    cells = observed_cells(observed, axes=(1, 2, 3))  # a block's first layers are False: the seams
+    side = b + 1
+
+    def cube(tiles):
+        return tiles.reshape(*layout, side, side, side).transpose(0, 3, 1, 4, 2, 5).reshape(layout * side)
+
+    vertices, faces = _marching_cubes_cells(cube(tsdf), cube(cells))
+    tile = (vertices // side).astype(np.int64)
+    local = vertices - tile * side
+    row = (tile[:, 0] * layout[1] + tile[:, 1]) * layout[2] + tile[:, 2]
+    lattice = keys[row] * b + local
+    colors = None
+    if blocks.color is not None:  # the nearest voxel's, which may lie in a neighbouring block
+        nearest = np.rint(lattice).astype(np.int64)
+        owner = index.rows(nearest // b)
+        i, j, k = (nearest - blocks.keys[owner] * b).T
+        colors = np.where((owner >= 0)[:, None], blocks.color[owner, i, j, k], np.uint8(0))
+    faces = weld_block_faces(lattice, local, b)[faces]
+    return _finish(lattice, faces, colors, blocks.voxel_to_world, config)
+
+
+def weld_block_faces(lattice: np.ndarray, local: np.ndarray, b: int) -> np.ndarray:
+    """For each vertex, the index of the vertex it is welded to (itself if none).
+
+    A vertex on a block's face (a ``local`` coordinate of 0 or ``b``) may also have been found by
+    the neighbour across it. Both copies lie on the same lattice edge, so the edge names them: two
+    exact integer coordinates and the floor of the third (float32 rounding makes the third differ
+    in its last bits). Vertices within 1e-4 voxels of a voxel centre are named by that voxel.
+    """
+    same = np.arange(len(lattice))
+    seam = np.nonzero(np.any((local == 0) | (local == b), axis=1))[0]
+    if len(seam) == 0:
+        return same
+    point = lattice[seam]
+    nearest = np.rint(point)
+    off = np.abs(point - nearest)
+    axis = np.argmax(off, axis=1)
+    corner = off[np.arange(len(point)), axis] < 1e-4
+    name = nearest.astype(np.int64)
+    along = ~corner
+    name[along, axis[along]] = np.floor(point[along, axis[along]]).astype(np.int64)
+    kind = np.where(corner, 3, axis)  # the edge's axis, or 3 for a voxel centre
+    name -= name.min(axis=0)
+    span = name.max(axis=0) + 1
+    code = ((kind * span[0] + name[:, 0]) * span[1] + name[:, 1]) * span[2] + name[:, 2]
+    _, first, inverse = np.unique(code, return_index=True, return_inverse=True)
+    same[seam] = seam[first[inverse]]
+    return same
+
+
+class BlockIndex:
+    """Finds blocks by their keys (a sorted table of the keys' codes; no Python loop)."""
+
+    def __init__(self, keys: np.ndarray):
+        self.low = keys.min(axis=0)
+        self.span = keys.max(axis=0) - self.low + 3  # room for keys one past either end
+        codes = self._code(keys)
+        self.order = np.argsort(codes)
+        self.codes = codes[self.order]
+
+    def _code(self, keys: np.ndarray) -> np.ndarray:
+        k = keys - self.low + 1
+        return (k[:, 0] * self.span[1] + k[:, 1]) * self.span[2] + k[:, 2]
+
+    def rows(self, keys: np.ndarray) -> np.ndarray:
+        """The row of each key in the table, -1 where it is absent."""
+        inside = np.all((keys >= self.low - 1) & (keys <= self.low + self.span - 2), axis=1)
+        wanted = np.where(inside, self._code(np.where(inside[:, None], keys, self.low)), -1)
+        at = np.minimum(np.searchsorted(self.codes, wanted), len(self.codes) - 1)
+        return np.where(self.codes[at] == wanted, self.order[at], -1)
+
+
+def pad_blocks(keys: np.ndarray, arrays: list[np.ndarray], fills: list,
+               index: BlockIndex | None = None) -> list[np.ndarray]:
+    """Each ``(N, b, b, b)`` block array padded to ``(N, b+1, b+1, b+1)`` with the first voxel
+    layers of the blocks at ``keys + (1, 0, 0)``, ``(0, 1, 0)``, ... ``(1, 1, 1)``, and with
+    ``fills`` where no such block is allocated (``index``: a :class:`BlockIndex` of ``keys``)."""
+    index = index or BlockIndex(keys)
+    n, b = len(keys), arrays[0].shape[1]
+    padded = [np.full((n, b + 1, b + 1, b + 1), fill, a.dtype) for a, fill in zip(arrays, fills)]
+    for out, a in zip(padded, arrays):
+        out[:, :b, :b, :b] = a
+    for offset in ((1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1)):
+        source = index.rows(keys + np.array(offset))
+        found = np.nonzero(source >= 0)[0]
+        into = tuple(b if d else slice(0, b) for d in offset)  # the padding layer along each offset axis
+        take = tuple(0 if d else slice(0, b) for d in offset)  # the neighbour's first layer
+        for out, a in zip(padded, arrays):
+            out[(found,) + into] = a[(source[found],) + take]
+    return padded
+
+
+def _finish(vertices: np.ndarray, faces: np.ndarray, colors, to_world, config: MeshConfig) -> Mesh:
+    """Drops faces whose corners coincide and small pieces, then unused vertices; to the world frame."""
+    a, b, c = faces.T
+    flat = (a == b) | (b == c) | (a == c)
+    # Distinct vertices coincide only where distinct lattice edges meet: at voxel centres.
+    at_centre = np.all(vertices == np.rint(vertices), axis=1)
+    maybe = np.nonzero(at_centre[a] | at_centre[b] | at_centre[c])[0]
+    if len(maybe):
+        corners = vertices[faces[maybe]]
+        flat[maybe] |= (np.all(corners[:, 0] == corners[:, 1], axis=1) | np.all(corners[:, 1] == corners[:, 2], axis=1)
+                        | np.all(corners[:, 0] == corners[:, 2], axis=1))
+    faces = faces[~flat]
     if config.min_component_faces > 0:
         faces = drop_small_components(faces, len(vertices), config.min_component_faces)
     used = np.zeros(len(vertices), bool)
     used[faces] = True
     remap = np.cumsum(used) - 1
-    vertices, faces = vertices[used], remap[faces].astype(np.int32)
-    colors = None
-    if grid.color is not None:
-        nearest = np.clip(np.rint(vertices).astype(np.int64), 0, np.array(volume.shape) - 1)
-        colors = grid.color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
-    points = grid.voxel_to_world(vertices)
+    points = to_world(vertices[used])
     # skimage winds faces counter-clockwise seen from the side where the field grows: free space.
-    return Mesh(points.astype(np.float32), faces.astype(np.int32), colors)
+    return Mesh(points.astype(np.float32), remap[faces].astype(np.int32),
+                colors[used] if colors is not None else None)
 
 
-def observed_cells(observed: np.ndarray) -> np.ndarray:
+def observed_cells(observed: np.ndarray, axes=(0, 1, 2)) -> np.ndarray:
     """The mask that makes scikit-image's ``marching_cubes`` visit only the cells whose eight
     corners are all observed.
 
     scikit-image visits the cell with lower corner (i, j, k) when ``mask[i + 1, j + 1, k + 1]``
     holds (checked in tests/viz/test_mesh.py), so the mask is ``observed`` eroded towards
-    higher indices.
+    higher indices along ``axes``.
     """
     cells = observed.copy()
-    for axis in range(3):
-        lower = [slice(None)] * 3
-        upper = [slice(None)] * 3
+    for axis in axes:
+        lower = [slice(None)] * cells.ndim
+        upper = [slice(None)] * cells.ndim
         lower[axis], upper[axis] = slice(None, -1), slice(1, None)
         cells[tuple(upper)] &= cells[tuple(lower)]  # numpy buffers overlapping in-place operands
-        first = [slice(None)] * 3
+        first = [slice(None)] * cells.ndim
         first[axis] = 0
         cells[tuple(first)] = False  # no cell has its upper corner on the first layer
     return cells
 
 
-def _marching_cubes_observed(volume: np.ndarray, observed: np.ndarray):
-    """Vertices (N, 3) in voxel coordinates and faces (M, 3) of the zero crossings in the cells
-    whose corners are all observed; faces whose corners coincide are dropped."""
+def _marching_cubes_cells(volume: np.ndarray, cells: np.ndarray):
+    """Vertices (N, 3) in voxel coordinates and faces (M, 3) of the zero crossings in the cells that
+    ``cells`` (see :func:`observed_cells`) lets scikit-image visit."""
     from skimage.measure import marching_cubes
 
     empty = np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64)
@@ -147,15 +284,11 @@ def _marching_cubes_observed(volume: np.ndarray, observed: np.ndarray):
         return empty  # no zero crossing anywhere
     try:
         # allow_degenerate=True skips scikit-image's vertex merging pass; the few zero-area faces
-        # (where the surface passes exactly through a voxel centre) are dropped below.
-        vertices, faces, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=True,
-                                               mask=observed_cells(observed))
+        # (where the surface passes exactly through a voxel centre) are dropped by _finish.
+        vertices, faces, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=True, mask=cells)
     except RuntimeError:  # no crossing in any observed cell
         return empty
-    corners = vertices[faces]
-    flat = (np.all(corners[:, 0] == corners[:, 1], axis=1) | np.all(corners[:, 1] == corners[:, 2], axis=1)
-            | np.all(corners[:, 0] == corners[:, 2], axis=1))
-    return vertices, faces[~flat]
+    return vertices, faces
 
 
 def drop_small_components(faces: np.ndarray, n_vertices: int, min_faces: int) -> np.ndarray:
@@ -165,8 +298,8 @@ def drop_small_components(faces: np.ndarray, n_vertices: int, min_faces: int) ->
 
     if len(faces) == 0:
         return faces
-    rows = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    cols = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    rows = np.concatenate([faces[:, 0], faces[:, 1]])  # two edges connect a face's three corners
+    cols = np.concatenate([faces[:, 1], faces[:, 2]])
     graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n_vertices, n_vertices))
     _, piece = connected_components(graph, directed=False)
     sizes = np.bincount(piece[faces[:, 0]])

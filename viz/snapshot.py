@@ -128,15 +128,15 @@ def pipeline_snapshot(result, config: RenderConfig | None = None, renderer: Rend
     from .mesh import extract_mesh
 
     config = config or RenderConfig()
-    grids = result.grids
-    to_aligned = np.eye(4) if result.config.mesh_frame == "aligned" else grids.aligned_from_world
+    aligned_from_world = result.alignment.aligned_from_world
+    to_aligned = np.eye(4) if result.config.mesh_frame == "aligned" else aligned_from_world
     own = renderer is None
     renderer = renderer or Renderer()
     try:
         if result.completion is None:
             panel = renderer.render(result.mesh, config, "rgb", to_aligned)
             return side_by_side([(TITLE_INPUT, panel)], legend=False, background=config.background)
-        fused = extract_mesh(grids.finest, result.config.mesh).transformed(grids.aligned_from_world)
+        fused = extract_mesh(result.grids.finest, result.config.mesh).transformed(aligned_from_world)
         completed = result.mesh.transformed(to_aligned)
         meshes = [m for m in (fused, completed) if len(m.vertices)]
         box = np.stack([np.min([m.bounds[0] for m in meshes], axis=0),

@@ -132,3 +132,31 @@ def test_fused_colour_is_the_shaded_albedo(fused, room_scene):
     consistent = (np.ptp(ratio, axis=1) < 0.1) & (ratio.min(axis=1) > 0.3) & (ratio.max(axis=1) < 1.05)
     assert near.sum() > 1000
     assert consistent.mean() >= COLOR_WITHIN_FRACTION, np.percentile(np.ptp(ratio, axis=1), [50, 90])
+
+
+def test_blocks_hold_the_voxels_that_export_writes(room_frames):
+    """The sparse read-out (which the mesh-only pipeline meshes) and the dense grids agree on every
+    voxel, with positions through a rotated aligned frame."""
+    a = np.radians(25)
+    world_from_aligned = np.eye(4)
+    world_from_aligned[:3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+    world_from_aligned[:3, 3] = [0.3, -0.1, 0.2]
+    fusion = TSDFFusion(FusionConfig(voxel_size=VOXEL, max_depth=4.0), world_from_aligned)
+    for frame in room_frames[::3]:
+        fusion.integrate(frame)
+    dense = fusion.export().levels[0]
+    blocks = fusion.blocks(0)
+    b = blocks.block_resolution
+    lattice = (blocks.keys[:, None, :] * b + np.argwhere(np.ones((b, b, b), bool))[None]).reshape(-1, 3)
+    ijk = dense.world_to_voxel(blocks.voxel_to_world(lattice))
+    np.testing.assert_allclose(ijk, np.rint(ijk), atol=1e-6)  # the same lattice
+    ijk = np.rint(ijk).astype(int)
+    inside = np.all((ijk >= 0) & (ijk < dense.shape), axis=1)
+    assert inside.mean() > 0.8  # the rest lies outside the bounds of the surface seen twice
+    i, j, k = ijk[inside].T
+    weight = blocks.weight.reshape(-1)[inside]
+    np.testing.assert_array_equal(weight, dense.weight[i, j, k])
+    seen = weight > 0
+    np.testing.assert_allclose(blocks.tsdf.reshape(-1)[inside][seen], dense.tsdf[i, j, k][seen], atol=1e-6)
+    np.testing.assert_array_equal(blocks.color.reshape(-1, 3)[inside], dense.color[i, j, k])
+    assert fusion.fused_voxels(0) == np.count_nonzero(blocks.weight) > 10000

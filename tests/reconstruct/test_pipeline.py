@@ -18,13 +18,31 @@ def result():
 
 
 def test_result_holds_mesh_grids_and_stage_times(result):
-    assert set(result.timings) == {"survey", "fuse", "export", "mesh"}
+    assert {"survey", "fuse", "mesh"} <= set(result.timings)
     assert all(t >= 0 for t in result.timings.values())
     assert result.frames == 48
     assert [g.voxel_size for g in result.grids.levels] == pytest.approx([0.06, 0.12, 0.24])
+    assert "export" in result.timings  # the grids were exported when first read
     assert len(result.mesh.faces) > 1000
     assert result.completion is None
-    assert "48 frames" in result.summary()
+    assert result.fused_voxels == np.count_nonzero(result.grids.finest.weight) > 10000
+    assert "48 frames" in result.summary() and "known" in result.summary()
+
+
+def test_a_mesh_only_run_exports_no_grids():
+    """The mesh comes from the sparse blocks; the same surface as marching cubes on the dense grid."""
+    from viz.mesh import extract_mesh
+
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=0.08), progress=False)
+    result = Pipeline(config).run(demo_frames(16, 120, 90))
+    assert not result.grids_exported and "export" not in result.timings
+    summary = result.summary()
+    assert f"{result.fused_voxels} voxels fused" in summary and "known" not in summary
+    assert "grid_shape" not in result.stats()
+    dense = extract_mesh(result.grids.finest, config.mesh)
+    assert result.grids_exported and "grid_shape" in result.stats()
+    assert len(dense.faces) == len(result.mesh.faces) > 500
+    np.testing.assert_allclose(dense.bounds, result.mesh.bounds, atol=1e-4)
 
 
 def test_mesh_is_in_the_input_world_frame(result):

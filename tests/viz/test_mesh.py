@@ -113,3 +113,70 @@ def test_grid_behind_surfaces_everywhere_gives_an_empty_mesh():
     tsdf = np.full((6, 6, 6), -2.0, np.float32)
     grid = VoxelGrid(tsdf, np.ones(tsdf.shape, bool), 0.05, np.zeros(3))
     assert len(extract_mesh(grid).faces) == 0
+
+
+def blocks_of(grid: VoxelGrid, b: int, first: np.ndarray, drop: float = 0.0, seed: int = 0):
+    """The blocks of ``b^3`` voxels over a dense grid whose voxel 0 is lattice voxel ``first``:
+    the ones that hold fused voxels, less a random ``drop`` fraction of them. Returns the
+    :class:`BlockGrid` and the dense grid with zero weight outside the blocks kept."""
+    from reconstruct.types import BlockGrid
+
+    shape = np.array(grid.shape)
+    lo, hi = first // b, -(-(first + shape) // b)
+    keys = np.stack(np.meshgrid(*[np.arange(l, h) for l, h in zip(lo, hi)], indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(seed)
+    tsdf, weight, color, kept = [], [], [], []
+    for key in keys:
+        start = key * b - first
+        window = tuple(slice(max(s, 0), min(s + b, n)) for s, n in zip(start, shape))
+        into = tuple(slice(w.start - s, w.stop - s) for w, s in zip(window, start))
+        block = [np.full((b, b, b), 3.0, np.float32), np.zeros((b, b, b), np.float32), np.zeros((b, b, b, 3), np.uint8)]
+        block[0][into], block[1][into], block[2][into] = grid.tsdf[window], grid.weight[window], grid.color[window]
+        if block[1].any() and rng.random() >= drop:
+            for out, a in zip((tsdf, weight, color), block):
+                out.append(a)
+            kept.append(key)
+    blocks = BlockGrid(np.array(kept), np.stack(tsdf), np.stack(weight), grid.voxel_size,
+                       grid.voxel_to_world([-first])[0], grid.axes, np.stack(color))
+    dense_weight = np.zeros(grid.shape, np.float32)
+    for key, w in zip(blocks.keys, weight):
+        start = key * b - first
+        window = tuple(slice(max(s, 0), min(s + b, n)) for s, n in zip(start, shape))
+        dense_weight[window] = w[tuple(slice(w_.start - s, w_.stop - s) for w_, s in zip(window, start))]
+    return blocks, VoxelGrid(grid.tsdf, grid.known, grid.voxel_size, grid.origin, grid.axes, grid.color, dense_weight)
+
+
+def assert_same_mesh(a: Mesh, b: Mesh, voxel: float):
+    """The same vertices (to 1e-4 voxels, one to one), faces and colours, in any order."""
+    from scipy.spatial import cKDTree
+
+    assert len(a.vertices) == len(b.vertices) and len(a.faces) == len(b.faces)
+    distance, index = cKDTree(a.vertices).query(b.vertices)
+    assert distance.max() < 1e-4 * voxel
+    assert len(np.unique(index)) == len(index)
+    assert {tuple(sorted(f)) for f in index[b.faces].tolist()} == {tuple(sorted(f)) for f in a.faces.tolist()}
+    np.testing.assert_array_equal(a.colors[index], b.colors)
+
+
+@pytest.mark.parametrize("b, first, drop", [(8, (-13, 6, 5), 0.0), (4, (3, -9, 0), 0.1), (5, (0, 0, 0), 0.2)])
+def test_block_mesh_is_the_dense_mesh_of_the_same_voxels(b, first, drop):
+    """Marching cubes block by block (padded, stacked, welded) finds exactly the surface of the
+    dense grid that holds the same voxels, also where blocks are missing."""
+    from viz.mesh import extract_block_mesh
+
+    grid = sphere_grid(n=44)
+    a = np.radians(20)
+    axes = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    ijk = np.stack(np.meshgrid(*[np.arange(44)] * 3, indexing="ij"), -1)
+    color = (ijk * 5 % 256).astype(np.uint8)  # a different colour at each voxel
+    grid = VoxelGrid(grid.tsdf, grid.known, grid.voxel_size, grid.origin, axes, color, grid.weight)
+    blocks, dense = blocks_of(grid, b, np.array(first), drop)
+    config = MeshConfig(min_component_faces=0)
+    expected = extract_mesh(dense, config)
+    assert len(expected.faces) > 1000
+    assert_same_mesh(expected, extract_block_mesh(blocks, config), grid.voxel_size)
+    if drop == 0:  # a closed sphere: one piece, every edge in two faces
+        mesh = extract_block_mesh(blocks)
+        edges = np.sort(np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]]), axis=1)
+        _, count = np.unique(edges, axis=0, return_counts=True)
+        assert np.all(count == 2)

@@ -80,6 +80,7 @@ def _result(completion):
     grid = completion.grid
     mesh = extract_completion_mesh(completion)
     return SimpleNamespace(mesh=mesh, grids=GridHierarchy((grid,), np.eye(4)), completion=completion,
+                           alignment=SimpleNamespace(aligned_from_world=np.eye(4)),
                            config=SimpleNamespace(mesh_frame="world", mesh=MeshConfig(min_component_faces=0)))
 
 
@@ -104,7 +105,7 @@ def test_without_completion_the_fused_input_is_shown_alone(renderer):
     from viz.mesh import extract_mesh
 
     result = SimpleNamespace(mesh=extract_mesh(grid, MeshConfig(min_component_faces=0)), completion=None,
-                             grids=GridHierarchy((grid,), np.eye(4)),
+                             alignment=SimpleNamespace(aligned_from_world=np.eye(4)),
                              config=SimpleNamespace(mesh_frame="world", mesh=MeshConfig()))
     config = RenderConfig(size=PANEL[::-1], antialias=False)
     figure = pipeline_snapshot(result, config, renderer)
