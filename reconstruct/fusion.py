@@ -56,7 +56,7 @@ class FusionConfig:
     """Open3D device for fusion: 'cpu', 'cuda' or 'cuda:N'."""
     carve_pixel_stride: int = 0
     """Free-space carving casts rays through every n-th pixel; 0 picks it so that neighbouring rays
-    are half a block apart at max_depth."""
+    are a block apart at max_depth."""
     padding: float = 0.2
     """Metres of margin around the fused geometry in the exported dense grids."""
     min_surface_weight: float = 2.0
@@ -111,6 +111,12 @@ class SurfaceSamples:
 #: fusion at 2 cm allocated 2,470 level-0 blocks of 16^3 voxels (32 cm; twice that for carving).
 #: With today's 8^3 blocks (16 cm) it allocates 9,679 against the 14,000 this factor reserves.
 BLOCKS_PER_SURVEY_AREA = 30
+
+
+#: How far (in blocks) around each free-space sample the carving level allocates blocks. Half a
+#: block needs 8x fewer samples than the quarter block used before (rays and samples both twice as
+#: far apart), for the same known space on the HoloLens scan (see bench_fusion.py).
+CARVE_REACH_BLOCKS = 0.5
 
 
 def _translation(offset) -> np.ndarray:
@@ -183,14 +189,16 @@ class TSDFFusion:
         depth_image = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth)).to(self.device))
         color_image = None
         if self.with_color:
-            color = frame.color.astype(np.float32) * np.float32(1 / 255)
+            # Open3D takes uint8 colour only beside uint16 depth: float in [0, 1], in one pass.
+            color = np.multiply(frame.color, np.float32(1 / 255), dtype=np.float32)
             color_image = o3d.t.geometry.Image(o3c.Tensor.from_numpy(color).to(self.device))
         for level, grid in enumerate(self.grids):
             lattice_pose = self.lattice_from_world[level] @ frame.pose
             extrinsic = o3c.Tensor(np.linalg.inv(lattice_pose), o3c.float64)
             if level == self.carve_level:
                 blocks = grid.compute_unique_block_coordinates(
-                    self._carving_samples(frame, lattice_pose, level), trunc_voxel_multiplier=1.0)
+                    self._carving_samples(frame, lattice_pose, level),
+                    trunc_voxel_multiplier=CARVE_REACH_BLOCKS * cfg.level_block_resolution(level))
             else:
                 small, small_k = self._strided_depth(frame, 2 ** (level + 1))
                 blocks = grid.compute_unique_block_coordinates(
@@ -216,14 +224,15 @@ class TSDFFusion:
     def _carving_samples(self, frame: RGBDFrame, lattice_pose: np.ndarray, level: int):
         """Points along camera rays, from the camera to the truncation band behind the surface.
 
-        Spaced at most two voxels (and half a block) apart along each ray, so every point of a ray
-        is within one voxel of a sample and the allocation radius of one voxel reaches its block.
-        Each ray gets only the samples it needs.
+        Each sample allocates the blocks within ``CARVE_REACH_BLOCKS`` blocks of it (Open3D's
+        allocation radius), so samples are twice that apart along each ray (every point of a ray is
+        within reach of one) and rays twice that apart at ``max_depth``. Each ray gets only the
+        samples it needs.
         """
         o3d, o3c, cfg = self._o3d, self._o3c, self.config
         voxel = cfg.level_voxel_size(level)
-        block = cfg.level_block_resolution(level) * voxel
-        s = cfg.carve_pixel_stride or int(np.clip(0.5 * block * frame.intrinsics.fx / cfg.max_depth, 2, 64))
+        reach = CARVE_REACH_BLOCKS * cfg.level_block_resolution(level) * voxel
+        s = cfg.carve_pixel_stride or int(np.clip(2 * reach * frame.intrinsics.fx / cfg.max_depth, 2, 64))
         key = (frame.intrinsics, s)
         if key not in self._ray_cache:
             k = frame.intrinsics
@@ -235,7 +244,7 @@ class TSDFFusion:
         rays, depth = rays[keep], depth[keep].astype(np.float64)
         if len(depth) == 0:
             rays, depth = np.zeros((1, 3)), np.zeros(1)
-        step = min(block / 2, voxel * 2)
+        step = 2 * reach
         far = np.minimum(depth + TRUNCATION_VOXELS * voxel, cfg.max_depth)
         count = np.ceil(far / step).astype(np.int64) + 1  # samples 0, step, ..., and far itself
         ray = np.repeat(np.arange(len(far)), count)
