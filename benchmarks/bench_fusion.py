@@ -5,8 +5,10 @@ Compares, in one run and interleaved (this machine's timings drift between runs)
 * ``bare``: a bare Open3D VoxelBlockGrid integrate loop at the finest voxel size, reading included
   (Open3D's own image reader, one grid, colour);
 * ``pipeline``: ``Pipeline().run()`` without completion, i.e. what ``sc-reconstruct --no-complete``
-  does in-process: survey, fusion at three levels with free-space carving, dense export, mesh;
-  plus writing the mesh.
+  does in-process: survey, fusion at three levels with free-space carving, the mesh (from the
+  finest level's sparse blocks); plus writing the mesh;
+* ``pipeline + grids``: the same, plus the dense export of the three grids that completion and
+  ``--save-grids`` read (writing them excluded).
 
 Then peak RSS of the whole pipeline in fresh processes over the sequence once and three times
 (the same room, three times the frames): it must not grow with the number of frames.
@@ -51,7 +53,7 @@ def bare_loop(data: Path, voxel: float, max_depth: float, block_resolution: int 
     return time.perf_counter() - t
 
 
-def pipeline_run(data: Path, voxel: float, max_depth: float, out: Path) -> dict:
+def pipeline_run(data: Path, voxel: float, max_depth: float, out: Path, grids: bool = False) -> dict:
     from reconstruct.fusion import FusionConfig
     from reconstruct.pipeline import Pipeline, PipelineConfig
     from reconstruct.readers import load_frames
@@ -61,6 +63,8 @@ def pipeline_run(data: Path, voxel: float, max_depth: float, out: Path) -> dict:
     frames = load_frames(data)
     config = PipelineConfig(fusion=FusionConfig(voxel_size=voxel, max_depth=max_depth), progress=False)
     result = Pipeline(config).run(frames)
+    if grids:
+        result.grids  # the dense export, timed into result.timings['export']
     t_write = time.perf_counter()
     write_mesh(result.mesh, out)
     end = time.perf_counter()
@@ -102,7 +106,7 @@ from reconstruct.pipeline import Pipeline, PipelineConfig
 from reconstruct.readers import load_frames
 frames = load_frames({str(data)!r})
 frames.records = frames.records * {repeat}
-Pipeline(PipelineConfig(progress=False)).run(frames)
+Pipeline(PipelineConfig(progress=False)).run(frames).grids  # with the dense export
 # VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the forking parent.
 print(int([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]) / 1024)
 """
@@ -128,28 +132,35 @@ def main(argv=None) -> int:
 
     report = {"data": str(args.data), "max_depth": args.max_depth, "runs": {}}
     for voxel in args.voxels:
-        bare, bare8, pipe = [], [], []
+        bare, bare8, pipe, pipe_grids = [], [], [], []
         bare_loop(args.data, voxel, args.max_depth)  # warm the page cache and Open3D
+        pipeline_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply")  # and the pipeline's imports
         for _ in range(args.repeats):
             bare.append(bare_loop(args.data, voxel, args.max_depth))
-            # For reference: the same loop with the pipeline's level-0 block size.
+            # The same loop with the pipeline's level-0 block size: the like-for-like baseline.
             bare8.append(bare_loop(args.data, voxel, args.max_depth, block_resolution=8))
             pipe.append(pipeline_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply"))
+            pipe_grids.append(pipeline_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply", grids=True))
         n = pipe[0]["frames"]
-        bare_s = statistics.median(bare)
+        bare_s, bare8_s = statistics.median(bare), statistics.median(bare8)
         pipe_s = statistics.median(p["total"] for p in pipe)
+        grids_s = statistics.median(p["total"] for p in pipe_grids)
         stages = {k: statistics.median(p["stages"][k] for p in pipe) for k in pipe[0]["stages"]}
         costs = stage_costs(args.data, voxel, args.max_depth)
         report["runs"][f"{voxel * 100:.1f}cm"] = {
             "frames": n, "grid": pipe[0]["grid"], "vertices": pipe[0]["vertices"],
             "bare_s": bare, "bare_8_s": bare8, "pipeline_s": [p["total"] for p in pipe],
-            "ratio_to_bare_8": pipe_s / statistics.median(bare8),
+            "pipeline_with_grids_s": [p["total"] for p in pipe_grids],
+            "ratio_to_bare_8": pipe_s / bare8_s, "ratio_with_grids_to_bare_8": grids_s / bare8_s,
             "bare_fps": n / bare_s, "pipeline_fps": n / pipe_s, "ratio": pipe_s / bare_s,
-            "pipeline_stages_s": stages, "stage_costs_s": costs,
+            "pipeline_stages_s": stages,
+            "export_s": statistics.median(p["stages"]["export"] for p in pipe_grids),
+            "stage_costs_s": costs,
         }
-        print(f"{voxel * 100:.1f} cm: bare {bare_s:.2f} s ({n / bare_s:.0f} fps), pipeline {pipe_s:.2f} s "
-              f"({n / pipe_s:.0f} fps), ratio {pipe_s / bare_s:.2f}; carving {costs['carving']:.2f} s + export "
-              f"{costs['dense_export']:.2f} s vs integration {costs['integrate_no_carving']:.2f} s", file=sys.stderr)
+        print(f"{voxel * 100:.1f} cm: bare {bare_s:.2f} s (8^3 blocks: {bare8_s:.2f} s), pipeline {pipe_s:.2f} s "
+              f"({n / pipe_s:.0f} fps), ratio {pipe_s / bare_s:.2f} ({pipe_s / bare8_s:.2f} to 8^3), with grids "
+              f"{grids_s:.2f} s; carving {costs['carving']:.2f} s + export {costs['dense_export']:.2f} s vs "
+              f"integration {costs['integrate_no_carving']:.2f} s", file=sys.stderr)
     (args.out / "bench_mesh.ply").unlink(missing_ok=True)
     report["peak_rss_mb"] = {f"x{r}": peak_rss_mb(args.data, r) for r in (1, 3)}
     print(f"peak RSS: {report['peak_rss_mb']}", file=sys.stderr)
@@ -159,20 +170,27 @@ def main(argv=None) -> int:
 
 
 def markdown(report: dict) -> str:
-    lines = ["| voxel | frames | bare Open3D loop | sc pipeline (3 levels, carving, export, mesh, write) | ratio | "
-             "bare loop with 8^3 blocks (ratio) | integration | carving + dense export |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| voxel | frames | bare loop, 16^3 blocks | bare loop, 8^3 blocks | sc pipeline, mesh only "
+             "(`--no-complete`) | ratio to 16^3 / 8^3 | pipeline + dense grids | ratio to 8^3 | integration | "
+             "carving + dense export |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in report["runs"].items():
-        bare, pipe = statistics.median(r["bare_s"]), statistics.median(r["pipeline_s"])
+        bare, bare8 = statistics.median(r["bare_s"]), statistics.median(r["bare_8_s"])
+        pipe, grids = statistics.median(r["pipeline_s"]), statistics.median(r["pipeline_with_grids_s"])
         c = r["stage_costs_s"]
-        lines.append(f"| {name} | {r['frames']} | {bare:.2f} s ({r['bare_fps']:.0f} fps) | {pipe:.2f} s "
-                     f"({r['pipeline_fps']:.0f} fps) | {r['ratio']:.2f} | {statistics.median(r['bare_8_s']):.2f} s "
-                     f"({r['ratio_to_bare_8']:.2f}) | {c['integrate_no_carving']:.2f} s | "
+        lines.append(f"| {name} | {r['frames']} | {bare:.2f} s ({r['frames'] / bare:.0f} fps) | {bare8:.2f} s | "
+                     f"{pipe:.2f} s ({r['pipeline_fps']:.0f} fps) | {r['ratio']:.2f} / {r['ratio_to_bare_8']:.2f} | "
+                     f"{grids:.2f} s | {r['ratio_with_grids_to_bare_8']:.2f} | {c['integrate_no_carving']:.2f} s | "
                      f"{c['carving'] + c['dense_export']:.2f} s |")
     rss = report["peak_rss_mb"]
     lines.append("")
     lines.append(f"Peak RSS at 4.7 cm: {rss['x1']:.0f} MB for the 187 frames, {rss['x3']:.0f} MB for the same "
                  f"room scanned three times over (561 frames).")
+    lines.append("")
+    lines.append("Pipeline stages (median): " + "; ".join(
+        f"{name}: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["pipeline_stages_s"].items())
+        + f", dense export {r['export_s']:.2f} s (grid {'x'.join(map(str, r['grid']))})"
+        for name, r in report["runs"].items()))
     return "\n".join(lines)
 
 

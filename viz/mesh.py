@@ -125,20 +125,26 @@ def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> M
     if n == 0:
         return _finish(np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, blocks.voxel_to_world, config)
     index = BlockIndex(blocks.keys)
-    tsdf, observed = pad_blocks(blocks.keys, [blocks.tsdf, blocks.weight >= config.min_weight],
-                                [np.float32(3.0), False], index)
-    tsdf[~observed] = 3.0  # unobserved voxels read "free", as in extract_mesh
-    # Only blocks with observed voxels on both sides of the surface can hold any of it.
-    crossing = np.nonzero(np.any(tsdf < 0, axis=(1, 2, 3)) & np.any(observed & (tsdf >= 0), axis=(1, 2, 3)))[0]
+    neighbours = np.stack([index.rows(blocks.keys + np.array(o)) for o in PAD_OFFSETS], axis=1)
+    observed = blocks.weight >= config.min_weight
+    # Only blocks whose padded form holds observed voxels on both sides of the surface can hold
+    # any of it: a bound from each block's own voxels and its padding neighbours'.
+    below = np.any(observed & (blocks.tsdf < 0), axis=(1, 2, 3))
+    above = np.any(observed & (blocks.tsdf >= 0), axis=(1, 2, 3))
+
+    def or_neighbours(flag):
+        return flag | np.append(flag, False)[neighbours].any(axis=1)  # row -1 reads False
+
+    crossing = np.nonzero(or_neighbours(below) & or_neighbours(above) & (below | above))[0]
     n = len(crossing)
     if n == 0:
         return _finish(np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, blocks.voxel_to_world, config)
     a = int(np.ceil(n ** (1 / 3)))
     layout = np.array([a, a, -(-n // (a * a))])  # blocks along x, y and z of the cube
-    spare = int(layout.prod()) - n  # empty blocks that fill the cube
+    tsdf, observed = pad_blocks([blocks.tsdf, observed], [np.float32(3.0), False], neighbours, crossing,
+                                rows=int(layout.prod()))
+    tsdf[~observed] = 3.0  # unobserved voxels read "free", as in extract_mesh
     keys = blocks.keys[crossing]
-    tsdf = np.concatenate([tsdf[crossing], np.full((spare,) + tsdf.shape[1:], 3.0, np.float32)])
-    observed = np.concatenate([observed[crossing], np.zeros((spare,) + observed.shape[1:], bool)])
     cells = observed_cells(observed, axes=(1, 2, 3))  # a block's first layers are False: the seams
     side = b + 1
 
@@ -151,10 +157,12 @@ def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> M
     row = (tile[:, 0] * layout[1] + tile[:, 1]) * layout[2] + tile[:, 2]
     lattice = keys[row] * b + local
     colors = None
-    if blocks.color is not None:  # the nearest voxel's, which may lie in a neighbouring block
-        nearest = np.rint(lattice).astype(np.int64)
-        owner = index.rows(nearest // b)
-        i, j, k = (nearest - blocks.keys[owner] * b).T
+    if blocks.color is not None:  # the nearest voxel's, in this block or a padding neighbour
+        nearest = np.rint(lattice).astype(np.int64) - keys[row] * b  # 0 .. b on each axis
+        over = nearest == b
+        column = NEIGHBOUR_COLUMN[over[:, 0] * 4 + over[:, 1] * 2 + over[:, 2]]
+        owner = np.where(column < 0, crossing[row], neighbours[crossing[row], column])
+        i, j, k = (nearest - over * b).T
         colors = np.where((owner >= 0)[:, None], blocks.color[owner, i, j, k], np.uint8(0))
     faces = weld_block_faces(lattice, local, b)[faces]
     return _finish(lattice, faces, colors, blocks.voxel_to_world, config)
@@ -211,18 +219,24 @@ class BlockIndex:
         return np.where(self.codes[at] == wanted, self.order[at], -1)
 
 
-def pad_blocks(keys: np.ndarray, arrays: list[np.ndarray], fills: list,
-               index: BlockIndex | None = None) -> list[np.ndarray]:
-    """Each ``(N, b, b, b)`` block array padded to ``(N, b+1, b+1, b+1)`` with the first voxel
-    layers of the blocks at ``keys + (1, 0, 0)``, ``(0, 1, 0)``, ... ``(1, 1, 1)``, and with
-    ``fills`` where no such block is allocated (``index``: a :class:`BlockIndex` of ``keys``)."""
-    index = index or BlockIndex(keys)
-    n, b = len(keys), arrays[0].shape[1]
-    padded = [np.full((n, b + 1, b + 1, b + 1), fill, a.dtype) for a, fill in zip(arrays, fills)]
+#: The neighbours whose first voxel layers pad a block, as block-key offsets.
+PAD_OFFSETS = ((1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1))
+#: Column of PAD_OFFSETS for the offset (x, y, z) in {0, 1}^3 at index 4x + 2y + z; -1: the block itself.
+NEIGHBOUR_COLUMN = np.array([-1] + [PAD_OFFSETS.index((o >> 2, (o >> 1) & 1, o & 1)) for o in range(1, 8)])
+
+
+def pad_blocks(arrays: list[np.ndarray], fills: list, neighbours: np.ndarray, blocks: np.ndarray,
+               rows: int | None = None) -> list[np.ndarray]:
+    """Blocks ``blocks`` of each ``(N, b, b, b)`` array, padded to ``(b+1)^3`` with the first voxel
+    layers of their neighbours at :data:`PAD_OFFSETS` (``neighbours``: ``(N, 7)`` rows, -1 where
+    none is allocated, which reads ``fills``), followed by blocks of ``fills`` up to ``rows``."""
+    n, b = len(blocks), arrays[0].shape[1]
+    rows = n if rows is None else rows
+    padded = [np.full((rows, b + 1, b + 1, b + 1), fill, a.dtype) for a, fill in zip(arrays, fills)]
     for out, a in zip(padded, arrays):
-        out[:, :b, :b, :b] = a
-    for offset in ((1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1)):
-        source = index.rows(keys + np.array(offset))
+        out[:n, :b, :b, :b] = a[blocks]
+    for column, offset in enumerate(PAD_OFFSETS):
+        source = neighbours[blocks, column]
         found = np.nonzero(source >= 0)[0]
         into = tuple(b if d else slice(0, b) for d in offset)  # the padding layer along each offset axis
         take = tuple(0 if d else slice(0, b) for d in offset)  # the neighbour's first layer

@@ -45,6 +45,7 @@ def test_hololens_end_to_end(hololens_dir, out_dir, capsys):
     assert code == 0
     summary = capsys.readouterr().err.strip().splitlines()[-1]
     assert "187 frames" in summary and "vertices" in summary and "fuse" in summary
+    assert "known" in summary and "export" in summary  # --save-grids exported the dense grids
     mesh = trimesh.load(out, process=False)
     extent = mesh.bounds[1] - mesh.bounds[0]
     np.testing.assert_allclose(extent, HOLOLENS_ROOM_M, atol=ROOM_TOLERANCE_M)
@@ -64,7 +65,10 @@ def test_demo(out_dir, capsys):
 
     out = out_dir / "demo.obj"
     assert main(["--demo", "--out", str(out)]) == 0
-    assert "completion is not available" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "completion is not available" in err
+    summary = err.strip().splitlines()[-1]
+    assert "voxels fused" in summary and "export" not in summary  # a mesh-only run: no dense grids
     mesh = trimesh.load(out, process=False, force="mesh")
     np.testing.assert_allclose(mesh.bounds[1] - mesh.bounds[0], [4.0, 2.6, 3.6], atol=0.1)
 
