@@ -219,8 +219,8 @@ class Pipeline:
                              f"(0, or beyond {cfg.fusion.max_depth:g} m)")
         timings["fuse"] = time.perf_counter() - t
 
+        # The mesh is filled in below; the dense grids are exported when first read.
         result = PipelineResult(None, alignment, timings, fusion.frames_fused, cfg, 0, fusion.export)
-        t = time.perf_counter()
         if self.completer is not None:
             result.fused_voxels = fusion.fused_voxels(0)
             grids = result.grids  # exported here, and timed as 'export'
@@ -230,6 +230,7 @@ class Pipeline:
             t = time.perf_counter()
             mesh = extract_completion_mesh(result.completion)
         else:
+            t = time.perf_counter()
             blocks = fusion.blocks(0)
             result.fused_voxels = int(np.count_nonzero(blocks.weight))
             mesh = extract_block_mesh(blocks, cfg.mesh)
