@@ -326,7 +326,7 @@ class TSDFFusion:
         """(start, shape) in lattice voxels of the box around every allocated block of a level."""
         br = self.config.level_block_resolution(level)
         hashmap = self.grids[level].hashmap()
-        keys = hashmap.key_tensor()[hashmap.active_buf_indices()].cpu().numpy().astype(np.int64)
+        keys = self._active(hashmap.key_tensor(), hashmap.active_buf_indices()).astype(np.int64)
         if len(keys) == 0:
             return None, None
         lo, hi = keys.min(axis=0), keys.max(axis=0) + 1
@@ -344,21 +344,20 @@ class TSDFFusion:
         out = {n: np.zeros(shape + (3,), np.uint8) if n == "color" else np.zeros(shape, np.float32)
                for n in names}
         hashmap = grid.hashmap()
-        buffers = hashmap.active_buf_indices().cpu().numpy()
-        keys = hashmap.key_tensor().cpu().numpy()[buffers].astype(np.int64)
-        attrs = {n: grid.attribute(n).cpu().numpy() for n in names}  # (capacity, z, y, x, C) views
-        if "color" in attrs:  # converted for all active blocks at once, then copied block by block
-            attrs["color"] = fused_color(attrs["color"][buffers])
+        index = hashmap.active_buf_indices()
+        keys = self._active(hashmap.key_tensor(), index).astype(np.int64)
+        attrs = {n: self._active(grid.attribute(n), index) for n in names}  # (blocks, z, y, x, C)
+        if "color" in attrs:  # converted for all blocks at once, then copied block by block
+            attrs["color"] = fused_color(attrs["color"])
         size = np.array(shape)
         # One slice copy per block and attribute: far cheaper than scattering every voxel.
-        for index, (first, buf) in enumerate(zip((keys * br - start).tolist(), buffers.tolist())):
+        for row, first in enumerate((keys * br - start).tolist()):
             lo = [max(0, -f) for f in first]
             hi = [min(br, n - f) for f, n in zip(first, size)]
             if any(h <= l for l, h in zip(lo, hi)):
                 continue
             window = tuple(slice(f + l, f + h) for f, l, h in zip(first, lo, hi))
             for name in names:
-                row = index if name == "color" else buf
                 block = attrs[name][row, lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]].transpose(2, 1, 0, 3)
                 out[name][window] = block if name == "color" else block[..., 0]
         return out

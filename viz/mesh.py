@@ -121,9 +121,10 @@ def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> M
     the vertices that two neighbouring blocks both find are welded (:func:`weld_block_faces`).
     """
     config = config or MeshConfig()
-    n, b = len(blocks), blocks.block_resolution
-    if n == 0:
-        return _finish(np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, blocks.voxel_to_world, config)
+    b = blocks.block_resolution
+    empty = Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
+    if len(blocks) == 0:
+        return empty
     index = BlockIndex(blocks.keys)
     neighbours = np.stack([index.rows(blocks.keys + np.array(o)) for o in PAD_OFFSETS], axis=1)
     observed = blocks.weight >= config.min_weight
@@ -138,7 +139,7 @@ def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> M
     crossing = np.nonzero(or_neighbours(below) & or_neighbours(above) & (below | above))[0]
     n = len(crossing)
     if n == 0:
-        return _finish(np.zeros((0, 3)), np.zeros((0, 3), np.int64), None, blocks.voxel_to_world, config)
+        return empty
     a = int(np.ceil(n ** (1 / 3)))
     layout = np.array([a, a, -(-n // (a * a))])  # blocks along x, y and z of the cube
     tsdf, observed = pad_blocks([blocks.tsdf, observed], [np.float32(3.0), False], neighbours, crossing,
