@@ -4,11 +4,11 @@ Compares, in one run and interleaved (this machine's timings drift between runs)
 
 * ``bare``: a bare Open3D VoxelBlockGrid integrate loop at the finest voxel size, reading included
   (Open3D's own image reader, one grid, colour);
-* ``pipeline``: ``Pipeline().run()`` without completion, i.e. what ``sc-reconstruct --no-complete``
-  does in-process: survey, fusion at three levels with free-space carving, the mesh (from the
-  finest level's sparse blocks); plus writing the mesh;
-* ``pipeline + grids``: the same, plus the dense export of the three grids that completion and
-  ``--save-grids`` read (writing them excluded).
+* ``sc-reconstruct``: the command ``sc-reconstruct --rgbd DIR --out mesh.ply --no-complete``, run
+  in this process: survey, fusion of the finest level, the mesh from its sparse blocks, writing
+  the PLY and its JSON;
+* ``pipeline + grids``: ``Pipeline().run()`` fusing all three levels with free-space carving, plus
+  the dense export of the grids that completion and ``--save-grids`` read (writing them excluded).
 
 Then peak RSS of the whole pipeline in fresh processes over the sequence once and three times
 (the same room, three times the frames): it must not grow with the number of frames.
@@ -53,24 +53,34 @@ def bare_loop(data: Path, voxel: float, max_depth: float, block_resolution: int 
     return time.perf_counter() - t
 
 
-def pipeline_run(data: Path, voxel: float, max_depth: float, out: Path, grids: bool = False) -> dict:
+def cli_run(data: Path, voxel: float, max_depth: float, out: Path) -> dict:
+    """``sc-reconstruct --rgbd DATA --out OUT --no-complete``, in this process (its imports are
+    warm, like the bare loop's): survey, fusion of the finest level, the mesh from its blocks,
+    writing the PLY and its JSON."""
+    from reconstruct.cli import main
+
+    t = time.perf_counter()
+    code = main(["--rgbd", str(data), "--out", str(out), "--no-complete", "--voxel-size", str(voxel),
+                 "--max-depth", str(max_depth), "--force"])
+    total = time.perf_counter() - t
+    if code != 0:
+        raise RuntimeError(f"sc-reconstruct exited with {code}")
+    stats = json.loads(out.with_name(out.name + ".json").read_text())["stats"]
+    return {"total": total, "stages": stats["seconds"], "frames": stats["frames"], "vertices": stats["vertices"]}
+
+
+def pipeline_grids_run(data: Path, voxel: float, max_depth: float) -> dict:
+    """``Pipeline().run()`` with every level fused and free space carved (what completion and
+    ``--save-grids`` run), then the dense export of the three grids (writing them excluded)."""
     from reconstruct.fusion import FusionConfig
     from reconstruct.pipeline import Pipeline, PipelineConfig
     from reconstruct.readers import load_frames
-    from viz.export import write_mesh
 
     t = time.perf_counter()
-    frames = load_frames(data)
     config = PipelineConfig(fusion=FusionConfig(voxel_size=voxel, max_depth=max_depth), progress=False)
-    result = Pipeline(config).run(frames)
-    if grids:
-        result.grids  # the dense export, timed into result.timings['export']
-    t_write = time.perf_counter()
-    write_mesh(result.mesh, out)
-    end = time.perf_counter()
-    stages = dict(result.timings, write=end - t_write)
-    return {"total": end - t, "stages": stages, "frames": result.frames,
-            "grid": list(result.grids.finest.shape), "vertices": len(result.mesh.vertices)}
+    result = Pipeline(config).run(load_frames(data))
+    result.grids  # the dense export, timed into result.timings['export']
+    return {"total": time.perf_counter() - t, "stages": dict(result.timings), "grid": list(result.grids.finest.shape)}
 
 
 def stage_costs(data: Path, voxel: float, max_depth: float) -> dict:
@@ -134,13 +144,13 @@ def main(argv=None) -> int:
     for voxel in args.voxels:
         bare, bare8, pipe, pipe_grids = [], [], [], []
         bare_loop(args.data, voxel, args.max_depth)  # warm the page cache and Open3D
-        pipeline_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply")  # and the pipeline's imports
+        cli_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply")  # and the pipeline's imports
         for _ in range(args.repeats):
             bare.append(bare_loop(args.data, voxel, args.max_depth))
             # The same loop with the pipeline's level-0 block size: the like-for-like baseline.
             bare8.append(bare_loop(args.data, voxel, args.max_depth, block_resolution=8))
-            pipe.append(pipeline_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply"))
-            pipe_grids.append(pipeline_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply", grids=True))
+            pipe.append(cli_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply"))
+            pipe_grids.append(pipeline_grids_run(args.data, voxel, args.max_depth))
         n = pipe[0]["frames"]
         bare_s, bare8_s = statistics.median(bare), statistics.median(bare8)
         pipe_s = statistics.median(p["total"] for p in pipe)
@@ -148,12 +158,14 @@ def main(argv=None) -> int:
         stages = {k: statistics.median(p["stages"][k] for p in pipe) for k in pipe[0]["stages"]}
         costs = stage_costs(args.data, voxel, args.max_depth)
         report["runs"][f"{voxel * 100:.1f}cm"] = {
-            "frames": n, "grid": pipe[0]["grid"], "vertices": pipe[0]["vertices"],
+            "frames": n, "grid": pipe_grids[0]["grid"], "vertices": pipe[0]["vertices"],
             "bare_s": bare, "bare_8_s": bare8, "pipeline_s": [p["total"] for p in pipe],
             "pipeline_with_grids_s": [p["total"] for p in pipe_grids],
             "ratio_to_bare_8": pipe_s / bare8_s, "ratio_with_grids_to_bare_8": grids_s / bare8_s,
             "bare_fps": n / bare_s, "pipeline_fps": n / pipe_s, "ratio": pipe_s / bare_s,
             "pipeline_stages_s": stages,
+            "pipeline_with_grids_stages_s": {k: statistics.median(p["stages"][k] for p in pipe_grids)
+                                             for k in pipe_grids[0]["stages"]},
             "export_s": statistics.median(p["stages"]["export"] for p in pipe_grids),
             "stage_costs_s": costs,
         }
@@ -161,7 +173,8 @@ def main(argv=None) -> int:
               f"({n / pipe_s:.0f} fps), ratio {pipe_s / bare_s:.2f} ({pipe_s / bare8_s:.2f} to 8^3), with grids "
               f"{grids_s:.2f} s; carving {costs['carving']:.2f} s + export {costs['dense_export']:.2f} s vs "
               f"integration {costs['integrate_no_carving']:.2f} s", file=sys.stderr)
-    (args.out / "bench_mesh.ply").unlink(missing_ok=True)
+    for leftover in ("bench_mesh.ply", "bench_mesh.ply.json"):
+        (args.out / leftover).unlink(missing_ok=True)
     report["peak_rss_mb"] = {f"x{r}": peak_rss_mb(args.data, r) for r in (1, 3)}
     print(f"peak RSS: {report['peak_rss_mb']}", file=sys.stderr)
     (args.out / "fusion.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -170,8 +183,8 @@ def main(argv=None) -> int:
 
 
 def markdown(report: dict) -> str:
-    lines = ["| voxel | frames | bare loop, 16^3 blocks | bare loop, 8^3 blocks | sc pipeline, mesh only "
-             "(`--no-complete`) | ratio to 16^3 / 8^3 | pipeline + dense grids | ratio to 8^3 | integration | "
+    lines = ["| voxel | frames | bare loop, 16^3 blocks | bare loop, 8^3 blocks | `sc-reconstruct --no-complete` "
+             "| ratio to 16^3 / 8^3 | pipeline + dense grids | ratio to 8^3 | integration | "
              "carving + dense export |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in report["runs"].items():
@@ -187,10 +200,13 @@ def markdown(report: dict) -> str:
     lines.append(f"Peak RSS at 4.7 cm: {rss['x1']:.0f} MB for the 187 frames, {rss['x3']:.0f} MB for the same "
                  f"room scanned three times over (561 frames).")
     lines.append("")
-    lines.append("Pipeline stages (median): " + "; ".join(
+    lines.append("Stages of `sc-reconstruct` (median): " + "; ".join(
         f"{name}: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["pipeline_stages_s"].items())
-        + f", dense export {r['export_s']:.2f} s (grid {'x'.join(map(str, r['grid']))})"
-        for name, r in report["runs"].items()))
+        for name, r in report["runs"].items()) + ".")
+    lines.append("")
+    lines.append("Stages of the pipeline with grids (median): " + "; ".join(
+        f"{name}: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["pipeline_with_grids_stages_s"].items())
+        + f" (grid {'x'.join(map(str, r['grid']))})" for name, r in report["runs"].items()) + ".")
     return "\n".join(lines)
 
 

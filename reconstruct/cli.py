@@ -85,7 +85,8 @@ def run(args) -> int:
     max_depth = args.max_depth if args.max_depth is not None else FusionConfig.max_depth
     fusion = FusionConfig(voxel_size=args.voxel_size, max_depth=max_depth, device=args.device)
     config = PipelineConfig(fusion=fusion, gravity=tuple(args.gravity) if args.gravity else None,
-                            mesh_frame="aligned" if args.aligned else "world")
+                            mesh_frame="aligned" if args.aligned else "world",
+                            grids=args.save_grids is not None)  # a mesh alone needs the finest level only
     if args.demo:
         from .synthetic import demo_frames
 

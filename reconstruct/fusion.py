@@ -306,7 +306,8 @@ class TSDFFusion:
         weight = np.ascontiguousarray(self._active(grid.attribute("weight"), index)[..., 0].transpose(0, 3, 2, 1))
         rgb = None
         if color and level == 0 and self.with_color:
-            rgb = np.ascontiguousarray(fused_color(self._active(grid.attribute("color"), index)).transpose(0, 3, 2, 1, 4))
+            # A transposed view: the mesh reads the colour of a few voxels, so no copy to [x, y, z].
+            rgb = fused_color(self._active(grid.attribute("color"), index)).transpose(0, 3, 2, 1, 4)
         rotation = self.world_from_aligned[:3, :3]
         origin = rotation @ np.full(3, cfg.level_shift(level)) + self.world_from_aligned[:3, 3]
         return BlockGrid(keys, tsdf, weight, cfg.level_voxel_size(level), origin, rotation, rgb)

@@ -5,7 +5,8 @@
 
 1. survey: a few frames, depth only, fused at a coarse voxel size to find the gravity-aligned
    frame (:mod:`reconstruct.gravity`);
-2. fuse: every frame, fused at all hierarchy levels directly in the aligned frame;
+2. fuse: every frame, fused at all hierarchy levels directly in the aligned frame, with free-space
+   carving (``PipelineConfig.grids=False``: the finest level alone, which is all a mesh needs);
 3. export: dense grids in ScanComplete's encoding (:meth:`TSDFFusion.export`), when something
    asks for them: the completion stage, :meth:`PipelineResult.save_grids`, or
    :attr:`PipelineResult.grids`;
@@ -14,7 +15,9 @@
    straight on the finest level's sparse blocks (:func:`viz.mesh.extract_block_mesh`).
 
 A mesh-only run never builds the dense grids: for the HoloLens room at 2 cm, the finest is a
-40M-voxel box (500 MB) of which 5M voxels were fused.
+40M-voxel box (500 MB) of which 5M voxels were fused. With ``grids=False`` (what ``sc-reconstruct``
+does unless ``--save-grids`` asks for them) it does not fuse the coarser levels or carve free space
+either; the mesh is the same, since it comes from the finest level's blocks alone.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ import logging
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -60,6 +63,10 @@ class PipelineConfig:
     """Voxel size of the survey fusion, metres (at least the finest level's)."""
     progress: bool | None = None
     """Show a tqdm progress bar per stage on stderr; None: only when stderr is a terminal."""
+    grids: bool = True
+    """Fuse every hierarchy level and carve free space, so that the result can export
+    ScanComplete's grids (completion needs them). False fuses the finest level alone: the same
+    mesh, a quarter less work at 2 cm, and no grids (reading ``PipelineResult.grids`` then raises)."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +91,7 @@ class PipelineResult:
     frames: int  #: frames fused (frames with no valid depth are skipped)
     config: PipelineConfig
     fused_voxels: int  #: finest-level voxels that received a TSDF sample
-    export: Callable[[], GridHierarchy] = field(repr=False)  #: builds the dense grids
+    export: Callable[[], GridHierarchy] | None = field(repr=False)  #: builds the dense grids; None: cannot
     completion: object | None = None  #: complete.CompletionResult, when a completer ran
     _grids: GridHierarchy | None = field(default=None, repr=False)
 
@@ -92,6 +99,9 @@ class PipelineResult:
     def grids(self) -> GridHierarchy:
         """The fused grids in ScanComplete's encoding, finest first (exported on first use)."""
         if self._grids is None:
+            if self.export is None:
+                raise ValueError("this run fused the finest level only (PipelineConfig.grids=False), so it "
+                                 "has no ScanComplete grids; run with grids=True to export them")
             t = time.perf_counter()
             self._grids = self.export()
             self.timings["export"] = time.perf_counter() - t
@@ -198,6 +208,8 @@ class Pipeline:
         from viz.mesh import extract_block_mesh, extract_completion_mesh
 
         cfg = self.config
+        if self.completer is not None and not cfg.grids:
+            raise ValueError("completion reads the fused grids: PipelineConfig.grids must be True with a completer")
         if not isinstance(frames, Sequence):
             log.info("frames is a one-shot iterable; holding it in memory for the survey pass "
                      "(pass a FrameSequence from load_frames to stream from disk)")
@@ -211,7 +223,9 @@ class Pipeline:
         timings["survey"] = time.perf_counter() - t
 
         t = time.perf_counter()
-        fusion = TSDFFusion(cfg.fusion, alignment.world_from_aligned, surface_area_m2=survey.surface_area_m2)
+        fusion_config = cfg.fusion if cfg.grids else replace(cfg.fusion, levels=1)
+        fusion = TSDFFusion(fusion_config, alignment.world_from_aligned, carve=cfg.grids,
+                            surface_area_m2=survey.surface_area_m2)
         for frame in self._progress(frames, "fuse", total=len(frames)):
             fusion.integrate(frame)
         if fusion.frames_fused == 0:
@@ -220,7 +234,8 @@ class Pipeline:
         timings["fuse"] = time.perf_counter() - t
 
         # The mesh is filled in below; the dense grids are exported when first read.
-        result = PipelineResult(None, alignment, timings, fusion.frames_fused, cfg, 0, fusion.export)
+        result = PipelineResult(None, alignment, timings, fusion.frames_fused, cfg, 0,
+                                fusion.export if cfg.grids else None)
         if self.completer is not None:
             result.fused_voxels = fusion.fused_voxels(0)
             grids = result.grids  # exported here, and timed as 'export'

@@ -215,7 +215,7 @@ class BlockGrid:
     voxel_size: float  #: metres
     origin: np.ndarray  #: (3,) world position of the centre of lattice voxel (0, 0, 0), metres
     axes: np.ndarray = field(default_factory=lambda: np.eye(3))  #: (3, 3) lattice x, y, z in world, as columns
-    color: np.ndarray | None = None  #: (N, b, b, b, 3) uint8 fused RGB, or None
+    color: np.ndarray | None = None  #: (N, b, b, b, 3) uint8 fused RGB (may be a strided view), or None
 
     def __post_init__(self):
         n = len(self.keys)

@@ -1,4 +1,6 @@
 """sc-reconstruct end to end, and its handling of bad input (exit code 2, one line, no output)."""
+import json
+
 import numpy as np
 import pytest
 
@@ -46,6 +48,7 @@ def test_hololens_end_to_end(hololens_dir, out_dir, capsys):
     summary = capsys.readouterr().err.strip().splitlines()[-1]
     assert "187 frames" in summary and "vertices" in summary and "fuse" in summary
     assert "known" in summary and "export" in summary  # --save-grids exported the dense grids
+    assert json.loads((out_dir / "room.ply.json").read_text())["config"]["grids"] is True
     mesh = trimesh.load(out, process=False)
     extent = mesh.bounds[1] - mesh.bounds[0]
     np.testing.assert_allclose(extent, HOLOLENS_ROOM_M, atol=ROOM_TOLERANCE_M)
@@ -69,6 +72,8 @@ def test_demo(out_dir, capsys):
     assert "completion is not available" in err
     summary = err.strip().splitlines()[-1]
     assert "voxels fused" in summary and "export" not in summary  # a mesh-only run: no dense grids
+    # ... and it fused the finest level alone (no --save-grids).
+    assert json.loads((out_dir / "demo.obj.json").read_text())["config"]["grids"] is False
     mesh = trimesh.load(out, process=False, force="mesh")
     np.testing.assert_allclose(mesh.bounds[1] - mesh.bounds[0], [4.0, 2.6, 3.6], atol=0.1)
 

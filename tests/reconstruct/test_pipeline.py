@@ -45,6 +45,23 @@ def test_a_mesh_only_run_exports_no_grids():
     np.testing.assert_allclose(dense.bounds, result.mesh.bounds, atol=1e-4)
 
 
+def test_a_run_without_grids_fuses_the_finest_level_alone_into_the_same_mesh():
+    frames = demo_frames(16, 120, 90)
+    meshes = {}
+    for grids in (True, False):
+        config = PipelineConfig(fusion=FusionConfig(voxel_size=0.08), progress=False, grids=grids)
+        run = Pipeline(config).run(frames)
+        meshes[grids] = run.mesh
+    np.testing.assert_array_equal(meshes[True].vertices, meshes[False].vertices)
+    np.testing.assert_array_equal(meshes[True].faces, meshes[False].faces)
+    np.testing.assert_array_equal(meshes[True].colors, meshes[False].colors)
+    assert run.fused_voxels > 1000 and "voxels fused" in run.summary()
+    with pytest.raises(ValueError, match="grids=False"):
+        run.grids
+    with pytest.raises(ValueError, match="grids must be True"):
+        Pipeline(config, completer=RecordingCompleter()).run(frames)
+
+
 def test_mesh_is_in_the_input_world_frame(result):
     lo, hi = result.mesh.bounds
     np.testing.assert_allclose(lo, [0.0, 0.0, 0.0], atol=0.1)
