@@ -153,7 +153,7 @@ def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> M
         return tiles.reshape(*layout, side, side, side).transpose(0, 3, 1, 4, 2, 5).reshape(layout * side)
 
     vertices, faces = _marching_cubes_cells(cube(tsdf), cube(cells))
-    tile = (vertices // side).astype(np.int64)
+    tile = vertices.astype(np.int64) // side  # coordinates are >= 0: truncation floors them
     local = vertices - tile * side
     row = (tile[:, 0] * layout[1] + tile[:, 1]) * layout[2] + tile[:, 2]
     lattice = keys[row] * b + local
@@ -199,14 +199,21 @@ def weld_block_faces(lattice: np.ndarray, local: np.ndarray, b: int) -> np.ndarr
 
 
 class BlockIndex:
-    """Finds blocks by their keys (a sorted table of the keys' codes; no Python loop)."""
+    """Finds blocks by their keys, with no Python loop: a dense table of rows over the keys'
+    bounding box when it has at most ``dense_limit`` cells (a room at 2 cm: 82k), else a sorted
+    table of the keys' codes."""
 
-    def __init__(self, keys: np.ndarray):
+    def __init__(self, keys: np.ndarray, dense_limit: int = 1 << 24):
         self.low = keys.min(axis=0)
         self.span = keys.max(axis=0) - self.low + 3  # room for keys one past either end
         codes = self._code(keys)
-        self.order = np.argsort(codes)
-        self.codes = codes[self.order]
+        self.table = None
+        if int(np.prod(self.span)) <= dense_limit:
+            self.table = np.full(int(np.prod(self.span)) + 1, -1, np.int64)  # the last cell: "outside"
+            self.table[codes] = np.arange(len(keys))
+        else:
+            self.order = np.argsort(codes)
+            self.codes = codes[self.order]
 
     def _code(self, keys: np.ndarray) -> np.ndarray:
         k = keys - self.low + 1
@@ -216,6 +223,8 @@ class BlockIndex:
         """The row of each key in the table, -1 where it is absent."""
         inside = np.all((keys >= self.low - 1) & (keys <= self.low + self.span - 2), axis=1)
         wanted = np.where(inside, self._code(np.where(inside[:, None], keys, self.low)), -1)
+        if self.table is not None:
+            return self.table[wanted]  # -1 reads the last cell
         at = np.minimum(np.searchsorted(self.codes, wanted), len(self.codes) - 1)
         return np.where(self.codes[at] == wanted, self.order[at], -1)
 

@@ -180,3 +180,15 @@ def test_block_mesh_is_the_dense_mesh_of_the_same_voxels(b, first, drop):
         edges = np.sort(np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]]), axis=1)
         _, count = np.unique(edges, axis=0, return_counts=True)
         assert np.all(count == 2)
+
+
+def test_block_index_finds_rows_with_either_table():
+    from viz.mesh import BlockIndex
+
+    rng = np.random.default_rng(3)
+    keys = np.unique(rng.integers(-6, 7, (300, 3)), axis=0)
+    rng.shuffle(keys)
+    queries = np.concatenate([keys, rng.integers(-9, 10, (500, 3))])  # present, absent and outside
+    expected = np.array([next((i for i, k in enumerate(keys) if tuple(k) == tuple(q)), -1) for q in queries])
+    for limit in (1 << 24, 0):  # the dense table, then the sorted codes
+        np.testing.assert_array_equal(BlockIndex(keys, dense_limit=limit).rows(queries), expected)
