@@ -108,6 +108,11 @@ class PipelineResult:
         return self._grids
 
     @property
+    def has_grids(self) -> bool:
+        """Whether the run fused the grids (exported or not yet); False with ``PipelineConfig.grids=False``."""
+        return self._grids is not None or self.export is not None
+
+    @property
     def grids_exported(self) -> bool:
         return self._grids is not None
 
@@ -148,19 +153,21 @@ class PipelineResult:
 
     def save_grids(self, folder) -> list[Path]:
         """``level0.npz`` (finest), ``level1.npz``, ... in ``folder`` (created if missing)."""
-        folder = Path(folder)
+        grids, folder = self.grids, Path(folder)  # raises before creating anything if there are none
         folder.mkdir(parents=True, exist_ok=True)
-        return [save_grid(grid, folder / f"level{i}.npz", self.grids.world_from_aligned)
-                for i, grid in enumerate(self.grids.levels)]
+        return [save_grid(grid, folder / f"level{i}.npz", grids.world_from_aligned)
+                for i, grid in enumerate(grids.levels)]
 
     def save(self, folder, mesh_name: str = "mesh.ply") -> Path:
-        """Mesh, grids, resolved config and stats in ``folder``."""
+        """Mesh, grids (unless the run fused none: ``PipelineConfig.grids=False``), resolved config
+        and stats in ``folder``."""
         from viz.export import write_mesh
 
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         write_mesh(self.mesh, folder / mesh_name)
-        self.save_grids(folder)
+        if self.has_grids:
+            self.save_grids(folder)
         write_json({"config": asdict(self.config), "stats": self.stats()}, folder / "run.json")
         return folder
 

@@ -27,6 +27,7 @@ def test_result_holds_mesh_grids_and_stage_times(result):
     assert result.completion is None
     assert result.fused_voxels == np.count_nonzero(result.grids.finest.weight) > 10000
     assert "48 frames" in result.summary() and "known" in result.summary()
+    assert result.has_grids
 
 
 def test_a_mesh_only_run_exports_no_grids():
@@ -45,7 +46,7 @@ def test_a_mesh_only_run_exports_no_grids():
     np.testing.assert_allclose(dense.bounds, result.mesh.bounds, atol=1e-4)
 
 
-def test_a_run_without_grids_fuses_the_finest_level_alone_into_the_same_mesh():
+def test_a_run_without_grids_fuses_the_finest_level_alone_into_the_same_mesh(tmp_path):
     frames = demo_frames(16, 120, 90)
     meshes = {}
     for grids in (True, False):
@@ -58,6 +59,9 @@ def test_a_run_without_grids_fuses_the_finest_level_alone_into_the_same_mesh():
     assert run.fused_voxels > 1000 and "voxels fused" in run.summary()
     with pytest.raises(ValueError, match="grids=False"):
         run.grids
+    assert not run.has_grids
+    run.save(tmp_path / "run")  # the mesh, config and stats; no grids to save
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["mesh.ply", "run.json"]
     with pytest.raises(ValueError, match="grids must be True"):
         Pipeline(config, completer=RecordingCompleter()).run(frames)
 
