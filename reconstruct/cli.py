@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--aligned", action="store_true",
                    help="write the mesh in the gravity-aligned frame (y up, floor at 0) instead of the input's")
     p.add_argument("--save-grids", type=Path, metavar="DIR",
-                   help="also write DIR/level0.npz (finest), level1.npz, level2.npz")
+                   help="also write DIR/level0.npz (finest), level1.npz, level2.npz (without it only the finest "
+                        "level is fused, which is all the mesh needs)")
     p.add_argument("--snapshot", type=Path, metavar="PNG",
                    help="also write a side-by-side image: fused input | completed geometry | semantic labels "
                         "(the fused input alone while completion is unavailable)")
