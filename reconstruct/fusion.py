@@ -297,9 +297,7 @@ class TSDFFusion:
         fused colour at level 0 (unless ``color`` is False)."""
         cfg = self.config
         grid = self.grids[level]
-        hashmap = grid.hashmap()
-        index = hashmap.active_buf_indices()
-        keys = self._active(hashmap.key_tensor(), index).astype(np.int64)
+        index, keys = self._active_keys(level)
         # Open3D lays a block out as (z, y, x, channel); ours are [x, y, z].
         tsdf = self._active(grid.attribute("tsdf"), index)[..., 0].transpose(0, 3, 2, 1)
         tsdf = np.multiply(tsdf, np.float32(TRUNCATION_VOXELS), out=np.empty(tsdf.shape, np.float32))
@@ -317,6 +315,13 @@ class TSDFFusion:
         hashmap = self.grids[level].hashmap()
         return int(np.count_nonzero(self._active(self.grids[level].attribute("weight"), hashmap.active_buf_indices())))
 
+    def _active_keys(self, level: int):
+        """Level ``level``'s active buffer indices (an Open3D tensor, for :meth:`_active`) and the
+        (N, 3) int64 keys of those blocks."""
+        hashmap = self.grids[level].hashmap()
+        index = hashmap.active_buf_indices()
+        return index, self._active(hashmap.key_tensor(), index).astype(np.int64)
+
     def _active(self, tensor, index) -> np.ndarray:
         """The rows ``index`` (active buffer indices) of an Open3D tensor, as a numpy array."""
         if self.device.get_type() == self._o3c.Device.DeviceType.CPU:
@@ -326,8 +331,7 @@ class TSDFFusion:
     def _block_bounds(self, level: int):
         """(start, shape) in lattice voxels of the box around every allocated block of a level."""
         br = self.config.level_block_resolution(level)
-        hashmap = self.grids[level].hashmap()
-        keys = self._active(hashmap.key_tensor(), hashmap.active_buf_indices()).astype(np.int64)
+        _, keys = self._active_keys(level)
         if len(keys) == 0:
             return None, None
         lo, hi = keys.min(axis=0), keys.max(axis=0) + 1
@@ -344,9 +348,7 @@ class TSDFFusion:
             names = ["tsdf", "weight"] + (["color"] if level == 0 and self.with_color else [])
         out = {n: np.zeros(shape + (3,), np.uint8) if n == "color" else np.zeros(shape, np.float32)
                for n in names}
-        hashmap = grid.hashmap()
-        index = hashmap.active_buf_indices()
-        keys = self._active(hashmap.key_tensor(), index).astype(np.int64)
+        index, keys = self._active_keys(level)
         attrs = {n: self._active(grid.attribute(n), index) for n in names}  # (blocks, z, y, x, C)
         if "color" in attrs:  # converted for all blocks at once, then copied block by block
             attrs["color"] = fused_color(attrs["color"])

@@ -74,8 +74,13 @@ def save_grid(grid, path, world_from_aligned=None) -> Path:
         arrays["color"] = grid.color
     if grid.weight is not None:
         arrays["weight"] = grid.weight
+    return write_npz(arrays, path)
+
+
+def write_npz(arrays: dict, path) -> Path:
+    """``arrays`` as a compressed ``.npz`` at ``path``, written under a temporary name and renamed."""
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
+        with open(tmp, "wb") as f:  # a file object: np.savez would append .npz to the temporary name
             np.savez_compressed(f, **arrays)
     return Path(path)
 

@@ -128,8 +128,33 @@ def _rigid_inverse(m: np.ndarray) -> np.ndarray:
     return inv
 
 
+class _Lattice:
+    """A regular lattice in the world: the centre of voxel (i, j, k) is at
+    ``origin + voxel_size * axes @ (i, j, k)`` (the grids' ``voxel_size``, ``origin`` and ``axes``)."""
+
+    def _check_lattice(self) -> None:
+        """Checks ``voxel_size`` and ``axes`` (a proper rotation), and stores origin and axes as float64."""
+        if not self.voxel_size > 0:
+            raise ValueError(f"voxel_size must be positive, got {self.voxel_size}")
+        origin = np.asarray(self.origin, dtype=np.float64).reshape(3)
+        axes = np.asarray(self.axes, dtype=np.float64)
+        if axes.shape != (3, 3) or not np.allclose(axes.T @ axes, np.eye(3), atol=1e-6) \
+                or np.linalg.det(axes) < 0:
+            raise ValueError("axes must be a proper rotation matrix (orthonormal columns, det +1)")
+        object.__setattr__(self, "origin", origin)
+        object.__setattr__(self, "axes", axes)
+
+    def world_to_voxel(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) world metres to continuous voxel indices (centres at integers)."""
+        return (np.asarray(points, dtype=np.float64) - self.origin) @ self.axes / self.voxel_size
+
+    def voxel_to_world(self, ijk: np.ndarray) -> np.ndarray:
+        """(N, 3) continuous voxel indices to world metres."""
+        return np.asarray(ijk, dtype=np.float64) * self.voxel_size @ self.axes.T + self.origin
+
+
 @dataclass(frozen=True, eq=False)
-class VoxelGrid:
+class VoxelGrid(_Lattice):
     """A dense grid in ScanComplete's input encoding (see the module docstring for axes).
 
     ``tsdf`` is in voxel units, truncated at :data:`TRUNCATION_VOXELS`; positive in
@@ -155,15 +180,7 @@ class VoxelGrid:
             raise ValueError(f"color must have shape {self.tsdf.shape + (3,)}, got {self.color.shape}")
         if self.weight is not None and self.weight.shape != self.tsdf.shape:
             raise ValueError(f"weight must have shape {self.tsdf.shape}, got {self.weight.shape}")
-        if not self.voxel_size > 0:
-            raise ValueError(f"voxel_size must be positive, got {self.voxel_size}")
-        origin = np.asarray(self.origin, dtype=np.float64).reshape(3)
-        axes = np.asarray(self.axes, dtype=np.float64)
-        if axes.shape != (3, 3) or not np.allclose(axes.T @ axes, np.eye(3), atol=1e-6) \
-                or np.linalg.det(axes) < 0:
-            raise ValueError("axes must be a proper rotation matrix (orthonormal columns, det +1)")
-        object.__setattr__(self, "origin", origin)
-        object.__setattr__(self, "axes", axes)
+        self._check_lattice()
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -185,14 +202,6 @@ class VoxelGrid:
         m[:3, 3] = -self.axes.T @ self.origin / self.voxel_size
         return m
 
-    def world_to_voxel(self, points: np.ndarray) -> np.ndarray:
-        """(N, 3) world metres to continuous voxel indices (centres at integers)."""
-        return (np.asarray(points, dtype=np.float64) - self.origin) @ self.axes / self.voxel_size
-
-    def voxel_to_world(self, ijk: np.ndarray) -> np.ndarray:
-        """(N, 3) continuous voxel indices to world metres."""
-        return np.asarray(ijk, dtype=np.float64) * self.voxel_size @ self.axes.T + self.origin
-
     @property
     def extent(self) -> np.ndarray:
         """(3,) size of the grid along its x, y, z axes, metres."""
@@ -200,7 +209,7 @@ class VoxelGrid:
 
 
 @dataclass(frozen=True, eq=False)
-class BlockGrid:
+class BlockGrid(_Lattice):
     """One fused level as Open3D keeps it: only its allocated blocks of ``b^3`` voxels (sparse).
 
     Voxel ``(i, j, k)`` of block ``n`` is the lattice voxel ``keys[n] * b + (i, j, k)``, whose centre
@@ -228,8 +237,7 @@ class BlockGrid:
             raise ValueError(f"weight must have shape {self.tsdf.shape}, got {self.weight.shape}")
         if self.color is not None and self.color.shape != self.tsdf.shape + (3,):
             raise ValueError(f"color must have shape {self.tsdf.shape + (3,)}, got {self.color.shape}")
-        object.__setattr__(self, "origin", np.asarray(self.origin, dtype=np.float64).reshape(3))
-        object.__setattr__(self, "axes", np.asarray(self.axes, dtype=np.float64))
+        self._check_lattice()
 
     @property
     def block_resolution(self) -> int:
@@ -237,10 +245,6 @@ class BlockGrid:
 
     def __len__(self) -> int:
         return len(self.keys)
-
-    def voxel_to_world(self, ijk: np.ndarray) -> np.ndarray:
-        """(N, 3) continuous lattice indices to world metres."""
-        return np.asarray(ijk, dtype=np.float64) * self.voxel_size @ self.axes.T + self.origin
 
 
 @dataclass(frozen=True, eq=False)

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from reconstruct.errors import InputError
-from reconstruct.io import atomic_path, write_json
+from reconstruct.io import write_json, write_npz
 from semantics.labels import CLASSES, NUM_CLASSES
 
 from .pairs import DataConfig, make_pair, sample_crops
@@ -108,13 +108,10 @@ def generate_shard(job: ShardJob) -> dict:
         "frames": len(pair.scan), "grid_shapes": [list(g.shape) for g in pair.grids.levels],
         "crops": crops_per_level, "class_histogram": histograms,
     }
-    path = Path(job.out) / shard_name(job.index)
-    with atomic_path(path) as tmp:
-        pair.timings["crops"] = time.perf_counter() - t  # cutting and packing; the write itself follows
-        meta["seconds"] = {k: round(v, 3) for k, v in pair.timings.items()}
-        arrays["meta"] = np.array(json.dumps(meta))
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
+    pair.timings["crops"] = time.perf_counter() - t  # cutting and packing; the write itself follows
+    meta["seconds"] = {k: round(v, 3) for k, v in pair.timings.items()}
+    arrays["meta"] = np.array(json.dumps(meta))
+    write_npz(arrays, Path(job.out) / shard_name(job.index))
     return meta
 
 
