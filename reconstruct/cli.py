@@ -132,11 +132,12 @@ def run(args) -> int:
         write_png(image, args.snapshot)
     result.timings["write"] = time.perf_counter() - t
     aligned_from_world = np.eye(4) if config.mesh_frame == "aligned" else result.alignment.aligned_from_world
+    stats = result.stats()
     write_json({"mesh": str(args.out), "snapshot": str(args.snapshot) if image is not None else None,
                 "frame": config.mesh_frame, "aligned_from_world": aligned_from_world,
-                "stats": result.stats(), "config": asdict(config)}, sidecar(args.out))
+                "stats": stats, "config": asdict(config)}, sidecar(args.out))
     outputs = f"{args.out}" + (f", {args.snapshot}" if image is not None else "")
-    print(f"sc-reconstruct: {result.summary()} -> {outputs} ({sidecar(args.out).name})", file=sys.stderr)
+    print(f"sc-reconstruct: {result.summary(stats)} -> {outputs} ({sidecar(args.out).name})", file=sys.stderr)
     return 0
 
 

@@ -140,17 +140,17 @@ class PipelineResult:
             "seconds": {k: round(v, 3) for k, v in self.timings.items()},
         }
 
-    def summary(self) -> str:
-        """One line: frames, voxels (fused; the grid's when exported), the mesh's numbers (vertices,
-        faces, box, labels), seconds per stage."""
-        from viz.mesh import describe_mesh, mesh_stats
+    def summary(self, stats: dict | None = None) -> str:
+        """One line from :meth:`stats` (computed here unless given): frames, voxels (fused; the
+        grid's when exported), the mesh's numbers (vertices, faces, box, labels), seconds per stage."""
+        from viz.mesh import describe_mesh
 
+        s = self.stats() if stats is None else stats
         stages = ", ".join(f"{k} {v:.2f}s" for k, v in self.timings.items())
-        voxels = f"{self.fused_voxels} voxels fused at {self.config.fusion.voxel_size * 100:.1f} cm"
-        if self.grids_exported:
-            finest = self.grids.finest
-            voxels += f" (grid {'x'.join(map(str, finest.shape))}, {int(finest.known.sum())} known)"
-        return f"{self.frames} frames, {voxels}, {describe_mesh(mesh_stats(self.mesh))}; {stages}"
+        voxels = f"{s['fused_voxels']} voxels fused at {s['voxel_size'] * 100:.1f} cm"
+        if "grid_shape" in s:
+            voxels += f" (grid {'x'.join(map(str, s['grid_shape']))}, {s['known_voxels']} known)"
+        return f"{s['frames']} frames, {voxels}, {describe_mesh(s)}; {stages}"
 
     def save_grids(self, folder) -> list[Path]:
         """``level0.npz`` (finest), ``level1.npz``, ... in ``folder`` (created if missing)."""
@@ -218,6 +218,8 @@ class Pipeline:
         cfg = self.config
         if self.completer is not None and not cfg.grids:
             raise ValueError("completion reads the fused grids: PipelineConfig.grids must be True with a completer")
+        if cfg.mesh_frame not in ("world", "aligned"):  # before the fusion, not after it
+            raise InputError(f"mesh_frame must be 'world' or 'aligned', got {cfg.mesh_frame!r}")
         if not isinstance(frames, Sequence):
             log.info("frames is a one-shot iterable; holding it in memory for the survey pass "
                      "(pass a FrameSequence from load_frames to stream from disk)")
@@ -260,8 +262,6 @@ class Pipeline:
             del blocks
         if cfg.mesh_frame == "aligned":
             mesh = mesh.transformed(alignment.aligned_from_world)
-        elif cfg.mesh_frame != "world":
-            raise InputError(f"mesh_frame must be 'world' or 'aligned', got {cfg.mesh_frame!r}")
         timings["mesh"] = time.perf_counter() - t
         log.info("mesh: %d vertices, %d faces", len(mesh.vertices), len(mesh.faces))
         result.mesh = mesh

@@ -158,3 +158,12 @@ def test_a_completed_run_snapshots_three_panels_and_writes_labels(offscreen, tmp
     labels = read_mesh(tmp_path / "run" / "mesh.ply").labels
     assert set(np.unique(labels)) == {CLASS_ID["floor"], CLASS_ID["wall"]}
     assert json.loads((tmp_path / "run" / "run.json").read_text())["stats"]["label_histogram"]["floor"] > 0
+
+
+def test_a_bad_mesh_frame_fails_before_any_frame_is_read():
+    def frames():
+        raise AssertionError("a frame was read")
+        yield
+
+    with pytest.raises(InputError, match="mesh_frame must be 'world' or 'aligned'"):
+        Pipeline(PipelineConfig(mesh_frame="camera", progress=False)).run(frames())
