@@ -44,6 +44,11 @@ class Mesh:
         if self.labels is not None and n and int(self.labels.max()) >= NUM_CLASSES:
             raise ValueError(f"labels must be class ids below {NUM_CLASSES}, got {int(self.labels.max())}")
 
+    @classmethod
+    def empty(cls) -> "Mesh":
+        """A mesh with no vertices and no faces."""
+        return cls(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
+
     def transformed(self, transform: np.ndarray) -> "Mesh":
         """The mesh moved by a 4x4 rigid transform."""
         m = np.asarray(transform, dtype=np.float64)
@@ -104,9 +109,15 @@ def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np
     vertices, faces = _marching_cubes_cells(volume, observed_cells(observed))
     colors = None
     if grid.color is not None:
-        nearest = np.clip(np.rint(vertices).astype(np.int64), 0, np.array(volume.shape) - 1)
-        colors = grid.color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
+        colors = grid.color[nearest_voxel(vertices, volume.shape)]
     return _finish(vertices, faces, colors, grid.voxel_to_world, config)
+
+
+def nearest_voxel(vertices: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (i, j, k) index arrays of the voxel nearest each of (N, 3) voxel-coordinate vertices,
+    inside a grid of ``shape``: index a grid's per-voxel arrays with it."""
+    nearest = np.clip(np.rint(vertices).astype(np.int64), 0, np.array(shape[:3]) - 1)
+    return nearest[:, 0], nearest[:, 1], nearest[:, 2]
 
 
 def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> Mesh:
@@ -122,9 +133,8 @@ def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> M
     """
     config = config or MeshConfig()
     b = blocks.block_resolution
-    empty = Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
     if len(blocks) == 0:
-        return empty
+        return Mesh.empty()
     index = BlockIndex(blocks.keys)
     neighbours = np.stack([index.rows(blocks.keys + np.array(o)) for o in PAD_OFFSETS], axis=1)
     observed = blocks.weight >= config.min_weight
@@ -139,7 +149,7 @@ def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> M
     crossing = np.nonzero(or_neighbours(below) & or_neighbours(above) & (below | above))[0]
     n = len(crossing)
     if n == 0:
-        return empty
+        return Mesh.empty()
     a = int(np.ceil(n ** (1 / 3)))
     layout = np.array([a, a, -(-n // (a * a))])  # blocks along x, y and z of the cube
     tsdf, observed = pad_blocks([blocks.tsdf, observed], [np.float32(3.0), False], neighbours, crossing,
@@ -339,12 +349,10 @@ def extract_completion_mesh(result) -> Mesh:
 
     tdf, grid = result.tdf, result.grid
     if tdf.min() > result.iso_level or tdf.max() < result.iso_level:
-        return Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
+        return Mesh.empty()
     vertices, faces, _, _ = marching_cubes(tdf, level=result.iso_level, allow_degenerate=False)
-    nearest = np.clip(np.rint(vertices).astype(np.int64), 0, np.array(tdf.shape) - 1)
-    labels = result.labels[nearest[:, 0], nearest[:, 1], nearest[:, 2]].astype(np.uint8)
-    colors = None
-    if grid.color is not None:
-        colors = grid.color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
+    nearest = nearest_voxel(vertices, tdf.shape)
+    labels = result.labels[nearest].astype(np.uint8)
+    colors = grid.color[nearest] if grid.color is not None else None
     # The TDF grows away from the surface, so faces wind counter-clockwise seen from outside it.
     return Mesh(grid.voxel_to_world(vertices).astype(np.float32), faces.astype(np.int32), colors, labels)

@@ -94,9 +94,7 @@ def side_by_side(panels: list[tuple[str, np.ndarray]], legend: bool = False,
         figure.paste(Image.fromarray(image), (x, title_height))
         x += w + GAP
     out = np.asarray(figure)
-    if legend:
-        out = np.concatenate([out, legend_image(width, background)], axis=0)
-    return out
+    return with_legend(out, background) if legend else out
 
 
 def with_legend(image: np.ndarray, background=(255, 255, 255)) -> np.ndarray:

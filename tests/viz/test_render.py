@@ -153,7 +153,7 @@ def test_a_mesh_without_colours_renders_plain_and_without_labels_refuses_semanti
 
 
 def test_an_empty_mesh_renders_the_background(renderer):
-    empty = Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
+    empty = Mesh.empty()
     image = renderer.render(empty, RenderConfig(**GOLDEN))
     assert image.shape == (120, 160, 3) and np.all(image == 255)
 
