@@ -235,9 +235,7 @@ class TSDFFusion:
         s = cfg.carve_pixel_stride or int(np.clip(2 * reach * frame.intrinsics.fx / cfg.max_depth, 2, 64))
         key = (frame.intrinsics, s)
         if key not in self._ray_cache:
-            k = frame.intrinsics
-            v, u = np.mgrid[s // 2: k.height: s, s // 2: k.width: s]
-            self._ray_cache[key] = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones(u.shape)], -1)
+            self._ray_cache[key] = frame.intrinsics.pixel_rays(s)
         rays = self._ray_cache[key]
         depth = frame.depth[s // 2:: s, s // 2:: s][: rays.shape[0], : rays.shape[1]]
         keep = (depth > 0) & (depth <= cfg.max_depth)

@@ -135,8 +135,12 @@ class RenderBuffers:
     cos_incidence: np.ndarray  #: (H, W) float32 |cos| of the angle between the ray and the surface normal
 
 
-class Renderer:
-    """Renders exact z-depth and shaded colour of a :class:`Scene`; ``threads`` = 0 uses every core."""
+class SceneRaycaster:
+    """Ray casting against a :class:`Scene` (Open3D's RaycastingScene): exact z-depth and shaded
+    colour of a view (:meth:`cast`, :meth:`render`), and the distance from points to the nearest
+    triangle (:meth:`nearest_surface`, for training targets). ``threads`` = 0 uses every core.
+
+    Not :class:`viz.render.Renderer`, which draws meshes with OpenGL for figures."""
 
     def __init__(self, scene: Scene, threads: int = 0):
         import open3d.core as o3c
@@ -152,8 +156,7 @@ class Renderer:
     def _camera_rays(self, k: Intrinsics):
         """(H*W, 3) float32 rays through the pixel centres (camera frame, z = 1), and 1 / their length."""
         if k not in self._pixels:
-            v, u = np.mgrid[0: k.height, 0: k.width]
-            rays = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones(u.shape)], -1).reshape(-1, 3)
+            rays = k.pixel_rays().reshape(-1, 3)
             self._pixels[k] = rays.astype(np.float32), (1 / np.linalg.norm(rays, axis=1)).astype(np.float32)
         return self._pixels[k]
 
@@ -209,7 +212,7 @@ class RenderedSequence(Sequence):
 
     def __init__(self, scene: Scene, intrinsics: Intrinsics, poses: list[np.ndarray], name: str = "synthetic"):
         self.scene, self.intrinsics, self.pose_list, self.name = scene, intrinsics, list(poses), name
-        self._renderer = None
+        self._raycaster = None
 
     def __len__(self) -> int:
         return len(self.pose_list)
@@ -217,9 +220,9 @@ class RenderedSequence(Sequence):
     def __getitem__(self, index):
         if isinstance(index, slice):
             return RenderedSequence(self.scene, self.intrinsics, self.pose_list[index], self.name)
-        if self._renderer is None:
-            self._renderer = Renderer(self.scene)
-        return self._renderer.render(self.intrinsics, self.pose_list[index], name=f"{self.name}/frame-{index:03d}")
+        if self._raycaster is None:
+            self._raycaster = SceneRaycaster(self.scene)
+        return self._raycaster.render(self.intrinsics, self.pose_list[index], name=f"{self.name}/frame-{index:03d}")
 
     @property
     def poses(self) -> np.ndarray:

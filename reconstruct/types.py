@@ -62,6 +62,14 @@ class Intrinsics:
         """(3, 3) float64 camera matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
+    def pixel_rays(self, stride: int = 1) -> np.ndarray:
+        """(H', W', 3) float64 rays through the centres of every ``stride``-th pixel, from pixel
+        ``stride // 2`` on each axis, in the camera frame with z = 1 (so ``depth * ray`` is the
+        point a pixel sees)."""
+        first = stride // 2
+        v, u = np.mgrid[first: self.height: stride, first: self.width: stride]
+        return np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy, np.ones(u.shape)], -1)
+
     def resized(self, width: int, height: int) -> "Intrinsics":
         """The same camera for an image resampled to ``width`` x ``height``."""
         sx, sy = width / self.width, height / self.height

@@ -103,7 +103,7 @@ def voxel_centres(grid, mask: np.ndarray | None = None) -> np.ndarray:
     return grid.voxel_to_world(ijk).astype(np.float32)
 
 
-def compute_targets(scene: SynthScene, grids: GridHierarchy, renderer) -> tuple[Targets, ...]:
+def compute_targets(scene: SynthScene, grids: GridHierarchy, raycaster) -> tuple[Targets, ...]:
     """TDF and nearest-surface labels at every level, coarsest first, refining only near surfaces.
 
     A child voxel's centre is within ``CHILD_OFFSET`` of its own voxel size from its parent's,
@@ -119,7 +119,7 @@ def compute_targets(scene: SynthScene, grids: GridHierarchy, renderer) -> tuple[
         query = np.ones(grid.shape, bool) if parent is None else upsample2(parent) < (TRUNCATION_VOXELS + CHILD_OFFSET) * vs
         points = voxel_centres(grid, query)
         if len(points):
-            d, tri = renderer.nearest_surface(points)
+            d, tri = raycaster.nearest_surface(points)
             distance[query], triangle[query] = d, tri
         tdf = np.minimum(distance / vs, TRUNCATION_VOXELS).astype(np.float32)
         labels = np.where(tdf < TRUNCATION_VOXELS, scene.labels[np.maximum(triangle, 0)], 0).astype(np.uint8)
@@ -145,7 +145,7 @@ def make_pair(seed: int, config: DataConfig | None = None, threads: int = 0) -> 
     grids = fuse_scan(frames, grid_bounds(scene, config.padding), config.fusion)
     timings["fusion"] = time.perf_counter() - t
     t = time.perf_counter()
-    targets = compute_targets(scene, grids, scan.renderer)
+    targets = compute_targets(scene, grids, scan.raycaster)
     timings["targets"] = time.perf_counter() - t
     return ScenePair(int(seed), scene, scan, grids, targets, timings)
 

@@ -142,16 +142,16 @@ class VirtualScan(Sequence):
     """
 
     def __init__(self, scene: SynthScene, poses: list[np.ndarray], config: ScanConfig, seed: int,
-                 renderer=None, threads: int = 0):
+                 raycaster=None, threads: int = 0):
         self.scene, self.pose_list, self.config, self.seed = scene, list(poses), config, int(seed)
         self.intrinsics = config.sensor.intrinsics
-        self._renderer, self._threads = renderer, threads
+        self._raycaster, self._threads = raycaster, threads
 
     @property
-    def renderer(self):
-        if self._renderer is None:
-            self._renderer = make_renderer(self.scene, self._threads)
-        return self._renderer
+    def raycaster(self):
+        if self._raycaster is None:
+            self._raycaster = make_raycaster(self.scene, self._threads)
+        return self._raycaster
 
     def __len__(self) -> int:
         return len(self.pose_list)
@@ -159,7 +159,7 @@ class VirtualScan(Sequence):
     def __getitem__(self, index):
         if isinstance(index, slice):
             return [self[i] for i in range(*index.indices(len(self)))]
-        buffers = self.renderer.cast(self.intrinsics, self.pose_list[index])
+        buffers = self.raycaster.cast(self.intrinsics, self.pose_list[index])
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0x5CA, index]))
         depth = apply_sensor(buffers.depth, buffers.cos_incidence, self.config.sensor, rng)
         return RGBDFrame(buffers.color, depth, self.intrinsics, self.pose_list[index],
@@ -170,14 +170,14 @@ class VirtualScan(Sequence):
         return np.stack(self.pose_list)
 
 
-def make_renderer(scene: SynthScene, threads: int = 0):
-    from reconstruct.synthetic import Renderer, Scene
+def make_raycaster(scene: SynthScene, threads: int = 0):
+    from reconstruct.synthetic import Scene, SceneRaycaster
 
-    return Renderer(Scene([scene.vertices.astype(np.float64)], [scene.triangles], [scene.albedo], [scene.labels]),
-                    threads=threads)
+    return SceneRaycaster(Scene([scene.vertices.astype(np.float64)], [scene.triangles], [scene.albedo],
+                                [scene.labels]), threads=threads)
 
 
-def plan_views(scene: SynthScene, config: ScanConfig, rng, renderer) -> list[np.ndarray]:
+def plan_views(scene: SynthScene, config: ScanConfig, rng, raycaster) -> list[np.ndarray]:
     """One camera per floor-plan region: the best-scoring of several candidates (poses, 4x4)."""
     lo, hi = scene.bounds[0][[0, 2]], scene.bounds[1][[0, 2]]
     cells = np.ceil((hi - lo) / config.region_size).astype(int)
@@ -195,14 +195,14 @@ def plan_views(scene: SynthScene, config: ScanConfig, rng, renderer) -> list[np.
             n = int(ok.sum())
             heights = np.clip(rng.normal(config.height_mean, config.height_sd, n), *config.height_range)
             positions = np.stack([xz[ok, 0], heights, xz[ok, 1]], axis=1)
-            distance, _ = renderer.nearest_surface(positions)
+            distance, _ = raycaster.nearest_surface(positions)
             yaw = rng.uniform(0, 2 * np.pi, n)
             pitch = np.radians(np.clip(rng.normal(config.pitch_mean_deg, config.pitch_sd_deg, n), *config.pitch_range_deg))
             roll = np.radians(rng.normal(0, config.roll_sd_deg, n))
             best, best_score = None, 0.0
             for k in np.flatnonzero(distance >= config.clearance):
                 pose = camera_pose(positions[k], yaw[k], pitch[k], roll[k])
-                view = renderer.cast(small, pose)
+                view = raycaster.cast(small, pose)
                 seen = (view.triangle >= 0) & (view.depth <= config.sensor.max_range)
                 # Surface area seen (a pixel covers z^2 / f^2 of a fronto-parallel surface), so a
                 # close-up of one table does not beat a view over the room.
@@ -223,6 +223,6 @@ def scan_scene(scene: SynthScene, config: ScanConfig | None = None, seed: int | 
     """Plan the cameras for ``scene`` and return its scan (frames rendered lazily)."""
     config = config or ScanConfig()
     seed = scene.seed if seed is None else int(seed)
-    renderer = make_renderer(scene, threads)
+    raycaster = make_raycaster(scene, threads)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0xCA3]))
-    return VirtualScan(scene, plan_views(scene, config, rng, renderer), config, seed, renderer=renderer)
+    return VirtualScan(scene, plan_views(scene, config, rng, raycaster), config, seed, raycaster=raycaster)

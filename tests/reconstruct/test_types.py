@@ -45,6 +45,17 @@ def test_intrinsics_matrix_shape_is_checked():
         Intrinsics.from_matrix(np.eye(2), 640, 480, source="K.txt")
 
 
+@pytest.mark.parametrize("stride", [1, 4, 7])
+def test_pixel_rays_project_back_onto_their_pixel_centres(stride):
+    k = Intrinsics(500, 480, 319.5, 239.5, 640, 480)
+    rays = k.pixel_rays(stride)
+    assert rays.shape == (len(range(stride // 2, 480, stride)), len(range(stride // 2, 640, stride)), 3)
+    pixels = 2.5 * rays.reshape(-1, 3) @ k.matrix.T  # points 2.5 m deep, projected
+    v, u = np.mgrid[stride // 2: 480: stride, stride // 2: 640: stride]
+    np.testing.assert_allclose(pixels[:, :2] / pixels[:, 2:], np.stack([u, v], -1).reshape(-1, 2), atol=1e-9)
+    np.testing.assert_array_equal(rays[..., 2], 1.0)
+
+
 def test_resized_intrinsics_keep_pixel_centres():
     k = Intrinsics(500, 500, 319.5, 239.5, 640, 480).resized(320, 240)
     assert (k.fx, k.cx, k.cy) == (250, 159.5, 119.5)
