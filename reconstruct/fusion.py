@@ -18,7 +18,7 @@ camera rays cross on their way to the surface (rays through a strided pixel subs
 carving done by Open3D's own kernel, at 1/64 of the finest level's voxel count. Finer levels take
 observed free space from their parents: a voxel is free when its parent's observed distance in
 front of the surface exceeds its own truncation plus its offset from the parent's centre
-(see :meth:`TSDFFusion.export`).
+(:func:`children_within_truncation`, see :meth:`TSDFFusion.export`).
 
 Block allocation runs on a strided copy of the depth image (blocks are 8 voxels wide at level 0
 by default, 38 cm at 4.7 cm voxels, far wider than a pixel's footprint); integration uses the full
@@ -370,56 +370,72 @@ class TSDFFusion:
         cover instead (no padding is added): scenes with known extents, such as training scenes.
 
         The finest grid's shape is a multiple of ``2**levels`` and its first voxel a multiple of
-        ``2**(levels-1)`` on the lattice, so every level nests exactly in the finer ones.
+        ``2**(levels-1)`` on the lattice, so every level nests exactly in the finer ones. Levels are
+        exported coarsest first: each carves the free space its parent observed
+        (:meth:`_export_level`).
         """
+        start0, dims = self._nested_box(*self._export_corners(surface, bounds))
+        levels: list[VoxelGrid] = []
+        parent_free = None
+        for level in reversed(range(self.config.levels)):
+            factor = 2 ** level
+            grid, parent_free = self._export_level(level, start0 // factor, tuple(int(d) for d in dims // factor),
+                                                   parent_free)
+            levels.append(grid)
+        return GridHierarchy(tuple(reversed(levels)), self.world_from_aligned.copy())
+
+    def _export_corners(self, surface: SurfaceSamples | None, bounds) -> tuple[np.ndarray, np.ndarray]:
+        """The min and max corner, aligned frame, metres, that the grids cover: ``bounds`` (checked),
+        else the fused surface (``surface``, or this fusion's own) plus ``padding``."""
         cfg = self.config
         if bounds is not None:
             lo, hi = (np.asarray(b, float) for b in bounds)
             if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
                 raise InputError(f"export bounds must be a min and a max corner (3 values each, max > min), "
                                  f"got {bounds!r}")
-        else:
-            surface = surface if surface is not None else self.surface_samples()
-            if len(surface.points) == 0:
-                raise InputError(f"no surface was fused from {self.frames_fused} frame(s) with depth: the "
-                                 f"depth is empty, or no place was seen at least {cfg.min_surface_weight:g} times")
-            points = surface.points @ self.aligned_from_world[:3, :3].T + self.aligned_from_world[:3, 3]
-            lo = points.min(axis=0) - cfg.padding
-            hi = points.max(axis=0) + cfg.padding
+            return lo, hi
+        surface = surface if surface is not None else self.surface_samples()
+        if len(surface.points) == 0:
+            raise InputError(f"no surface was fused from {self.frames_fused} frame(s) with depth: the "
+                             f"depth is empty, or no place was seen at least {cfg.min_surface_weight:g} times")
+        points = surface.points @ self.aligned_from_world[:3, :3].T + self.aligned_from_world[:3, 3]
+        return points.min(axis=0) - cfg.padding, points.max(axis=0) + cfg.padding
+
+    def _nested_box(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The finest level's first lattice voxel and (3,) shape covering ``lo``..``hi``, rounded so
+        that every coarser level nests in it (see :meth:`export`)."""
+        cfg = self.config
         coarsest = 2 ** (cfg.levels - 1)
         start0 = np.floor(lo / (cfg.voxel_size * coarsest)).astype(np.int64) * coarsest
         dims = np.ceil((hi / cfg.voxel_size - start0) / (2 * coarsest)).astype(np.int64) * 2 * coarsest
+        return start0, dims
+
+    def _export_level(self, level: int, start: np.ndarray, shape: tuple[int, int, int],
+                      parent_free: np.ndarray | None) -> tuple[VoxelGrid, np.ndarray | None]:
+        """Level ``level``'s dense grid over the lattice voxels ``start + [0, shape)``, and what its
+        children inherit (:func:`observed_free_space`; None at level 0).
+
+        ``parent_free``: the next coarser level's observed free space (None for the coarsest). A
+        child that its parent saw farther in front of a surface than the child's own truncation is
+        free (:func:`children_within_truncation`): this carves the space that only the coarsest
+        level's rays crossed.
+        """
+        cfg = self.config
+        voxel = cfg.level_voxel_size(level)
+        dense = self._dense_level(level, start, shape)
+        seen = dense["weight"] > 0
+        tsdf = dense["tsdf"]
+        tsdf *= TRUNCATION_VOXELS
+        tsdf[~seen] = -TRUNCATION_VOXELS
+        known = seen
+        if parent_free is not None:
+            carved = ~children_within_truncation(parent_free, voxel) & ~seen
+            tsdf[carved] = TRUNCATION_VOXELS
+            known = seen | carved
+        free = observed_free_space(tsdf, seen, voxel, parent_free) if level > 0 else None
         rotation = self.world_from_aligned[:3, :3]
-        levels: list[VoxelGrid] = []
-        parent_free = None  # metres: observed free-space distance of each parent voxel, else -inf
-        for level in reversed(range(cfg.levels)):
-            factor = 2 ** level
-            voxel = cfg.level_voxel_size(level)
-            shape = tuple(int(d) for d in dims // factor)
-            start = start0 // factor
-            origin_aligned = start * voxel + cfg.level_shift(level)
-            origin = rotation @ origin_aligned + self.world_from_aligned[:3, 3]
-            dense = self._dense_level(level, start, shape)
-            seen = dense["weight"] > 0
-            tsdf = dense["tsdf"]
-            tsdf *= TRUNCATION_VOXELS
-            tsdf[~seen] = -TRUNCATION_VOXELS
-            known = seen
-            offset = CHILD_OFFSET * voxel
-            if parent_free is not None:
-                # A child is seen through when its parent was observed more than the child's
-                # truncation in front of a surface, less the child's offset from the parent's
-                # centre (moving a point changes its projective distance by at most as much).
-                carved = upsample2(parent_free >= TRUNCATION_VOXELS * voxel + offset) & ~seen
-                tsdf[carved] = TRUNCATION_VOXELS
-                known = seen | carved
-            if level > 0:  # what the next finer level inherits
-                free = np.where(seen & (tsdf > 0), tsdf * voxel, -np.inf).astype(np.float32)
-                if parent_free is not None:
-                    free = np.maximum(free, upsample2(parent_free) - offset)
-                parent_free = free
-            levels.append(VoxelGrid(tsdf, known, voxel, origin, rotation, dense.get("color"), dense["weight"]))
-        return GridHierarchy(tuple(reversed(levels)), self.world_from_aligned.copy())
+        origin = rotation @ (start * voxel + cfg.level_shift(level)) + self.world_from_aligned[:3, 3]
+        return VoxelGrid(tsdf, known, voxel, origin, rotation, dense.get("color"), dense["weight"]), free
 
 
 def fused_color(raw: np.ndarray) -> np.ndarray:
@@ -438,4 +454,29 @@ CHILD_OFFSET = float(np.sqrt(3) / 2)
 def upsample2(parent: np.ndarray) -> np.ndarray:
     """Each parent voxel copied onto the 2x2x2 children it covers."""
     return parent.repeat(2, 0).repeat(2, 1).repeat(2, 2)
+
+
+def children_within_truncation(parent_distance: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Coarse-to-fine pruning: (2X, 2Y, 2Z) bool, False for the children of (X, Y, Z) parent voxels
+    that are certainly farther from a surface than their truncation (``TRUNCATION_VOXELS`` of their
+    own ``voxel_size``, metres), given each parent's distance to it in metres (a lower bound will
+    do; -inf where nothing is known, inf where nothing is near).
+
+    A child's centre lies within ``CHILD_OFFSET`` of its own voxel size from its parent's, and
+    moving a point changes its distance by at most as much, so a child whose parent is farther than
+    the child's truncation plus that offset is beyond its truncation too. Fusion carves free space
+    with it (:meth:`TSDFFusion.export`), training targets skip distance queries with it.
+    """
+    return upsample2(parent_distance < (TRUNCATION_VOXELS + CHILD_OFFSET) * voxel_size)
+
+
+def observed_free_space(tsdf: np.ndarray, seen: np.ndarray, voxel_size: float,
+                        parent_free: np.ndarray | None) -> np.ndarray:
+    """(X, Y, Z) float32 metres that each voxel was observed in front of a surface, -inf where
+    none: its own positive TSDF (voxel units) where ``seen``, or at least its parent's
+    ``parent_free`` less the voxel's offset from the parent's centre."""
+    free = np.where(seen & (tsdf > 0), tsdf * voxel_size, -np.inf).astype(np.float32)
+    if parent_free is not None:
+        free = np.maximum(free, upsample2(parent_free) - CHILD_OFFSET * voxel_size)
+    return free
 

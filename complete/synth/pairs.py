@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reconstruct.fusion import CHILD_OFFSET, FusionConfig, upsample2
+from reconstruct.fusion import FusionConfig, children_within_truncation
 from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy
 from semantics.labels import STRUCTURAL
 
@@ -104,11 +104,11 @@ def voxel_centres(grid, mask: np.ndarray | None = None) -> np.ndarray:
 
 
 def compute_targets(scene: SynthScene, grids: GridHierarchy, raycaster) -> tuple[Targets, ...]:
-    """TDF and nearest-surface labels at every level, coarsest first, refining only near surfaces.
+    """TDF and nearest-surface labels at every level, finest first (like ``grids.levels``).
 
-    A child voxel's centre is within ``CHILD_OFFSET`` of its own voxel size from its parent's,
-    and distance is 1-Lipschitz, so a child whose parent is farther than the child's truncation
-    plus that offset is truncated too; only the others are queried.
+    Levels are computed coarsest first, so that each queries only the voxels whose parent may lie
+    within their truncation of a surface (``reconstruct.fusion.children_within_truncation``); the
+    others are truncated.
     """
     out = []
     parent = None  # metres, per voxel of the next coarser level
@@ -116,7 +116,7 @@ def compute_targets(scene: SynthScene, grids: GridHierarchy, raycaster) -> tuple
         vs = grid.voxel_size
         distance = np.full(grid.shape, np.inf, np.float32)
         triangle = np.full(grid.shape, -1, np.int64)
-        query = np.ones(grid.shape, bool) if parent is None else upsample2(parent) < (TRUNCATION_VOXELS + CHILD_OFFSET) * vs
+        query = np.ones(grid.shape, bool) if parent is None else children_within_truncation(parent, vs)
         points = voxel_centres(grid, query)
         if len(points):
             d, tri = raycaster.nearest_surface(points)
