@@ -265,8 +265,11 @@ def pad_blocks(arrays: list[np.ndarray], fills: list, neighbours: np.ndarray, bl
     return padded
 
 
-def _finish(vertices: np.ndarray, faces: np.ndarray, colors, to_world, config: MeshConfig) -> Mesh:
-    """Drops faces whose corners coincide and small pieces, then unused vertices; to the world frame."""
+def _finish(vertices: np.ndarray, faces: np.ndarray, colors, to_world, config: MeshConfig, labels=None) -> Mesh:
+    """Drops faces whose corners coincide and small pieces, then unused vertices; to the world frame.
+
+    Every mesh the toolkit extracts ends here. ``vertices``: (N, 3) voxel coordinates; ``colors``
+    (N, 3) uint8 and ``labels`` (N,) uint8 per vertex, or None."""
     a, b, c = faces.T
     flat = (a == b) | (b == c) | (a == c)
     # Distinct vertices coincide only where distinct lattice edges meet: at voxel centres.
@@ -285,7 +288,7 @@ def _finish(vertices: np.ndarray, faces: np.ndarray, colors, to_world, config: M
     points = to_world(vertices[used])
     # skimage winds faces counter-clockwise seen from the side where the field grows: free space.
     return Mesh(points.astype(np.float32), remap[faces].astype(np.int32),
-                colors[used] if colors is not None else None)
+                colors[used] if colors is not None else None, labels[used] if labels is not None else None)
 
 
 def observed_cells(observed: np.ndarray, axes=(0, 1, 2)) -> np.ndarray:
@@ -340,13 +343,16 @@ def drop_small_components(faces: np.ndarray, n_vertices: int, min_faces: int) ->
     return faces[sizes[piece[faces[:, 0]]] >= min_faces]
 
 
-def extract_completion_mesh(result) -> Mesh:
-    """The completed surface (``result.tdf`` at ``result.iso_level``) with per-vertex labels.
+def extract_completion_mesh(result, config: MeshConfig | None = None) -> Mesh:
+    """The completed surface (``result.tdf`` at ``result.iso_level``) with per-vertex labels, finished
+    like the fused meshes (:func:`_finish`: no zero-area faces, no pieces smaller than
+    ``config.min_component_faces``).
 
     Vertex colours come from the fused colour where the input grid has them.
     """
     from skimage.measure import marching_cubes
 
+    config = config or MeshConfig()
     tdf, grid = result.tdf, result.grid
     if tdf.min() > result.iso_level or tdf.max() < result.iso_level:
         return Mesh.empty()
@@ -355,4 +361,4 @@ def extract_completion_mesh(result) -> Mesh:
     labels = result.labels[nearest].astype(np.uint8)
     colors = grid.color[nearest] if grid.color is not None else None
     # The TDF grows away from the surface, so faces wind counter-clockwise seen from outside it.
-    return Mesh(grid.voxel_to_world(vertices).astype(np.float32), faces.astype(np.int32), colors, labels)
+    return _finish(vertices, faces, colors, grid.voxel_to_world, config, labels)

@@ -61,6 +61,26 @@ def test_small_components_are_dropped():
     np.testing.assert_array_equal(kept, faces[:2])
 
 
+def test_completion_mesh_is_finished_like_the_fused_mesh():
+    """A completion of the sphere plus a speck of a few voxels: the speck is dropped as a small
+    piece (MeshConfig.min_component_faces), as the fused-mesh path drops it; labels follow."""
+    from complete.types import CompletionResult
+    from viz.mesh import extract_completion_mesh
+
+    grid = sphere_grid()
+    tdf = np.abs(grid.tsdf)
+    tdf[2:4, 2:4, 2:4] = 0.0  # a speck far from the sphere
+    labels = np.full(grid.shape, 5, np.uint8)
+    completion = CompletionResult(tdf, labels, grid)
+    everything = extract_completion_mesh(completion, MeshConfig(min_component_faces=0))
+    finished = extract_completion_mesh(completion)
+    speck = np.linalg.norm(everything.vertices - [0.1, 0.2, 0.3], axis=1) > 0.5
+    assert speck.any() and 0 < len(finished.faces) < len(everything.faces)
+    assert np.linalg.norm(finished.vertices - [0.1, 0.2, 0.3], axis=1).max() < 0.5
+    assert len(finished.labels) == len(finished.vertices) and set(np.unique(finished.labels)) == {5}
+    assert np.all(finished.colors[:, 0] == 200)
+
+
 @pytest.mark.parametrize("suffix", [".ply", ".obj", ".glb"])
 def test_export_round_trip(tmp_path, suffix):
     import trimesh
