@@ -4,7 +4,8 @@ Exit codes: 0 success, 2 bad input (one line on stderr saying what and where), 3
 dependency, 1 anything unexpected. Outputs are written under temporary names and renamed when
 complete, so a failed run leaves no output file behind. Next to the mesh, ``<out>.json`` holds the
 run's numbers (vertices, faces, bounding box, label histogram, seconds per stage), the resolved
-config and the mesh's ``aligned_from_world`` transform (which ``sc-render`` reads).
+config and the mesh's ``aligned_from_world`` transform (which ``sc-render`` reads). The files are
+written by :meth:`PipelineResult.write`, which :meth:`PipelineResult.save` writes through too.
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import time
 from pathlib import Path
 
 from .errors import InputError, run_command
-from .io import check_new_outputs, sidecar, write_json
+from .io import check_new_outputs, sidecar
 
 log = logging.getLogger("sc-reconstruct")
 
@@ -59,6 +60,40 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def run(args) -> int:
+    from .pipeline import Pipeline
+
+    _check_args(args)
+    config = pipeline_config(args)
+    frames = _frames(args)
+    if not args.no_complete:
+        print("sc-reconstruct: note: scene completion is not available yet (no trained network ships with "
+              "this version); running reconstruction only", file=sys.stderr)
+    result = Pipeline(config).run(frames)
+    if len(result.mesh.faces) == 0:
+        raise InputError(f"no surface was seen by at least {config.mesh.min_weight:g} frames, so the mesh is "
+                         f"empty; the scan is too sparse or its depth too noisy")
+    image = _snapshot(args, result)
+    snapshot = (args.snapshot, image) if image is not None else None
+    record = result.write(args.out, sidecar(args.out), args.save_grids, snapshot)
+    outputs = f"{args.out}" + (f", {args.snapshot}" if image is not None else "")
+    print(f"sc-reconstruct: {result.summary(record['stats'])} -> {outputs} ({sidecar(args.out).name})",
+          file=sys.stderr)
+    return 0
+
+
+def _check_args(args) -> None:
+    """What can be checked before any frame is read: the outputs, the offscreen context a snapshot
+    needs, the stride."""
+    _check_outputs(args)
+    if args.snapshot is not None:
+        from viz.render import require_offscreen
+
+        require_offscreen()
+    if args.stride < 1:
+        raise InputError(f"--stride must be >= 1, got {args.stride}")
+
+
 def _check_outputs(args) -> None:
     from viz.export import mesh_format
 
@@ -72,73 +107,41 @@ def _check_outputs(args) -> None:
         raise InputError(f"{args.save_grids}: --save-grids must be a folder, and this is a file")
 
 
-def run(args) -> int:
+def pipeline_config(args):
+    """The :class:`PipelineConfig` that the arguments ask for."""
     from .fusion import FusionConfig
-    from .pipeline import Pipeline, PipelineConfig
+    from .pipeline import PipelineConfig
 
-    _check_outputs(args)
-    if args.snapshot is not None:
-        from viz.render import require_offscreen
-
-        require_offscreen()  # before fusion, not after it
-    if args.stride < 1:
-        raise InputError(f"--stride must be >= 1, got {args.stride}")
     max_depth = args.max_depth if args.max_depth is not None else FusionConfig.max_depth
     fusion = FusionConfig(voxel_size=args.voxel_size, max_depth=max_depth, device=args.device)
-    config = PipelineConfig(fusion=fusion, gravity=tuple(args.gravity) if args.gravity else None,
-                            mesh_frame="aligned" if args.aligned else "world",
-                            grids=args.save_grids is not None)  # a mesh alone needs the finest level only
+    return PipelineConfig(fusion=fusion, gravity=tuple(args.gravity) if args.gravity else None,
+                          mesh_frame="aligned" if args.aligned else "world",
+                          grids=args.save_grids is not None)  # a mesh alone needs the finest level only
+
+
+def _frames(args):
+    """The frames to fuse: the demo scan's, or a lazy sequence from ``--rgbd``."""
     if args.demo:
         from .synthetic import demo_frames
 
-        frames = demo_frames()
-        frames = frames[:: args.stride][: args.max_frames]
-    else:
-        from .readers import load_frames
+        return demo_frames()[:: args.stride][: args.max_frames]
+    from .readers import load_frames
 
-        frames = load_frames(args.rgbd, format=args.format, stride=args.stride, max_frames=args.max_frames,
-                             max_depth=args.max_depth)
-    if not args.no_complete:
-        print("sc-reconstruct: note: scene completion is not available yet (no trained network ships with "
-              "this version); running reconstruction only", file=sys.stderr)
-    result = Pipeline(config).run(frames)
-    if len(result.mesh.faces) == 0:
-        raise InputError(f"no surface was seen by at least {config.mesh.min_weight:g} frames, so the mesh is "
-                         f"empty; the scan is too sparse or its depth too noisy")
+    return load_frames(args.rgbd, format=args.format, stride=args.stride, max_frames=args.max_frames,
+                       max_depth=args.max_depth)
 
-    from dataclasses import asdict
 
-    import numpy as np
+def _snapshot(args, result):
+    """The ``--snapshot`` figure ((H, W, 3) uint8), timed as 'snapshot'; None without the option."""
+    if args.snapshot is None:
+        return None
+    from viz.render import RenderConfig
+    from viz.snapshot import pipeline_snapshot
 
-    from viz.export import write_mesh
-
-    image = None
-    if args.snapshot is not None:
-        from viz.render import RenderConfig
-        from viz.snapshot import pipeline_snapshot
-
-        t = time.perf_counter()
-        image = pipeline_snapshot(result, RenderConfig(view=args.snapshot_view))
-        result.timings["snapshot"] = time.perf_counter() - t
-    if args.save_grids is not None:
-        result.grids  # the dense export happens here, timed as its own stage ('export')
     t = time.perf_counter()
-    if args.save_grids is not None:
-        result.save_grids(args.save_grids)
-    write_mesh(result.mesh, args.out)
-    if image is not None:
-        from viz.snapshot import write_png
-
-        write_png(image, args.snapshot)
-    result.timings["write"] = time.perf_counter() - t
-    aligned_from_world = np.eye(4) if config.mesh_frame == "aligned" else result.alignment.aligned_from_world
-    stats = result.stats()
-    write_json({"mesh": str(args.out), "snapshot": str(args.snapshot) if image is not None else None,
-                "frame": config.mesh_frame, "aligned_from_world": aligned_from_world,
-                "stats": stats, "config": asdict(config)}, sidecar(args.out))
-    outputs = f"{args.out}" + (f", {args.snapshot}" if image is not None else "")
-    print(f"sc-reconstruct: {result.summary(stats)} -> {outputs} ({sidecar(args.out).name})", file=sys.stderr)
-    return 0
+    image = pipeline_snapshot(result, RenderConfig(view=args.snapshot_view))
+    result.timings["snapshot"] = time.perf_counter() - t
+    return image
 
 
 def main(argv=None) -> int:

@@ -21,6 +21,7 @@ either; the mesh is the same, since it comes from the finest level's blocks alon
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import sys
 import time
@@ -80,19 +81,22 @@ class Survey:
 
 @dataclass(eq=False)
 class PipelineResult:
-    """A run's outputs; :meth:`save` writes them to a folder.
+    """A run's outputs; :meth:`save` writes them to a folder, :meth:`write` wherever asked.
 
     The dense grids are exported from the fusion the first time :attr:`grids` is read (and the
     time it takes is added to ``timings['export']``); a run with completion has read them already.
+    The result holds the fusion, and with it every Open3D block, only until then: exporting
+    releases it, and a run with ``PipelineConfig.grids=False`` never holds it.
     """
 
-    mesh: object  #: viz.mesh.Mesh in the input's world frame
+    mesh: object  #: viz.mesh.Mesh in the frame of ``config.mesh_frame``
     alignment: Alignment
     timings: dict[str, float]  #: seconds per stage
     frames: int  #: frames fused (frames with no valid depth are skipped)
     config: PipelineConfig
     fused_voxels: int  #: finest-level voxels that received a TSDF sample
-    export: Callable[[], GridHierarchy] | None = field(repr=False)  #: builds the dense grids; None: cannot
+    #: Builds the dense grids (the fusion's export); None once they are built, or when it cannot.
+    export: Callable[[], GridHierarchy] | None = field(repr=False)
     completion: object | None = None  #: complete.CompletionResult, when a completer ran
     _grids: GridHierarchy | None = field(default=None, repr=False)
 
@@ -101,11 +105,11 @@ class PipelineResult:
         """The fused grids in ScanComplete's encoding, finest first (exported on first use)."""
         if self._grids is None:
             if self.export is None:
-                raise ValueError("this run fused the finest level only (PipelineConfig.grids=False), so it "
+                raise InputError("this run fused the finest level only (PipelineConfig.grids=False), so it "
                                  "has no ScanComplete grids; run with grids=True to export them")
-            t = time.perf_counter()
-            self._grids = self.export()
-            self.timings["export"] = time.perf_counter() - t
+            with _timed(self.timings, "export"):
+                self._grids = self.export()
+            self.export = None  # releases the fusion
         return self._grids
 
     @property
@@ -152,6 +156,15 @@ class PipelineResult:
             voxels += f" (grid {'x'.join(map(str, s['grid_shape']))}, {s['known_voxels']} known)"
         return f"{s['frames']} frames, {voxels}, {describe_mesh(s)}; {stages}"
 
+    def record(self, mesh_path, snapshot_path=None) -> dict:
+        """What is saved beside the mesh: the mesh's path, the snapshot's (or None), the mesh's
+        frame and ``aligned_from_world`` (the mesh's frame to the aligned one, which ``sc-render``
+        reads), :meth:`stats` and the resolved config."""
+        aligned_from_world = np.eye(4) if self.config.mesh_frame == "aligned" else self.alignment.aligned_from_world
+        return {"mesh": str(mesh_path), "snapshot": str(snapshot_path) if snapshot_path is not None else None,
+                "frame": self.config.mesh_frame, "aligned_from_world": aligned_from_world,
+                "stats": self.stats(), "config": asdict(self.config)}
+
     def save_grids(self, folder) -> list[Path]:
         """``level0.npz`` (finest), ``level1.npz``, ... in ``folder`` (created if missing)."""
         grids, folder = self.grids, Path(folder)  # raises before creating anything if there are none
@@ -159,18 +172,47 @@ class PipelineResult:
         return [save_grid(grid, folder / f"level{i}.npz", grids.world_from_aligned)
                 for i, grid in enumerate(grids.levels)]
 
-    def save(self, folder, mesh_name: str = "mesh.ply") -> Path:
-        """Mesh, grids (unless the run fused none: ``PipelineConfig.grids=False``), resolved config
-        and stats in ``folder``."""
+    def write(self, mesh_path, json_path, grids_folder=None, snapshot=None) -> dict:
+        """The one save path, of :meth:`save` and ``sc-reconstruct``: the grids into
+        ``grids_folder`` (when given), the mesh at ``mesh_path``, the snapshot (a ``(path, (H, W, 3)
+        uint8 image)`` pair, when given), then :meth:`record` at ``json_path``; returns that record.
+
+        Each file is written under a temporary name and renamed when complete. The grids are
+        exported first (timed as 'export'); writing the files is timed as 'write'.
+        """
         from viz.export import write_mesh
 
+        if grids_folder is not None:
+            self.grids  # exported here, before the writing is timed
+        with _timed(self.timings, "write"):
+            if grids_folder is not None:
+                self.save_grids(grids_folder)
+            write_mesh(self.mesh, mesh_path)
+            if snapshot is not None:
+                from viz.snapshot import write_png
+
+                write_png(snapshot[1], snapshot[0])
+        record = self.record(mesh_path, snapshot[0] if snapshot is not None else None)
+        write_json(record, json_path)
+        return record
+
+    def save(self, folder, mesh_name: str = "mesh.ply") -> Path:
+        """Mesh, grids (unless the run fused none: ``PipelineConfig.grids=False``) and ``run.json``
+        (:meth:`record`) in ``folder``, through :meth:`write`."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        write_mesh(self.mesh, folder / mesh_name)
-        if self.has_grids:
-            self.save_grids(folder)
-        write_json({"config": asdict(self.config), "stats": self.stats()}, folder / "run.json")
+        self.write(folder / mesh_name, folder / "run.json", folder if self.has_grids else None)
         return folder
+
+
+@dataclass(frozen=True, eq=False)
+class _Meshed:
+    """What the stages after fusion give the result."""
+
+    mesh: object  #: viz.mesh.Mesh in the frame of ``PipelineConfig.mesh_frame``
+    fused_voxels: int
+    grids: GridHierarchy | None = None  #: exported for the completer
+    completion: object | None = None
 
 
 class Pipeline:
@@ -212,60 +254,91 @@ class Pipeline:
         alignment = estimate_alignment(surface, fusion.camera_poses, cfg.gravity, cfg.align_walls)
         return Survey(alignment, len(surface.points) * coarse.voxel_size ** 2)
 
-    def run(self, frames: Iterable[RGBDFrame]) -> PipelineResult:
-        from viz.mesh import extract_block_mesh, extract_completion_mesh
-
+    def fuse(self, frames: Sequence[RGBDFrame], survey: Survey) -> TSDFFusion:
+        """Every frame fused in the surveyed aligned frame: every level with free-space carving,
+        or the finest level alone with ``PipelineConfig.grids=False``."""
         cfg = self.config
-        if self.completer is not None and not cfg.grids:
-            raise ValueError("completion reads the fused grids: PipelineConfig.grids must be True with a completer")
-        if cfg.mesh_frame not in ("world", "aligned"):  # before the fusion, not after it
-            raise InputError(f"mesh_frame must be 'world' or 'aligned', got {cfg.mesh_frame!r}")
-        if not isinstance(frames, Sequence):
-            log.info("frames is a one-shot iterable; holding it in memory for the survey pass "
-                     "(pass a FrameSequence from load_frames to stream from disk)")
-            frames = list(frames)
-        if len(frames) == 0:
-            raise InputError("no frames to reconstruct")
-        timings: dict[str, float] = {}
-        t = time.perf_counter()
-        survey = self.survey(frames)
-        alignment = survey.alignment
-        timings["survey"] = time.perf_counter() - t
-
-        t = time.perf_counter()
         fusion_config = cfg.fusion if cfg.grids else replace(cfg.fusion, levels=1)
-        fusion = TSDFFusion(fusion_config, alignment.world_from_aligned, carve=cfg.grids,
+        fusion = TSDFFusion(fusion_config, survey.alignment.world_from_aligned, carve=cfg.grids,
                             surface_area_m2=survey.surface_area_m2)
         for frame in self._progress(frames, "fuse", total=len(frames)):
             fusion.integrate(frame)
         if fusion.frames_fused == 0:
             raise InputError(f"depth is invalid everywhere in all {len(frames)} frames{_where(frames)} "
                              f"(0, or beyond {cfg.fusion.max_depth:g} m)")
-        timings["fuse"] = time.perf_counter() - t
+        return fusion
 
-        # The mesh is filled in below; the dense grids are exported when first read.
-        result = PipelineResult(None, alignment, timings, fusion.frames_fused, cfg, 0,
-                                fusion.export if cfg.grids else None)
-        if self.completer is not None:
-            result.fused_voxels = fusion.fused_voxels(0)
-            grids = result.grids  # exported here, and timed as 'export'
-            t = time.perf_counter()
-            result.completion = self.completer.complete(grids)
-            timings["complete"] = time.perf_counter() - t
-            t = time.perf_counter()
-            mesh = extract_completion_mesh(result.completion)
-        else:
-            t = time.perf_counter()
+    def run(self, frames: Iterable[RGBDFrame]) -> PipelineResult:
+        """The stages of the module docstring, each timed in ``PipelineResult.timings``."""
+        cfg = self.config
+        self._check_config()
+        frames = _as_sequence(frames)
+        timings: dict[str, float] = {}
+        with _timed(timings, "survey"):
+            survey = self.survey(frames)
+        with _timed(timings, "fuse"):
+            fusion = self.fuse(frames, survey)
+        step = self._complete if self.completer is not None else self._mesh_blocks
+        meshed = step(fusion, survey.alignment, timings)
+        log.info("mesh: %d vertices, %d faces", len(meshed.mesh.vertices), len(meshed.mesh.faces))
+        # Only a result that can still export its grids keeps the fusion (see PipelineResult).
+        export = fusion.export if cfg.grids and meshed.grids is None else None
+        return PipelineResult(meshed.mesh, survey.alignment, timings, fusion.frames_fused, cfg,
+                              meshed.fused_voxels, export, meshed.completion, meshed.grids)
+
+    def _check_config(self) -> None:
+        """Mistakes in the configuration, found before any frame is read."""
+        cfg = self.config
+        if self.completer is not None and not cfg.grids:
+            raise InputError("completion reads the fused grids: PipelineConfig.grids must be True with a completer")
+        if cfg.mesh_frame not in ("world", "aligned"):
+            raise InputError(f"mesh_frame must be 'world' or 'aligned', got {cfg.mesh_frame!r}")
+
+    def _complete(self, fusion: TSDFFusion, alignment: Alignment, timings: dict) -> _Meshed:
+        """Export, completion, and the mesh of the completed grid."""
+        from viz.mesh import extract_completion_mesh
+
+        fused_voxels = fusion.fused_voxels(0)
+        with _timed(timings, "export"):
+            grids = fusion.export()
+        with _timed(timings, "complete"):
+            completion = self.completer.complete(grids)
+        with _timed(timings, "mesh"):
+            mesh = self._in_mesh_frame(extract_completion_mesh(completion, self.config.mesh), alignment)
+        return _Meshed(mesh, fused_voxels, grids, completion)
+
+    def _mesh_blocks(self, fusion: TSDFFusion, alignment: Alignment, timings: dict) -> _Meshed:
+        """The mesh of the finest level's sparse blocks (no dense export)."""
+        from viz.mesh import extract_block_mesh
+
+        with _timed(timings, "mesh"):
             blocks = fusion.blocks(0)
-            result.fused_voxels = int(np.count_nonzero(blocks.weight))
-            mesh = extract_block_mesh(blocks, cfg.mesh)
-            del blocks
-        if cfg.mesh_frame == "aligned":
-            mesh = mesh.transformed(alignment.aligned_from_world)
-        timings["mesh"] = time.perf_counter() - t
-        log.info("mesh: %d vertices, %d faces", len(mesh.vertices), len(mesh.faces))
-        result.mesh = mesh
-        return result
+            fused_voxels = int(np.count_nonzero(blocks.weight))
+            mesh = self._in_mesh_frame(extract_block_mesh(blocks, self.config.mesh), alignment)
+        return _Meshed(mesh, fused_voxels)
+
+    def _in_mesh_frame(self, mesh, alignment: Alignment):
+        """A world-frame mesh in the frame of ``PipelineConfig.mesh_frame``."""
+        return mesh.transformed(alignment.aligned_from_world) if self.config.mesh_frame == "aligned" else mesh
+
+
+@contextlib.contextmanager
+def _timed(timings: dict[str, float], stage: str):
+    """Adds the seconds the block takes to ``timings[stage]``."""
+    t = time.perf_counter()
+    yield
+    timings[stage] = time.perf_counter() - t
+
+
+def _as_sequence(frames: Iterable[RGBDFrame]) -> Sequence[RGBDFrame]:
+    """``frames`` as a sequence (the survey reads a few before fusion reads them all), not empty."""
+    if not isinstance(frames, Sequence):
+        log.info("frames is a one-shot iterable; holding it in memory for the survey pass "
+                 "(pass a FrameSequence from load_frames to stream from disk)")
+        frames = list(frames)
+    if len(frames) == 0:
+        raise InputError("no frames to reconstruct")
+    return frames
 
 
 def _show_progress(setting: bool | None) -> bool:

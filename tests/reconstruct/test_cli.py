@@ -78,6 +78,40 @@ def test_demo(out_dir, capsys):
     np.testing.assert_allclose(mesh.bounds[1] - mesh.bounds[0], [4.0, 2.6, 3.6], atol=0.1)
 
 
+def _without_seconds(record: dict) -> dict:
+    return {**record, "stats": {k: v for k, v in record["stats"].items() if k != "seconds"}}
+
+
+@pytest.mark.parametrize("save_grids", [True, False])
+def test_the_cli_writes_what_pipeline_result_save_writes(out_dir, monkeypatch, save_grids):
+    """One save path: for the same run, the CLI's mesh, grids and JSON are those of
+    PipelineResult.save, apart from the seconds per stage."""
+    import io
+
+    from reconstruct.pipeline import Pipeline
+
+    results = []
+    run = Pipeline.run
+    monkeypatch.setattr(Pipeline, "run", lambda self, frames: results.append(run(self, frames)) or results[-1])
+    out = out_dir / "mesh.ply"
+    grids = ["--save-grids", str(out_dir)] if save_grids else []
+    assert main(["--demo", "--stride", "2", "--voxel-size", "0.1", "--out", str(out), *grids]) == 0
+    written = {p.name: p.read_bytes() for p in out_dir.iterdir()}
+    levels = [f"level{i}.npz" for i in range(3)] if save_grids else []
+    assert sorted(written) == levels + ["mesh.ply", "mesh.ply.json"]
+    results[0].save(out_dir)  # the same folder and mesh name, so the same paths in the JSON
+    assert sorted(p.name for p in out_dir.iterdir()) == sorted(written) + ["run.json"]
+    assert out.read_bytes() == written["mesh.ply"]
+    for name in levels:
+        saved, cli = np.load(out_dir / name), np.load(io.BytesIO(written[name]))
+        assert saved.files == cli.files
+        for array in saved.files:
+            np.testing.assert_array_equal(saved[array], cli[array], err_msg=f"{name}: {array}")
+    saved = json.loads((out_dir / "run.json").read_text())
+    assert _without_seconds(saved) == _without_seconds(json.loads(written["mesh.ply.json"]))
+    assert saved["config"]["grids"] is save_grids and saved["stats"]["faces"] > 1000
+
+
 def test_missing_folder(tmp_path, out_dir, capsys):
     _fails_cleanly(capsys, ["--rgbd", str(tmp_path / "nope"), "--out", str(out_dir / "m.ply")], out_dir,
                    "no such folder")

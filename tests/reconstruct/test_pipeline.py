@@ -1,12 +1,14 @@
 """Pipeline stages, the pluggable completion stage, and saved results."""
+import gc
 import json
+import weakref
 
 import numpy as np
 import pytest
 
 from complete.types import CompletionResult
 from reconstruct.errors import InputError
-from reconstruct.fusion import FusionConfig
+from reconstruct.fusion import FusionConfig, TSDFFusion
 from reconstruct.pipeline import Pipeline, PipelineConfig
 from reconstruct.synthetic import demo_frames
 
@@ -57,12 +59,12 @@ def test_a_run_without_grids_fuses_the_finest_level_alone_into_the_same_mesh(tmp
     np.testing.assert_array_equal(meshes[True].faces, meshes[False].faces)
     np.testing.assert_array_equal(meshes[True].colors, meshes[False].colors)
     assert run.fused_voxels > 1000 and "voxels fused" in run.summary()
-    with pytest.raises(ValueError, match="grids=False"):
+    with pytest.raises(InputError, match="grids=False"):
         run.grids
     assert not run.has_grids
     run.save(tmp_path / "run")  # the mesh, config and stats; no grids to save
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["mesh.ply", "run.json"]
-    with pytest.raises(ValueError, match="grids must be True"):
+    with pytest.raises(InputError, match="grids must be True"):
         Pipeline(config, completer=RecordingCompleter()).run(frames)
 
 
@@ -102,6 +104,43 @@ def test_completion_is_a_pluggable_stage():
     assert "complete" in result.timings
     assert result.completion is not None
     assert result.mesh.labels is not None and set(np.unique(result.mesh.labels)) == {10}
+
+
+@pytest.fixture
+def fusions(monkeypatch):
+    """Weak references to every TSDFFusion the pipeline makes (the survey's and the run's)."""
+    made = []
+
+    class Recorded(TSDFFusion):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            made.append(weakref.ref(self))
+
+    monkeypatch.setattr("reconstruct.pipeline.TSDFFusion", Recorded)
+    return made
+
+
+def _alive(refs) -> int:
+    gc.collect()
+    return sum(ref() is not None for ref in refs)
+
+
+def test_the_result_lets_go_of_the_fusion_once_the_grids_are_exported(fusions):
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=0.1), progress=False)
+    result = Pipeline(config).run(demo_frames(16, 80, 60))
+    assert len(fusions) == 2 and _alive(fusions) == 1  # the survey's is gone; the run's exports the grids
+    grids = result.grids
+    assert _alive(fusions) == 0
+    assert result.grids is grids and result.has_grids and result.export is None
+
+
+@pytest.mark.parametrize("grids, completer", [(False, None), (True, RecordingCompleter)])
+def test_a_run_that_exports_nothing_later_holds_no_fusion(fusions, grids, completer):
+    """grids=False: nothing to export; with a completer: exported during the run."""
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=0.1), progress=False, grids=grids)
+    result = Pipeline(config, completer=completer() if completer else None).run(demo_frames(16, 80, 60))
+    assert len(fusions) == 2 and _alive(fusions) == 0
+    assert result.has_grids == grids and len(result.mesh.faces) > 0
 
 
 def test_one_shot_iterables_are_accepted():
