@@ -15,12 +15,13 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from reconstruct.fusion import FusionConfig, children_within_truncation
-from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy
+from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy, RGBDFrame
 from semantics.labels import STRUCTURAL
 
 from .scan import ScanConfig, VirtualScan, scan_scene
@@ -82,8 +83,9 @@ def grid_bounds(scene: SynthScene, padding: float) -> np.ndarray:
     return np.stack([b[0] - padding, b[1] + padding])
 
 
-def fuse_scan(scan, bounds, config: FusionConfig) -> GridHierarchy:
-    """Fuse a scan's frames with ``reconstruct``'s TSDF fusion into grids covering ``bounds``.
+def fuse_scan(frames: Iterable[RGBDFrame], bounds, config: FusionConfig) -> GridHierarchy:
+    """Fuse a scan's frames (a :class:`VirtualScan`, or the frames rendered from it) with
+    ``reconstruct``'s TSDF fusion into grids covering ``bounds``, (2, 3) corners in metres.
 
     The scene frame is y-up already, so the fusion runs with an identity alignment.
     """
@@ -92,7 +94,7 @@ def fuse_scan(scan, bounds, config: FusionConfig) -> GridHierarchy:
     extent = np.asarray(bounds[1]) - np.asarray(bounds[0])
     area = 2 * (extent[0] * extent[2] + extent[1] * (extent[0] + extent[2]))  # walls, floor, ceiling
     fusion = TSDFFusion(config, np.eye(4), surface_area_m2=0.1 * area)
-    for frame in scan:
+    for frame in frames:
         fusion.integrate(frame)
     return fusion.export(bounds=bounds)
 
