@@ -319,11 +319,20 @@ def _check_count(poses, n_frames: int, source: Path):
 # Layouts. Each has a detector (does this folder look like it?) and a loader.
 
 @dataclass(frozen=True)
+class _Listing:
+    """What a layout's loader finds in a sequence folder, before any image is decoded."""
+
+    records: list[FrameRecord]  #: every frame's files and pose, in order
+    intrinsics: Intrinsics  #: of the depth images
+    decode: dict  #: the layout's :class:`DecodeOptions` besides the intrinsics (depth_scale, ...)
+
+
+@dataclass(frozen=True)
 class _Layout:
     name: str
     looks_for: str  #: what the detector checks, for the "unknown layout" message
     detect: Callable[[Path], bool]
-    load: Callable[..., FrameSequence]
+    load: Callable[[Path], _Listing]
 
 
 def _detect_tum(root: Path) -> bool:
@@ -443,7 +452,7 @@ def _tum_intrinsics(root: Path, width: int, height: int) -> Intrinsics:
     return _intrinsics_from_tuple(KINECT_DEFAULT, width, height)
 
 
-def _load_tum(root: Path, max_gap: float = TUM_MAX_GAP_S) -> tuple[list[FrameRecord], Intrinsics, dict]:
+def _load_tum(root: Path, max_gap: float = TUM_MAX_GAP_S) -> _Listing:
     rgb = _read_tum_list(root / "rgb.txt")
     depth = _read_tum_list(root / "depth.txt")
     gt = _read_tum_list(root / "groundtruth.txt")
@@ -462,7 +471,7 @@ def _load_tum(root: Path, max_gap: float = TUM_MAX_GAP_S) -> tuple[list[FrameRec
                  dropped, len(depth), max_gap)
     records = [FrameRecord(root / c, root / d, p, t) for t, c, d, p in matched]
     width, height = _image_size(records[0].depth_path)
-    return records, _tum_intrinsics(root, width, height), {"depth_scale": 5000.0}
+    return _Listing(records, _tum_intrinsics(root, width, height), {"depth_scale": 5000.0})
 
 
 _SEVEN_SCENES = re.compile(r"^frame-(\d+)\.depth\.png$")
@@ -472,7 +481,7 @@ def _detect_7scenes(root: Path) -> bool:
     return any(_SEVEN_SCENES.match(p.name) for p in root.glob("frame-*.depth.png"))
 
 
-def _load_7scenes(root: Path):
+def _load_7scenes(root: Path) -> _Listing:
     depths = sorted(p for p in root.glob("frame-*.depth.png") if _SEVEN_SCENES.match(p.name))
     records = []
     for depth_path in depths:
@@ -491,14 +500,14 @@ def _load_7scenes(root: Path):
     else:
         log.warning("%s: no camera-intrinsics.txt; using the 7-Scenes default %s", root, SEVEN_SCENES_DEFAULT)
         intrinsics = _intrinsics_from_tuple(SEVEN_SCENES_DEFAULT, width, height)
-    return records, intrinsics, {"depth_scale": 1000.0, "invalid_depth": (0, 65535)}
+    return _Listing(records, intrinsics, {"depth_scale": 1000.0, "invalid_depth": (0, 65535)})
 
 
 def _detect_scannet(root: Path) -> bool:
     return all((root / d).is_dir() for d in ("color", "depth", "pose")) and (root / "intrinsic").is_dir()
 
 
-def _load_scannet(root: Path):
+def _load_scannet(root: Path) -> _Listing:
     depths = _require(sorted((root / "depth").glob("*.png"), key=_natural_key), root / "depth", "depth images")
     colors = _list_images(root / "color")
     pairs = _pair_by_stem(colors, depths, root)
@@ -509,7 +518,7 @@ def _load_scannet(root: Path):
         records.append(FrameRecord(color, depth_path, pose))
     width, height = _image_size(depths[0])
     intrinsics = _load_intrinsics(root / "intrinsic" / "intrinsic_depth.txt", width, height)
-    return records, intrinsics, {"depth_scale": 1000.0, "resize_color": True}
+    return _Listing(records, intrinsics, {"depth_scale": 1000.0, "resize_color": True})
 
 
 def _redwood_color_dir(root: Path) -> Path | None:
@@ -539,7 +548,7 @@ def read_trajectory_log(path: Path) -> list[np.ndarray]:
     return poses
 
 
-def _load_redwood(root: Path):
+def _load_redwood(root: Path) -> _Listing:
     logs = sorted(root.glob("*.log"))
     log_path = next((p for p in logs if "traj" in p.name.lower()), logs[0])
     depths = _require(_list_images(root / "depth"), root / "depth", "depth images")
@@ -567,14 +576,14 @@ def _load_redwood(root: Path):
         log.warning("%s: no PinholeCameraIntrinsic .json; using the PrimeSense default %s", root, KINECT_DEFAULT)
         intrinsics = _intrinsics_from_tuple(KINECT_DEFAULT, width, height)
     records = [FrameRecord(c, d, p) for c, d, p in zip(colors, depths, poses)]
-    return records, intrinsics, {"depth_scale": 1000.0}
+    return _Listing(records, intrinsics, {"depth_scale": 1000.0})
 
 
 def _detect_dvmvs(root: Path) -> bool:
     return (root / "images").is_dir() and (root / "depth").is_dir() and (root / "poses.txt").is_file()
 
 
-def _load_dvmvs(root: Path):
+def _load_dvmvs(root: Path) -> _Listing:
     depths = _require(_list_images(root / "depth"), root / "depth", "depth images")
     pairs = _pair_by_stem(_list_images(root / "images"), depths, root)
     flat = _load_numbers(root / "poses.txt", "poses")
@@ -586,7 +595,7 @@ def _load_dvmvs(root: Path):
     width, height = _image_size(pairs[0][1])
     intrinsics = _load_intrinsics(root / "K.txt", width, height)
     records = [FrameRecord(c, d, p) for (c, d), p in zip(pairs, poses)]
-    return records, intrinsics, {"depth_scale": 1000.0}
+    return _Listing(records, intrinsics, {"depth_scale": 1000.0})
 
 
 LAYOUTS = {
@@ -641,10 +650,9 @@ def load_frames(path, format: str = "auto", stride: int = 1, max_frames: int | N
     elif not LAYOUTS[format].detect(root):
         raise InputError(f"{root}: does not look like the {format} layout (expected "
                          f"{LAYOUTS[format].looks_for})")
-    records, intrinsics, options = LAYOUTS[format].load(root)
-    records = records[::stride][:max_frames]
-    if depth_scale is not None:
-        options["depth_scale"] = depth_scale
+    listing = LAYOUTS[format].load(root)
+    records, intrinsics = listing.records[::stride][:max_frames], listing.intrinsics
+    options = dict(listing.decode, **({"depth_scale": depth_scale} if depth_scale is not None else {}))
     log.info("%s: %s layout, %d frames, %dx%d", root, format, len(records), intrinsics.width, intrinsics.height)
     decode = DecodeOptions(intrinsics, max_depth=max_depth, **options)
     return FrameSequence(records, decode, format=format, root=root, workers=workers)
