@@ -2,6 +2,17 @@
 
 Library code raises these and logs; only the CLI turns them into messages and
 exit codes (2 for :class:`InputError`).
+
+Which error to raise:
+
+* :class:`InputError` for every mistake that comes from outside the code: a file, a command-line
+  argument, a configuration value or a combination of them (configuration dataclasses check their
+  fields in ``__post_init__``), an argument that a caller passes to a public function, and asking
+  a result for what its configuration did not make. Loaders validate what they read, and turn the
+  ``ValueError`` of a type they build into an InputError that names the file.
+* ``ValueError`` only for programming errors: an internal type built inconsistently (a
+  :class:`~reconstruct.types.VoxelGrid` whose arrays disagree in shape, a mesh whose faces are not
+  triangles), which no input can cause once the loaders have checked it.
 """
 
 

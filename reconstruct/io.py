@@ -99,6 +99,9 @@ def load_grid(path):
         raise InputError(f"{path}: missing arrays {sorted(missing)}; expected a grid written by save_grid")
     m = data["world_from_grid"]
     voxel = float(data["voxel_size"])
-    return VoxelGrid(data["input_tsdf"], data["known"], voxel, m[:3, 3], m[:3, :3] / voxel,
-                     data["color"] if "color" in data.files else None,
-                     data["weight"] if "weight" in data.files else None)
+    try:
+        return VoxelGrid(data["input_tsdf"], data["known"], voxel, m[:3, 3], m[:3, :3] / voxel,
+                         data["color"] if "color" in data.files else None,
+                         data["weight"] if "weight" in data.files else None)
+    except ValueError as err:  # arrays that disagree: the file is not one save_grid wrote
+        raise InputError(f"{path}: not a consistent grid ({err})") from None

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reconstruct.errors import InputError
 from semantics.labels import CLASS_ID, NUM_CLASSES
 
 from .geometry import Part, box, merge, prism
@@ -50,9 +51,9 @@ class SceneConfig:
 
     def __post_init__(self):
         if not 1 <= self.rooms[0] <= self.rooms[1]:
-            raise ValueError(f"rooms must be a range (lo, hi) with 1 <= lo <= hi, got {self.rooms}")
+            raise InputError(f"rooms must be a range (lo, hi) with 1 <= lo <= hi, got {self.rooms}")
         if not 0 < self.room_area[0] <= self.room_area[1]:
-            raise ValueError(f"room_area must be a positive range, got {self.room_area}")
+            raise InputError(f"room_area must be a positive range, got {self.room_area}")
 
 
 #: Named scene distributions.

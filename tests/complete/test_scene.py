@@ -4,6 +4,7 @@ import pytest
 
 from complete.synth.geometry import Part, box, prism, signed_volume
 from complete.synth.scene import PRESETS, SceneConfig, generate_scene
+from reconstruct.errors import InputError
 from semantics.labels import CLASS_ID, CLASSES, NUM_CLASSES
 
 
@@ -72,6 +73,7 @@ def test_furniture_does_not_interpenetrate(seed):
                 assert min(depth) <= TUCK_M, (seed, f[a], f[b])
 
 
-def test_config_rejects_empty_ranges():
-    with pytest.raises(ValueError):
-        SceneConfig(rooms=(3, 2))
+@pytest.mark.parametrize("field, value", [("rooms", (3, 2)), ("room_area", (0.0, 10.0))])
+def test_config_rejects_empty_ranges(field, value):
+    with pytest.raises(InputError, match=field):
+        SceneConfig(**{field: value})

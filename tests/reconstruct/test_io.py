@@ -1,0 +1,32 @@
+"""Grid files: a round trip, and files that are not grids."""
+import numpy as np
+import pytest
+
+from reconstruct.errors import InputError
+from reconstruct.io import load_grid, save_grid, write_npz
+from reconstruct.types import VoxelGrid
+
+
+def _grid():
+    rng = np.random.default_rng(0)
+    tsdf = rng.uniform(-3, 3, (4, 5, 6)).astype(np.float32)
+    a = np.radians(25)
+    axes = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    return VoxelGrid(tsdf, tsdf > 0, 0.05, np.array([1.0, 2.0, 3.0]), axes,
+                     rng.integers(0, 256, (4, 5, 6, 3)).astype(np.uint8), np.ones((4, 5, 6), np.float32))
+
+
+def test_a_saved_grid_loads_back(tmp_path):
+    grid = _grid()
+    loaded = load_grid(save_grid(grid, tmp_path / "g.npz"))
+    for name in ("tsdf", "known", "color", "weight"):
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(grid, name))
+    np.testing.assert_allclose(loaded.world_from_grid, grid.world_from_grid, atol=1e-12)
+
+
+def test_a_file_whose_arrays_disagree_is_an_input_error(tmp_path):
+    grid = _grid()
+    path = write_npz({"input_tsdf": grid.tsdf, "known": grid.known[:2], "voxel_size": np.float64(0.05),
+                      "world_from_grid": grid.world_from_grid}, tmp_path / "bad.npz")
+    with pytest.raises(InputError, match="bad.npz: not a consistent grid"):
+        load_grid(path)
