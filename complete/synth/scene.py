@@ -509,61 +509,86 @@ class _RoomLayout:
                     self.put(template, chair_yaw, back, ignore=(table_index,))
 
     def furnish(self, kind: str, scale: float):
-        rng = self.rng
+        """The pieces that the rules of the room's ``kind`` place, then small objects on the floor."""
         x0, z0, x1, z1 = self.inner
-        # Bigger rooms hold more optional pieces: the rates below are for a 12 m^2 room.
+        # Bigger rooms hold more optional pieces: the rates of the rules are for a 12 m^2 room.
         density = scale * max(1.0, (x1 - x0) * (z1 - z0) / 12.0)
-        optional = lambda k: int(rng.poisson(k * density))  # noqa: E731
-        if kind == "bedroom":
-            placed = self.against_wall(bed(rng))
-            if placed:
-                for _ in range(int(rng.integers(1, 3))):
-                    self.along_wall(placed[1], cabinet(rng, "nightstand"))
-            for _ in range(1 + optional(0.6)):
-                self.against_wall(cabinet(rng, rng.choice(["dresser", "wardrobe"])))
-            if rng.random() < 0.4 * scale:
-                self._desk_corner()
-        elif kind == "living":
-            placed = self.against_wall(sofa(rng))
-            if placed:
-                yaw, anchor, rect = placed[1]
-                facing = np.array([np.sin(yaw), np.cos(yaw)])
-                coffee = table(rng, "coffee")
-                depth = _extent_along(rect, facing)
-                self.put(coffee, yaw, np.asarray(anchor) + facing * (depth + rng.uniform(0.35, 0.5)))
-            h_stand = rng.uniform(0.4, 0.6)
-            stand = _low(cabinet(rng, "cabinet"), h_stand)
-            screen = tv(rng, h_stand + 0.05, foot_from=h_stand)
-            on_stand = self.against_wall(stand)
-            if on_stand:
-                yaw, anchor, _ = on_stand[1]
-                self.put(screen, yaw, anchor, check=False, occupy=False)
-            else:
-                self.against_wall(tv(rng, rng.uniform(0.9, 1.2)))
-            for _ in range(optional(1.0)):
-                self.against_wall(shelf(rng))
-            for _ in range(optional(0.5)):
-                self.free_standing(chair(rng), margin=0.5)
-        elif kind == "dining":
-            placed = self.free_standing(table(rng), margin=0.8)
-            if placed:
-                self.chairs_around(placed, rng)
-            for _ in range(optional(1.0)):
-                self.against_wall(cabinet(rng))
-        elif kind == "office":
-            self._desk_corner()
-            for _ in range(1 + optional(1.0)):
-                self.against_wall(shelf(rng))
-            for _ in range(optional(0.6)):
-                self.against_wall(cabinet(rng, "cabinet"))
-        elif kind == "kitchen":
-            for _ in range(1 + optional(1.0)):
-                self.against_wall(cabinet(rng, "counter"))
-            placed = self.free_standing(table(rng), margin=0.7)
-            if placed:
-                self.chairs_around(placed, rng)
+        optional = lambda k: int(self.rng.poisson(k * density))  # noqa: E731
+        self.RULES[kind](self, optional, scale)
         for _ in range(optional(1.2)):
-            self.against_wall(small_object(rng, 0.5, 0.5, floor=True), tries=10)
+            self.against_wall(small_object(self.rng, 0.5, 0.5, floor=True), tries=10)
+
+    def _bedroom(self, optional, scale):
+        """A bed with nightstands beside it, dressers or wardrobes, sometimes a desk."""
+        rng = self.rng
+        placed = self.against_wall(bed(rng))
+        if placed:
+            for _ in range(int(rng.integers(1, 3))):
+                self.along_wall(placed[1], cabinet(rng, "nightstand"))
+        for _ in range(1 + optional(0.6)):
+            self.against_wall(cabinet(rng, rng.choice(["dresser", "wardrobe"])))
+        if rng.random() < 0.4 * scale:
+            self._desk_corner()
+
+    def _living(self, optional, scale):
+        """A sofa facing a coffee table, a TV, shelves, a few chairs."""
+        self._sofa_corner()
+        self._tv_wall()
+        for _ in range(optional(1.0)):
+            self.against_wall(shelf(self.rng))
+        for _ in range(optional(0.5)):
+            self.free_standing(chair(self.rng), margin=0.5)
+
+    def _dining(self, optional, scale):
+        """A free-standing table with chairs around it, cabinets."""
+        placed = self.free_standing(table(self.rng), margin=0.8)
+        if placed:
+            self.chairs_around(placed, self.rng)
+        for _ in range(optional(1.0)):
+            self.against_wall(cabinet(self.rng))
+
+    def _office(self, optional, scale):
+        """A desk and its chair, shelves, cabinets."""
+        self._desk_corner()
+        for _ in range(1 + optional(1.0)):
+            self.against_wall(shelf(self.rng))
+        for _ in range(optional(0.6)):
+            self.against_wall(cabinet(self.rng, "cabinet"))
+
+    def _kitchen(self, optional, scale):
+        """Counters along the walls, a table with chairs."""
+        for _ in range(1 + optional(1.0)):
+            self.against_wall(cabinet(self.rng, "counter"))
+        placed = self.free_standing(table(self.rng), margin=0.7)
+        if placed:
+            self.chairs_around(placed, self.rng)
+
+    #: The furnishing rule of each room kind (ROOM_KINDS).
+    RULES = {"bedroom": _bedroom, "living": _living, "dining": _dining, "office": _office, "kitchen": _kitchen}
+
+    def _sofa_corner(self):
+        """A sofa against a wall and a coffee table in front of it."""
+        rng = self.rng
+        placed = self.against_wall(sofa(rng))
+        if placed:
+            yaw, anchor, rect = placed[1]
+            facing = np.array([np.sin(yaw), np.cos(yaw)])
+            coffee = table(rng, "coffee")
+            depth = _extent_along(rect, facing)
+            self.put(coffee, yaw, np.asarray(anchor) + facing * (depth + rng.uniform(0.35, 0.5)))
+
+    def _tv_wall(self):
+        """A TV on a low cabinet against a wall, or on the wall where no cabinet fits."""
+        rng = self.rng
+        h_stand = rng.uniform(0.4, 0.6)
+        stand = _low(cabinet(rng, "cabinet"), h_stand)
+        screen = tv(rng, h_stand + 0.05, foot_from=h_stand)
+        on_stand = self.against_wall(stand)
+        if on_stand:
+            yaw, anchor, _ = on_stand[1]
+            self.put(screen, yaw, anchor, check=False, occupy=False)
+        else:
+            self.against_wall(tv(rng, rng.uniform(0.9, 1.2)))
 
     def _desk_corner(self):
         placed = self.against_wall(desk(self.rng))
@@ -594,6 +619,52 @@ def generate_scene(seed: int, config: SceneConfig | None = None) -> SynthScene:
     """The scene of ``seed``: an apartment with walls, floor, ceiling, openings and furniture."""
     config = config or SceneConfig()
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5C5E]))
+    shell = _plan_shell(rng, config)
+    finish = _Finish.draw(rng)
+    b = _SceneBuilder()
+    _add_floors_and_ceilings(b, rng, shell, finish)
+    openings, keep_out = _place_doors(rng, config, shell)
+    _add_walls(b, rng, config, shell, openings, finish)
+    for room, clear in zip(shell.rooms, keep_out):
+        _RoomLayout(b, rng, room, shell.wall_thickness, clear).furnish(room.kind, config.furniture_scale)
+    return b.build(int(seed), shell.rooms, shell.height)
+
+
+@dataclass(frozen=True)
+class _Shell:
+    """An apartment before anything is built: its footprint split into rooms, storey and walls."""
+
+    width: float  #: footprint along x, metres
+    depth: float  #: footprint along z, metres
+    rooms: list[Room]
+    height: float  #: ceiling height, metres
+    wall_thickness: float  #: metres
+
+    @property
+    def rects(self) -> list[tuple[float, float, float, float]]:
+        """(x0, z0, x1, z1) of each room, on the walls' centre lines."""
+        return [(r.lo[0], r.lo[1], r.hi[0], r.hi[1]) for r in self.rooms]
+
+
+@dataclass(frozen=True)
+class _Finish:
+    """The albedo of an apartment's walls, window frames, floors and ceilings."""
+
+    wall: tuple[float, float, float]
+    window: tuple[float, float, float]
+    floor: tuple[float, float, float]
+    ceiling: tuple[float, float, float]
+
+    @classmethod
+    def draw(cls, rng) -> "_Finish":
+        wall, window = _neutral(rng, 0.7, 0.95), _neutral(rng, 0.8, 1.0)
+        floor = _wood(rng) if rng.random() < 0.6 else _neutral(rng, 0.4, 0.8)
+        return cls(wall, window, floor, _neutral(rng, 0.85, 1.0))
+
+
+def _plan_shell(rng, config: SceneConfig) -> _Shell:
+    """The footprint (about the drawn room count times the drawn room area), its rooms and their
+    kinds, the ceiling height and the wall thickness."""
     n = _room_count(rng, config)
     area = n * rng.uniform(*config.room_area)
     aspect = rng.uniform(*config.aspect)
@@ -607,21 +678,26 @@ def generate_scene(seed: int, config: SceneConfig | None = None) -> SynthScene:
     if len(rects) == 1:
         kinds = [str(rng.choice(["living", "bedroom", "office", "dining"]))]
     rooms = [Room((r[0], r[1]), (r[2], r[3]), str(kinds[i % len(kinds)])) for i, r in enumerate(rects)]
-
     height = rng.uniform(*config.ceiling_height)
-    wall_t = rng.uniform(*config.wall_thickness)
-    b = _SceneBuilder()
-    wall_color, window_color = _neutral(rng, 0.7, 0.95), _neutral(rng, 0.8, 1.0)
-    floor_color, ceiling_color = (_wood(rng) if rng.random() < 0.6 else _neutral(rng, 0.4, 0.8)), _neutral(rng, 0.85, 1.0)
-    slab = 0.1
-    for r in rooms:
-        lo = np.subtract(r.lo, wall_t / 2)
-        hi = np.add(r.hi, wall_t / 2)
-        b.add([box((lo[0], -slab, lo[1]), (hi[0], 0.0, hi[1]))], CLASS_ID["floor"],
-              floor_color if rng.random() < 0.6 else _wood(rng))
-        b.add([box((lo[0], height, lo[1]), (hi[0], height + slab, hi[1]))], CLASS_ID["ceiling"], ceiling_color)
+    return _Shell(width, depth, rooms, height, rng.uniform(*config.wall_thickness))
 
-    # Doors: a spanning tree over rooms that share a wall (every room reachable), plus some loops.
+
+def _add_floors_and_ceilings(b: _SceneBuilder, rng, shell: _Shell, finish: _Finish, slab: float = 0.1) -> None:
+    """A floor slab under and a ceiling slab over each room, out to its walls' outer faces."""
+    for r in shell.rooms:
+        lo = np.subtract(r.lo, shell.wall_thickness / 2)
+        hi = np.add(r.hi, shell.wall_thickness / 2)
+        b.add([box((lo[0], -slab, lo[1]), (hi[0], 0.0, hi[1]))], CLASS_ID["floor"],
+              finish.floor if rng.random() < 0.6 else _wood(rng))
+        b.add([box((lo[0], shell.height, lo[1]), (hi[0], shell.height + slab, hi[1]))], CLASS_ID["ceiling"],
+              finish.ceiling)
+
+
+def _place_doors(rng, config: SceneConfig, shell: _Shell) -> tuple[dict, list[list]]:
+    """Doors on a spanning tree over the rooms that share a wall (every room reachable), plus some
+    loops. Returns the openings per wall line, ``{(axis, line): [(start, end, bottom, top, False)]}``,
+    and per room the footprints (x0, z0, x1, z1) kept clear in front of its doors."""
+    rects = shell.rects
     shared = _shared_walls(rects, min_overlap=config.door_width[1] + 0.6)
     parent = list(range(len(rects)))
 
@@ -632,7 +708,7 @@ def generate_scene(seed: int, config: SceneConfig | None = None) -> SynthScene:
         return i
 
     openings: dict[tuple, list] = {}
-    keep_out = {i: [] for i in range(len(rooms))}
+    keep_out: list[list] = [[] for _ in rects]
     for k in rng.permutation(len(shared)):
         i, j, axis, line, lo, hi = shared[k]
         if find(i) == find(j) and rng.random() > 0.3:
@@ -646,23 +722,24 @@ def generate_scene(seed: int, config: SceneConfig | None = None) -> SynthScene:
                 keep_out[room].append((line - 0.9, start - 0.1, line + 0.9, start + w + 0.1))
             else:
                 keep_out[room].append((start - 0.1, line - 0.9, start + w + 0.1, line + 0.9))
+    return openings, keep_out
 
-    # Walls: every room side, each stretch built once; windows on each room's exterior sides.
+
+def _add_walls(b: _SceneBuilder, rng, config: SceneConfig, shell: _Shell, openings: dict, finish: _Finish) -> None:
+    """Every room side's wall, each stretch built once, with its doors (``openings``) and, on the
+    apartment's exterior, windows (added to ``openings``)."""
+    wall_t, height = shell.wall_thickness, shell.height
     segments: dict[tuple, list] = {}
-    for r in rects:
+    for r in shell.rects:
         for axis, line, lo, hi in ((0, r[0], r[1], r[3]), (0, r[2], r[1], r[3]), (1, r[1], r[0], r[2]), (1, r[3], r[0], r[2])):
             segments.setdefault((axis, line), []).append((lo, hi))
-            if line in ((0.0, width) if axis == 0 else (0.0, depth)):
+            if line in ((0.0, shell.width) if axis == 0 else (0.0, shell.depth)):
                 openings.setdefault((axis, line), []).extend(_windows(rng, config, lo + wall_t, hi - wall_t, height))
     for (axis, line), spans in segments.items():
         for lo, hi in _union(spans):
             ops = [o for o in openings.get((axis, line), []) if lo <= o[0] and o[1] <= hi]
             lo_t, hi_t = lo - wall_t / 2, hi + wall_t / 2  # close the corners
-            _wall(b, axis, line, lo_t, hi_t, height, wall_t, ops, wall_color, window_color)
-
-    for i, room in enumerate(rooms):
-        _RoomLayout(b, rng, room, wall_t, keep_out[i]).furnish(room.kind, config.furniture_scale)
-    return b.build(int(seed), rooms, height)
+            _wall(b, axis, line, lo_t, hi_t, height, wall_t, ops, finish.wall, finish.window)
 
 
 def _union(spans):
