@@ -346,6 +346,11 @@ def require_offscreen() -> None:
         raise DependencyError(message)
 
 
+# _single_sample and _share_egl_display patch pyrender's private attributes
+# (OffscreenRenderer._renderer and ._platform, Renderer._configure_main_framebuffer, the module's
+# glRenderbufferStorageMultisample, EGLPlatform._egl_display, ._egl_context and .delete_context).
+# They are tested with pyrender 0.1.45 only, so setup.cfg bounds pyrender to >=0.1.45,<0.1.46: a
+# new release may rename them. Check both patches (tests/viz) before widening the bound.
 def _single_sample(gl_renderer) -> None:
     """Make pyrender's renderer allocate its 'multisample' framebuffer with 0 samples (pyrender
     0.1.45 hard-codes 4x multisampling and has no switch for it)."""
