@@ -119,7 +119,7 @@ COLOR_WITHIN_FRACTION = 0.9  # voxels at the seams between two albedos blend bot
 
 
 def test_fused_colour_is_the_shaded_albedo(fused, room_scene):
-    """Level-0 colour near surfaces is the nearest triangle's albedo times the renderer's shading
+    """Level-0 colour near surfaces is the nearest triangle's albedo times the raycaster's shading
     (0.35 to 1), the same factor on every channel."""
     import open3d.core as o3c
 
