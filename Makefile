@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 APT_PACKAGES := libusb-1.0-0 libgomp1 libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: setup system venv demo test bench clean
+.PHONY: setup system venv demo test bench data clean
 
 system:
 	@if command -v apt-get >/dev/null 2>&1; then \
@@ -37,6 +37,15 @@ test: setup
 bench: setup
 	$(BIN)/python benchmarks/bench_fusion.py
 	$(BIN)/python benchmarks/bench_datagen.py
+
+# The training data of the shipped weights (issue 12): fixed seeds; the test split's seed (7) is
+# used by nothing else. Resumable: rerunning skips finished scenes.
+DATA ?= data
+TRAIN_SCENES ?= 300
+data: setup
+	$(BIN)/sc-datagen --out $(DATA)/train --scenes $(TRAIN_SCENES) --seed 0 --split train --workers 2
+	$(BIN)/sc-datagen --out $(DATA)/val --scenes 30 --seed 1 --split val --workers 2
+	$(BIN)/sc-datagen --out $(DATA)/test --scenes 30 --seed 7 --split test --workers 2
 
 clean:
 	rm -rf $(VENV) *.egg-info demo.ply demo.ply.json demo.png

@@ -1,9 +1,22 @@
-"""Torch datasets over ``sc-datagen`` shards, read lazily (numpy + torch only; no Open3D).
+"""Torch datasets over ``sc-datagen`` shards (numpy + torch only; no Open3D).
 
-:class:`CropDataset` serves the training crops of one hierarchy level; :class:`SceneDataset` the
-whole-scene volumes of a test split. Both index ``manifest.json`` up front and open a shard only
-when one of its samples is asked for, keeping the few most recent shards decoded (shuffle within
-shards, see :meth:`CropDataset.shard_order`, to make the most of that cache).
+Shards hold whole-scene volumes at every level (:mod:`complete.format`); crops are cut when read.
+
+* :class:`SceneDataset`: the whole-scene volumes of any split, per scene and level.
+* :class:`CropDataset`: the crops that the data generator picked (deterministic: validation).
+* :class:`RandomCrops`: crops at random places of whole scenes held in memory, with the paper's
+  height jitter, a pure function of (seed, index) so that a resumed training run sees the same
+  crops (training).
+
+Every sample is a dict of tensors for a crop (or volume) of X x Y x Z voxels:
+
+* ``input``: (2, X, Y, Z) float32, the partial scan as :func:`complete.format.encode_scan` encodes
+  it (TSDF / 3, known);
+* ``target_tdf``: (1, X, Y, Z) float32 voxels in [0, 3]; ``target_labels``: (X, Y, Z) int64;
+* for every level but the coarsest, ``coarse``: (13, X/2, Y/2, Z/2) float32, the next coarser
+  level's TDF and classes over the same region (:func:`complete.format.encode_prediction`): its
+  *predictions* when the dataset was given them (``coarse=``, "pred. train" in the paper), else
+  its target.
 """
 from __future__ import annotations
 
@@ -17,7 +30,8 @@ from torch.utils.data import Dataset
 
 from reconstruct.errors import InputError
 
-from .synth.datagen import FORMAT_VERSION, MANIFEST
+from .format import (FILL, FORMAT_VERSION, MANIFEST, TRUNCATION, VOLUME_KEYS, encode_prediction, encode_scan,
+                     key, window)
 
 
 def read_manifest(root) -> dict:
@@ -25,85 +39,113 @@ def read_manifest(root) -> dict:
     path = Path(root) / MANIFEST
     if not path.exists():
         raise InputError(f"{root}: no manifest.json; expected a folder written by sc-datagen")
-    manifest = json.loads(path.read_text())
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"{path}: not a readable manifest ({err})") from None
     if manifest.get("format_version") != FORMAT_VERSION:
         raise InputError(f"{path}: dataset format {manifest.get('format_version')!r}, this code reads "
                          f"format {FORMAT_VERSION}; regenerate it with this version's sc-datagen")
     return manifest
 
 
-def _sample(arrays, level: int, index=Ellipsis) -> dict:
-    """Tensors of one crop (``index``) or of a whole volume (``Ellipsis``) of level ``level``."""
-    p = f"l{level}_"
+def load_shard(path, keys) -> dict:
+    """The members ``keys`` of one shard (those present), decoded."""
+    try:
+        with np.load(path) as data:
+            return {k: data[k] for k in keys if k in data.files}
+    except (OSError, ValueError, EOFError) as err:
+        raise InputError(f"{path}: unreadable shard ({err}); delete it and rerun sc-datagen to regenerate it") from None
+
+
+def level_keys(level: int, levels: int) -> tuple[str, ...]:
+    """Shard members that a sample of ``level`` reads (its volumes, crops and the coarser target)."""
+    keys = [key(level, k) for k in VOLUME_KEYS + ("crops", "origin", "voxel_size")]
+    if level + 1 < levels:
+        keys += [key(level + 1, "target_tdf"), key(level + 1, "target_labels")]
+    return tuple(keys)
+
+
+def cut_sample(arrays: dict, level: int, start, size, coarse: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
+    """Tensors of the crop of ``size`` voxels at ``start`` (whole volume: ``start`` 0 and the
+    volume's size) of ``level``, from a shard's ``arrays``; ``coarse``: the coarser level's
+    (tdf, labels) over the whole scene to condition on, else its target if the arrays hold it."""
+    cut = {name: window(arrays[key(level, name)], start, size, FILL[name]) for name in VOLUME_KEYS}
     sample = {
-        "input": torch.from_numpy(np.stack([arrays[p + "input_tsdf"][index].astype(np.float32) / 3,
-                                            arrays[p + "known"][index].astype(np.float32)])),
-        "target_tdf": torch.from_numpy(arrays[p + "target_tdf"][index].astype(np.float32)[None]),
-        "target_labels": torch.from_numpy(arrays[p + "target_labels"][index].astype(np.int64)),
+        "input": torch.from_numpy(encode_scan(cut["input_tsdf"], cut["known"])),
+        "target_tdf": torch.from_numpy(cut["target_tdf"].astype(np.float32)[None]),
+        "target_labels": torch.from_numpy(cut["target_labels"].astype(np.int64)),
     }
-    if p + "coarse_tdf" in arrays:
-        sample["coarse_tdf"] = torch.from_numpy(arrays[p + "coarse_tdf"][index].astype(np.float32)[None])
-        sample["coarse_labels"] = torch.from_numpy(arrays[p + "coarse_labels"][index].astype(np.int64))
+    if coarse is None and key(level + 1, "target_tdf") in arrays:
+        coarse = arrays[key(level + 1, "target_tdf")], arrays[key(level + 1, "target_labels")]
+    if coarse is not None:
+        half_start, half = np.asarray(start) // 2, (np.asarray(size) + 1) // 2
+        tdf = window(coarse[0], half_start, half, np.float16(TRUNCATION))
+        labels = window(coarse[1], half_start, half, np.uint8(0))
+        sample["coarse"] = torch.from_numpy(encode_prediction(tdf, labels))
     return sample
 
 
 class _ShardCache:
-    """The last ``size`` shards' arrays of one level, decoded."""
+    """The last ``size`` shards' arrays, decoded."""
 
     def __init__(self, root: Path, keys: tuple[str, ...], size: int):
         self.root, self.keys, self.size = root, keys, max(1, size)
         self._cache: OrderedDict[str, dict] = OrderedDict()
+        self.decodes = 0  #: shards decoded so far (a cache miss each)
 
     def get(self, name: str) -> dict:
         if name in self._cache:
             self._cache.move_to_end(name)
             return self._cache[name]
-        path = self.root / name
-        try:
-            with np.load(path) as data:
-                arrays = {k: data[k] for k in self.keys if k in data.files}
-        except (OSError, ValueError) as err:
-            raise InputError(f"{path}: unreadable shard ({err}); delete it and rerun sc-datagen to regenerate it") from None
+        arrays = load_shard(self.root / name, self.keys)
+        self.decodes += 1
         self._cache[name] = arrays
         while len(self._cache) > self.size:
             self._cache.popitem(last=False)
         return arrays
 
 
+def _check_level(manifest: dict, root, level: int) -> int:
+    levels = len(manifest["counts"]["crops"])
+    if not 0 <= level < levels:
+        raise InputError(f"{root}: level must be in [0, {levels - 1}], got {level}")
+    return levels
+
+
 class CropDataset(Dataset):
-    """Training crops of hierarchy level ``level`` (0 = finest, 4.7 cm) from a train/val folder.
+    """The crops of hierarchy level ``level`` (0 = finest, 4.7 cm) that ``sc-datagen`` picked
+    (sizes from the manifest: 32x64x32, 32x32x32, 32x16x32 voxels by default), read lazily:
+    a shard is decoded when one of its crops is asked for, and the last ``cache_shards`` are kept
+    (pass :meth:`shard_order` as the sampler to decode each shard once per epoch).
 
-    Each sample is a dict of tensors (shapes for a crop of X x Y x Z voxels):
-
-    * ``input``: (2, X, Y, Z) float32, the partial scan: TSDF / 3 (in [-1, 1]; -1 where unknown)
-      and the known mask;
-    * ``target_tdf``: (1, X, Y, Z) float32 voxels, in [0, 3];
-    * ``target_labels``: (X, Y, Z) int64 class ids;
-    * for levels but the coarsest, ``coarse_tdf`` (1, X/2, Y/2, Z/2) float32 and ``coarse_labels``
-      (X/2, Y/2, Z/2) int64, the next coarser level's target over the same region.
+    ``coarse``: per shard file name, the coarser level's predicted (tdf, labels) over the whole
+    scene, to condition on instead of its target.
     """
 
-    def __init__(self, root, level: int, cache_shards: int = 4):
+    def __init__(self, root, level: int, cache_shards: int = 4, coarse: dict | None = None):
         self.root = Path(root)
         self.manifest = read_manifest(self.root)
-        if self.manifest["split"] == "test":
-            raise InputError(f"{root}: a test split holds whole scenes; use SceneDataset")
-        levels = len(self.manifest["counts"]["crops"])
-        if not 0 <= level < levels:
-            raise InputError(f"level must be in [0, {levels - 1}], got {level}")
+        levels = _check_level(self.manifest, root, level)
         self.level = level
+        self.size = tuple(self.manifest["config"]["crops"]["sizes"][level])
         self.index = [(s["file"], k) for s in self.manifest["shards"] for k in range(s["crops"][level])]
-        p = f"l{level}_"
-        self._keys = tuple(p + k for k in ("input_tsdf", "known", "target_tdf", "target_labels",
-                                           "coarse_tdf", "coarse_labels"))
-        self._cache = _ShardCache(self.root, self._keys, cache_shards)
+        self.coarse = coarse
+        self._cache = _ShardCache(self.root, level_keys(level, levels), cache_shards)
+
+    @property
+    def decodes(self) -> int:
+        """How many shards were decoded so far."""
+        return self._cache.decodes
 
     def __len__(self) -> int:
         return len(self.index)
 
     def __getitem__(self, i: int) -> dict:
         name, k = self.index[i]
-        return _sample(self._cache.get(name), self.level, k)
+        arrays = self._cache.get(name)
+        coarse = self.coarse[name] if self.coarse is not None else None
+        return cut_sample(arrays, self.level, arrays[key(self.level, "crops")][k], self.size, coarse)
 
     def shard_order(self, generator: torch.Generator | None = None) -> list[int]:
         """All sample indices, shards in random order and samples shuffled within each shard:
@@ -119,22 +161,100 @@ class CropDataset(Dataset):
 
 
 class SceneDataset(Dataset):
-    """Whole-scene volumes of a test folder: per scene, a list (finest first) of per-level dicts
-    with ``input`` (2, X, Y, Z), ``target_tdf`` (1, X, Y, Z), ``target_labels`` (X, Y, Z),
-    ``origin`` (3,) metres and ``voxel_size``."""
+    """Whole-scene volumes of a dataset folder (any split): per scene, a list (finest first) of
+    per-level sample dicts (see the module docstring; ``coarse`` is the coarser level's target)
+    with ``origin`` (3,) metres and ``voxel_size`` added."""
 
     def __init__(self, root):
         self.root = Path(root)
         self.manifest = read_manifest(self.root)
-        if self.manifest["split"] != "test":
-            raise InputError(f"{root}: a {self.manifest['split']} split holds crops; use CropDataset")
         self.shards = [s["file"] for s in self.manifest["shards"]]
         self.levels = len(self.manifest["counts"]["crops"])
 
     def __len__(self) -> int:
         return len(self.shards)
 
+    def volumes(self, i: int, level: int) -> dict:
+        """The raw arrays of scene ``i`` that a sample of ``level`` reads (numpy, as stored)."""
+        _check_level(self.manifest, self.root, level)
+        return load_shard(self.root / self.shards[i], level_keys(level, self.levels))
+
     def __getitem__(self, i: int) -> list[dict]:
-        with np.load(self.root / self.shards[i]) as a:
-            return [dict(_sample(a, lv), origin=a[f"l{lv}_origin"], voxel_size=float(a[f"l{lv}_voxel_size"]))
-                    for lv in range(self.levels)]
+        keys = sorted({k for lv in range(self.levels) for k in level_keys(lv, self.levels)})
+        a = load_shard(self.root / self.shards[i], keys)
+        out = []
+        for lv in range(self.levels):
+            shape = a[key(lv, "known")].shape
+            out.append(dict(cut_sample(a, lv, (0, 0, 0), shape), origin=a[key(lv, "origin")],
+                            voxel_size=float(a[key(lv, "voxel_size")])))
+        return out
+
+
+class RandomCrops(Dataset):
+    """Training crops of ``size`` voxels at random places of whole scenes, for level ``level``.
+
+    ``scenes``: per scene, the arrays that :meth:`SceneDataset.volumes` returns, held in memory;
+    ``coarse``: per scene, the coarser level's predicted (tdf, labels), or None to condition on its
+    target. Sample ``i`` is a pure function of ``(seed, i)``: the scene, the horizontal place
+    (uniform, starts even so that crops nest in the coarser level), and the height jitter, a
+    shift up by 0 to ``jitter_m`` metres (Dai et al. 2018: 0-0.1875 m), in whole voxels at this
+    level, even ones below the coarsest level. Crops without surface (target TDF < 1 nowhere) are
+    redrawn; with ``object_bias`` > 0 that share of crops is redrawn (up to 8 times) until it
+    holds a non-structural object.
+    """
+
+    def __init__(self, scenes: list[dict], level: int, size, length: int, seed: int = 0,
+                 coarse: list | None = None, jitter_m: float = 0.1875, object_bias: float = 0.5,
+                 coarsest: bool = False):
+        from semantics.labels import STRUCTURAL
+
+        if not scenes:
+            raise InputError("RandomCrops needs at least one scene")
+        self.scenes, self.level, self.size = scenes, level, tuple(int(s) for s in size)
+        if any(s % 2 for s in self.size):
+            raise InputError(f"crop sizes must be even (voxel groups are 2x2x2 cells), got {self.size}")
+        self.length, self.seed, self.coarse = int(length), int(seed), coarse
+        vs = float(scenes[0][key(level, "voxel_size")])
+        self.step = 1 if coarsest else 2
+        self.max_jitter = int(round(jitter_m / vs)) // self.step * self.step
+        self.object_bias = object_bias
+        self._structural = np.array(sorted(STRUCTURAL) + [0])
+
+    def __len__(self) -> int:
+        return self.length
+
+    def _draw(self, rng, scene: dict) -> np.ndarray:
+        shape = np.array(scene[key(self.level, "known")].shape)
+        size = np.array(self.size)
+        lo = -(size // 2)
+        hi = np.maximum(lo + 1, shape - size // 2)
+        start = rng.integers(lo, hi)
+        start -= start % 2
+        start[1] = int(rng.integers(0, self.max_jitter // self.step + 1)) * self.step
+        return start
+
+    def start_of(self, i: int) -> tuple[int, np.ndarray]:
+        """The scene index and start voxel of sample ``i``."""
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, int(i)]))
+        want_object = rng.random() < self.object_bias
+        best = None
+        for attempt in range(8):
+            s = int(rng.integers(len(self.scenes)))
+            scene = self.scenes[s]
+            start = self._draw(rng, scene)
+            tdf = window(scene[key(self.level, "target_tdf")], start, self.size, FILL["target_tdf"])
+            surface = tdf < 1.0
+            if not surface.any():
+                continue
+            best = best or (s, start)
+            if not want_object:
+                return s, start
+            labels = window(scene[key(self.level, "target_labels")], start, self.size, FILL["target_labels"])
+            if not np.isin(labels[surface], self._structural).all():
+                return s, start
+        return best if best is not None else (s, start)
+
+    def __getitem__(self, i: int) -> dict:
+        s, start = self.start_of(i)
+        coarse = self.coarse[s] if self.coarse is not None else None
+        return cut_sample(self.scenes[s], self.level, start, self.size, coarse)

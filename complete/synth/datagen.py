@@ -6,13 +6,10 @@ Layout of a dataset folder::
     DIR/scene-000000.npz       one shard per scene (numpy .npz, deflate-compressed)
     ...
 
-A train or val shard holds, for each level ``l`` (0 = finest, 4.7 cm), the stacked crops:
-``l{l}_input_tsdf`` (N, X, Y, Z) float16 voxels (-3 where unknown), ``l{l}_known`` bool,
-``l{l}_target_tdf`` float16, ``l{l}_target_labels`` uint8, ``l{l}_start`` (N, 3) int64,
-``l{l}_origin`` (N, 3) float64 metres, and for l < 2 ``l{l}_coarse_tdf`` / ``l{l}_coarse_labels``
-(the next coarser level's target over the crop). A test shard holds whole-scene volumes under the
-same names without the leading N axis. Every shard has ``meta``: a JSON string with the scene's
-seed, rooms, extent, frame count, crop counts, class histograms and stage timings.
+Every shard holds, for each level ``l`` (0 = finest, 4.7 cm), the whole-scene volumes and the
+start voxels of the training crops picked by :func:`complete.synth.pairs.sample_crops`, as
+:mod:`complete.format` lays them out (keys, dtypes, format version), plus ``meta``: a JSON string
+with the scene's seed, rooms, extent, frame count, crop counts, class histograms and stage timings.
 
 Each scene is a pure function of (base seed, split, index) through :func:`scene_seed`, and
 :func:`generate_shard` is a pure function of its :class:`ShardJob`: that is all a cluster engine
@@ -41,13 +38,12 @@ from reconstruct.errors import InputError
 from reconstruct.io import write_json, write_npz
 from semantics.labels import CLASSES, NUM_CLASSES
 
+from ..format import FORMAT_VERSION, MANIFEST, pack_level
 from .pairs import DataConfig, make_pair, sample_crops
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test")
-MANIFEST = "manifest.json"
 
 
 def scene_seed(base_seed: int, split: str, index: int) -> int:
@@ -78,30 +74,13 @@ def generate_shard(job: ShardJob) -> dict:
     """Generate one scene and write its shard (atomically); returns the shard's metadata."""
     pair = make_pair(job.seed, job.config, threads=job.threads)
     t = time.perf_counter()
+    rng = np.random.default_rng(np.random.SeedSequence([job.seed, 0xC209]))
+    crops = sample_crops(pair, job.config.crops, rng)
     arrays = {}
-    crops_per_level = []
-    histograms = []
-    if job.split == "test":
-        for level, (grid, target) in enumerate(zip(pair.grids.levels, pair.targets)):
-            arrays.update({f"l{level}_input_tsdf": grid.tsdf.astype(np.float16), f"l{level}_known": grid.known,
-                           f"l{level}_target_tdf": target.tdf.astype(np.float16),
-                           f"l{level}_target_labels": target.labels,
-                           f"l{level}_origin": grid.origin, f"l{level}_voxel_size": np.float64(grid.voxel_size)})
-            histograms.append(np.bincount(target.labels.ravel(), minlength=NUM_CLASSES).tolist())
-            crops_per_level.append(0)
-    else:
-        rng = np.random.default_rng(np.random.SeedSequence([job.seed, 0xC209]))
-        for crops in sample_crops(pair, job.config.crops, rng):
-            lv = crops.level
-            arrays.update({f"l{lv}_input_tsdf": crops.input_tsdf.astype(np.float16), f"l{lv}_known": crops.known,
-                           f"l{lv}_target_tdf": crops.target_tdf.astype(np.float16),
-                           f"l{lv}_target_labels": crops.target_labels, f"l{lv}_start": crops.start,
-                           f"l{lv}_origin": crops.origin})
-            if crops.coarse_tdf is not None:
-                arrays[f"l{lv}_coarse_tdf"] = crops.coarse_tdf.astype(np.float16)
-                arrays[f"l{lv}_coarse_labels"] = crops.coarse_labels
-            histograms.append(np.bincount(crops.target_labels.ravel(), minlength=NUM_CLASSES).tolist())
-            crops_per_level.append(len(crops))
+    for level, (grid, target, level_crops) in enumerate(zip(pair.grids.levels, pair.targets, crops)):
+        arrays.update(pack_level(level, grid, target.tdf, target.labels, level_crops.start))
+    histograms = [np.bincount(target.labels.ravel(), minlength=NUM_CLASSES).tolist() for target in pair.targets]
+    crops_per_level = [len(c) for c in crops]
     meta = {
         "file": shard_name(job.index), "index": job.index, "seed": job.seed, "split": job.split,
         "rooms": [r.kind for r in pair.scene.rooms], "extent_m": np.round(pair.scene.extent, 3).tolist(),

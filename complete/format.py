@@ -1,0 +1,107 @@
+"""The one home of ScanComplete's data format: shard keys, format version, truncation, and the
+network's input encoding (grid -> channels).
+
+Everything that writes or reads training data (``sc-datagen``, :mod:`complete.data`) and
+everything that feeds the network (training and inference) goes through this module, so a fused
+scan and a shard cannot be encoded differently. numpy only: no Open3D, no torch.
+
+Shard layout (format :data:`FORMAT_VERSION`), one ``scene-NNNNNN.npz`` per scene, every split:
+
+* per level ``l`` (0 = finest, 4.7 cm), the **whole-scene volumes** on the level's grid
+  (``X, Y, Z``, y up, the scene's own frame):
+  ``l{l}_input_tsdf`` float16 voxels in [-3, 3] (-3 where unknown), ``l{l}_known`` bool,
+  ``l{l}_target_tdf`` float16 voxels in [0, 3], ``l{l}_target_labels`` uint8 class ids,
+  ``l{l}_origin`` (3,) float64 metres (centre of voxel 0), ``l{l}_voxel_size`` float64 metres;
+* ``l{l}_crops`` (N, 3) int64: the start voxel of each training crop that the data generator's
+  rules picked (Dai et al. 2018, Sec. 4); crops are cut from the volumes when read. Starts are
+  even, so a crop nests in the coarser level's voxels (coarse start = start // 2); they may lie
+  partly outside the volume, which then reads as unknown input and empty target;
+* ``meta``: a JSON string (seed, rooms, extent, frames, crop counts, class histograms, timings).
+
+Format 2 stores whole volumes in every split (format 1 stored only crops in train and val), so
+that a finer level can be trained on the coarser level's *predictions*, computed over the whole
+scene with its full spatial context (the paper's "pred. train" variant).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from reconstruct.types import TRUNCATION_VOXELS
+from semantics.labels import NUM_CLASSES
+
+#: Version of the shard layout above; folders of another version are refused with a clear message.
+FORMAT_VERSION = 2
+MANIFEST = "manifest.json"
+#: ScanComplete truncates the input TSDF and the target TDF at 3 voxels (Dai et al. 2018, Sec. 4).
+TRUNCATION = TRUNCATION_VOXELS
+
+#: Per-level volume members of a shard, and the array each holds.
+VOLUME_KEYS = ("input_tsdf", "known", "target_tdf", "target_labels")
+#: Number of input channels of the partial scan (see :func:`encode_scan`).
+SCAN_CHANNELS = 2
+#: Channels that carry a prediction (coarser level's, or earlier voxel groups'): TDF / 3 and the
+#: one-hot class (see :func:`encode_prediction`).
+PREDICTION_CHANNELS = 1 + NUM_CLASSES
+
+
+def key(level: int, name: str) -> str:
+    """The shard member of ``name`` (a :data:`VOLUME_KEYS` entry, ``origin``, ``voxel_size`` or
+    ``crops``) at hierarchy level ``level``."""
+    return f"l{level}_{name}"
+
+
+def encode_scan(tsdf: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """The partial scan as the network reads it: (2, X, Y, Z) float32, channel 0 the TSDF / 3
+    (in [-1, 1]; -1 where unknown), channel 1 the known mask (1 observed, 0 not).
+
+    ``tsdf`` is in voxel units (any float dtype; shards keep float16), ``known`` bool."""
+    if tsdf.shape != known.shape or tsdf.ndim < 3:
+        raise ValueError(f"tsdf {tsdf.shape} and known {known.shape} must be volumes of one shape")
+    out = np.empty((SCAN_CHANNELS,) + tsdf.shape, np.float32)
+    np.divide(tsdf, TRUNCATION, out=out[0], casting="unsafe")
+    np.clip(out[0], -1.0, 1.0, out=out[0])
+    out[0][~known] = -1.0
+    out[1] = known
+    return out
+
+
+def encode_grid(grid) -> np.ndarray:
+    """:func:`encode_scan` of a fused :class:`reconstruct.types.VoxelGrid`."""
+    return encode_scan(grid.tsdf, grid.known)
+
+
+def encode_prediction(tdf: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """A TDF (voxels, [0, 3]) and class ids as network input: (13, X, Y, Z) float32, channel 0
+    TDF / 3 in [0, 1], channels 1.. the one-hot class (``semantics.CLASSES`` order)."""
+    out = np.zeros((PREDICTION_CHANNELS,) + tdf.shape, np.float32)
+    np.divide(tdf, TRUNCATION, out=out[0], casting="unsafe")
+    np.clip(out[0], 0.0, 1.0, out=out[0])
+    lab = np.asarray(labels).astype(np.intp)
+    np.put_along_axis(out[1:], lab[None], 1.0, axis=0)
+    return out
+
+
+def window(array: np.ndarray, start, size, fill) -> np.ndarray:
+    """``array[start : start + size]`` on the first three axes, ``fill`` where it leaves the array."""
+    out = np.full(tuple(int(s) for s in size) + array.shape[3:], fill, array.dtype)
+    src = tuple(slice(max(0, int(s)), min(n, int(s) + int(c))) for s, c, n in zip(start, size, array.shape))
+    dst = tuple(slice(r.start - int(s), r.stop - int(s)) for r, s in zip(src, start))
+    if all(r.stop > r.start for r in src):
+        out[dst] = array[src]
+    return out
+
+
+#: What lies outside a volume: unknown input, empty target.
+FILL = {"input_tsdf": np.float16(-TRUNCATION), "known": False, "target_tdf": np.float16(TRUNCATION),
+        "target_labels": np.uint8(0)}
+
+
+def pack_level(level: int, grid, target_tdf: np.ndarray, target_labels: np.ndarray,
+               crop_starts: np.ndarray) -> dict:
+    """One level's shard members from its fused grid, its targets and its crops' starts."""
+    return {key(level, "input_tsdf"): grid.tsdf.astype(np.float16), key(level, "known"): grid.known,
+            key(level, "target_tdf"): target_tdf.astype(np.float16),
+            key(level, "target_labels"): target_labels.astype(np.uint8),
+            key(level, "origin"): np.asarray(grid.origin, np.float64),
+            key(level, "voxel_size"): np.float64(grid.voxel_size),
+            key(level, "crops"): np.asarray(crop_starts, np.int64).reshape(-1, 3)}
