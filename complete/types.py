@@ -13,13 +13,30 @@ from reconstruct.types import GridHierarchy, VoxelGrid
 
 
 @dataclass(frozen=True, eq=False)
+class LevelPrediction:
+    """One hierarchy level's prediction on that level's input grid."""
+
+    tdf: np.ndarray  #: (X, Y, Z) float32 truncated unsigned distance, voxel units, in [0, 3]
+    labels: np.ndarray  #: (X, Y, Z) uint8 class ids (``semantics.CLASSES``) of the nearest surface; 0 = empty
+    grid: VoxelGrid  #: the input grid that was completed: frame, voxel size and origin
+    seconds: float = 0.0  #: time this level took
+
+    def __post_init__(self):
+        if self.tdf.shape != self.grid.shape or self.labels.shape != self.grid.shape:
+            raise ValueError(f"tdf {self.tdf.shape} and labels {self.labels.shape} must match the "
+                             f"grid's shape {self.grid.shape}")
+
+
+@dataclass(frozen=True, eq=False)
 class CompletionResult:
-    """Predicted geometry and semantics on the finest input grid."""
+    """Predicted geometry and semantics on the finest input grid (and, in ``levels``, on every
+    hierarchy level that was predicted, finest first)."""
 
     tdf: np.ndarray  #: (X, Y, Z) float32 truncated unsigned distance, voxel units, in [0, 3]
     labels: np.ndarray  #: (X, Y, Z) uint8 class ids (``semantics.CLASSES``) of the nearest surface
     grid: VoxelGrid  #: the input grid that was completed: frame, voxel size and origin
     iso_level: float = 1.0  #: the surface is extracted where the TDF crosses this value, voxels
+    levels: tuple[LevelPrediction, ...] = ()  #: every predicted level, finest first (the finest is the above)
 
     def __post_init__(self):
         if self.tdf.shape != self.grid.shape or self.labels.shape != self.grid.shape:

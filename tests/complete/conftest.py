@@ -25,3 +25,15 @@ def two_room_pair():
     config = small_config()
     config.scene = PRESETS["two-room"]
     return make_pair(11, config)
+
+
+@pytest.fixture(scope="session")
+def dataset(tmp_path_factory):
+    """A tiny sc-datagen dataset of small rooms: train (2 scenes, base seed 3), val (1, seed 4) and
+    test (1, seed 5) folders under one root; returns (root, {split: manifest})."""
+    from complete.synth.datagen import generate
+
+    root = tmp_path_factory.mktemp("dataset")
+    manifests = {split: generate(root / split, n, base_seed=seed, split=split, config=small_config())
+                 for split, n, seed in (("train", 2, 3), ("val", 1, 4), ("test", 1, 5))}
+    return root, manifests

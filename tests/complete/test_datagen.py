@@ -4,8 +4,10 @@ import shutil
 
 import numpy as np
 import pytest
+import torch
 
 from complete.synth.cli import main
+from complete.format import FORMAT_VERSION, encode_grid, encode_scan, key
 from complete.synth.datagen import generate, read_meta, scene_seed, shard_name
 from reconstruct.errors import InputError
 from semantics.labels import CLASSES
@@ -15,15 +17,13 @@ TSDF_ATOL = 3 * 2 ** -10  # shards keep the TSDF as float16 (11-bit mantissa) on
 
 
 @pytest.fixture(scope="module")
-def test_split(tmp_path_factory):
-    out = tmp_path_factory.mktemp("test-split")
-    return out, generate(out, 1, base_seed=5, split="test", config=small_config())
+def test_split(dataset):
+    return dataset[0] / "test", dataset[1]["test"]
 
 
 @pytest.fixture(scope="module")
-def train_split(tmp_path_factory):
-    out = tmp_path_factory.mktemp("train-split")
-    return out, generate(out, 2, base_seed=3, split="train", config=small_config())
+def train_split(dataset):
+    return dataset[0] / "train", dataset[1]["train"]
 
 
 def test_fusing_the_scan_through_reconstruct_gives_the_shard(test_split):
@@ -49,6 +49,9 @@ def test_fusing_the_scan_through_reconstruct_gives_the_shard(test_split):
             np.testing.assert_allclose(shard[f"l{level}_input_tsdf"].astype(np.float32), grid.tsdf, atol=TSDF_ATOL)
             np.testing.assert_allclose(shard[f"l{level}_origin"], grid.origin)
             assert float(shard[f"l{level}_voxel_size"]) == pytest.approx(grid.voxel_size)
+            # the network's input, encoded by the one format module from either side
+            from_shard = encode_scan(shard[key(level, "input_tsdf")], shard[key(level, "known")])
+            np.testing.assert_allclose(encode_grid(grid), from_shard, atol=TSDF_ATOL / 3)
 
 
 def test_manifest_records_version_config_counts_and_classes(train_split):
@@ -58,13 +61,13 @@ def test_manifest_records_version_config_counts_and_classes(train_split):
     assert manifest["code_version"].startswith("0.")
     assert manifest["config"]["fusion"]["voxel_size"] == pytest.approx(0.047)
     assert manifest["counts"]["scenes"] == 2
+    assert manifest["format_version"] == FORMAT_VERSION
     crops = manifest["counts"]["crops"]
     assert crops == [sum(s["crops"][lv] for s in manifest["shards"]) for lv in range(3)]
-    sizes = [32 * 64 * 32, 32 * 32 * 32, 32 * 16 * 32]
-    for lv in range(3):
+    for lv in range(3):  # class histograms count every voxel of the whole-scene volumes
         histogram = manifest["class_histogram"][f"level{lv}"]
         assert list(histogram) == list(CLASSES)
-        assert sum(histogram.values()) == crops[lv] * sizes[lv]
+        assert sum(histogram.values()) == sum(np.prod(s["grid_shapes"][lv]) for s in manifest["shards"])
 
 
 def test_resume_skips_finished_scenes(train_split, tmp_path):
@@ -97,32 +100,92 @@ def test_resume_refuses_other_settings(train_split):
         generate(out, 2, base_seed=3, split="train", config=other)
 
 
-def test_crop_dataset_reads_shards_lazily(train_split):
+def test_crop_dataset_reads_shards_lazily(train_split, monkeypatch):
+    """Nothing is decoded up front; each shard is decoded once while its crops are read in shard
+    order (with a cache of one shard), and every crop is the window of the stored volumes."""
+    import complete.data as data
     from complete.data import CropDataset
+    from complete.format import FILL, encode_prediction, encode_scan, key, window
 
     out, manifest = train_split
+    decodes = []
+    real_load = data.load_shard
+    monkeypatch.setattr(data, "load_shard", lambda path, keys: decodes.append(path.name) or real_load(path, keys))
     for level, shape in enumerate([(32, 64, 32), (32, 32, 32), (32, 16, 32)]):
+        decodes.clear()
         ds = CropDataset(out, level, cache_shards=1)
-        assert len(ds) == manifest["counts"]["crops"][level]
-        sample = ds[len(ds) - 1]
-        assert tuple(sample["input"].shape) == (2,) + shape
-        assert sample["input"][0].min() >= -1 and sample["input"][0].max() <= 1
-        assert set(np.unique(sample["input"][1].numpy())) <= {0.0, 1.0}
-        assert 0 <= float(sample["target_tdf"].min()) and float(sample["target_tdf"].max()) <= 3
-        assert ("coarse_tdf" in sample) == (level < 2)
-        if level < 2:
-            assert tuple(sample["coarse_tdf"].shape) == (1,) + tuple(s // 2 for s in shape)
-        assert sorted(ds.shard_order()) == list(range(len(ds)))
+        assert len(ds) == manifest["counts"]["crops"][level] and decodes == []
+        order = ds.shard_order(torch.Generator().manual_seed(0))
+        assert sorted(order) == list(range(len(ds)))
+        samples = {i: ds[i] for i in order}
+        shards_with_crops = {s["file"] for s in manifest["shards"] if s["crops"][level]}
+        assert sorted(decodes) == sorted(shards_with_crops), "each shard decoded exactly once"
+        for i, sample in samples.items():
+            name, k = ds.index[i]
+            with np.load(out / name) as a:
+                start = a[key(level, "crops")][k]
+                cut = {n: window(a[key(level, n)], start, shape, FILL[n]) for n in FILL}
+                np.testing.assert_array_equal(sample["input"].numpy(), encode_scan(cut["input_tsdf"], cut["known"]))
+                np.testing.assert_array_equal(sample["target_tdf"][0].numpy(), cut["target_tdf"].astype(np.float32))
+                np.testing.assert_array_equal(sample["target_labels"].numpy(), cut["target_labels"])
+                assert ("coarse" in sample) == (level < 2)
+                if level < 2:
+                    half = tuple(s // 2 for s in shape)
+                    coarse = encode_prediction(window(a[key(level + 1, "target_tdf")], start // 2, half, FILL["target_tdf"]),
+                                               window(a[key(level + 1, "target_labels")], start // 2, half, FILL["target_labels"]))
+                    np.testing.assert_array_equal(sample["coarse"].numpy(), coarse)
+            assert np.all(start % 2 == 0), "crops nest in the coarser level's voxels"
 
 
-def test_scene_dataset_holds_whole_volumes(test_split):
-    from complete.data import CropDataset, SceneDataset
+def test_scene_dataset_holds_whole_volumes(test_split, train_split):
+    from complete.data import SceneDataset
 
-    out, manifest = test_split
-    scene = SceneDataset(out)[0]
-    assert [list(level["input"].shape[1:]) for level in scene] == manifest["shards"][0]["grid_shapes"]
-    with pytest.raises(InputError, match="whole scenes"):
+    for out, manifest in (test_split, train_split):
+        scene = SceneDataset(out)[0]
+        assert [list(level["input"].shape[1:]) for level in scene] == manifest["shards"][0]["grid_shapes"]
+
+
+def test_random_crops_are_a_function_of_seed_and_index(train_split):
+    from complete.data import RandomCrops, SceneDataset
+
+    ds = SceneDataset(train_split[0])
+    scenes = [ds.volumes(i, 0) for i in range(len(ds))]
+    crops = RandomCrops(scenes, 0, (16, 32, 16), 50, seed=1)
+    again = RandomCrops(scenes, 0, (16, 32, 16), 50, seed=1)
+    other = RandomCrops(scenes, 0, (16, 32, 16), 50, seed=2)
+    for i in (0, 7, 49):
+        torch.testing.assert_close(crops[i]["input"], again[i]["input"])
+    assert any(not torch.equal(crops[i]["input"], other[i]["input"]) for i in range(5))
+    starts = [crops.start_of(i)[1] for i in range(50)]
+    jitter = {int(s[1]) for s in starts}
+    assert jitter <= {0, 2, 4} and len(jitter) > 1  # 0-0.1875 m at 4.7 cm, even voxels
+    assert all(np.all(s % 2 == 0) for s in starts)
+    assert all(float(crops[i]["target_tdf"].min()) < 1 for i in range(10)), "every crop holds surface"
+
+
+def test_old_dataset_folders_are_refused(train_split, tmp_path):
+    from complete.data import CropDataset
+
+    out = tmp_path / "old"
+    shutil.copytree(train_split[0], out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["format_version"] = 1
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match="format 1.*reads format 2.*regenerate"):
         CropDataset(out, 0)
+
+
+def test_data_module_imports_without_open3d():
+    """Training from shards needs numpy and torch only: complete.data (and the format, the
+    network and the trainer) import with Open3D hidden."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['open3d'] = None\n"
+            "import complete.data, complete.format, complete.net, complete.model, complete.train\n"
+            "assert 'open3d' not in [m for m in sys.modules if sys.modules[m] is not None]\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
 
 
 def test_cli_generates_and_reports(tmp_path, capsys):

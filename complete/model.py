@@ -1,0 +1,282 @@
+"""Inference: the ScanComplete hierarchy on whole scenes, coarse to fine, tiled when memory asks.
+
+``ScanComplete.load(path).complete(grids)`` runs the levels from the coarsest (18.8 cm) to the
+finest (4.7 cm). At each level the scan's (and the coarser level's) features are computed once,
+then the 8 voxel groups are predicted in order, each on its own sub-lattice (1/8 of the voxels)
+and conditioned on the groups before it, so a level costs about one full-resolution pass of the
+scan branch plus one of the trunk, whatever the scene's size.
+
+**Tiling.** When the scene's activations would not fit in ``max_memory`` (default: half the
+memory available), each pass runs over tiles of cells with a halo at least the network's
+receptive field: a tile's scan and coarse features are recomputed with the halo of their branch,
+and its group prediction with that of the trunk, and only the tile's centre is kept. Every pass
+at a scene border sees the same zero padding as the whole-scene pass, so tiled and whole-scene
+inference agree to rounding (fp32: max abs difference of the TDF 1e-5 in the tests). The group
+passes read the earlier groups' predictions from scene-sized buffers (a TDF and a class per
+voxel), which is all that crosses tiles.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from reconstruct.errors import CheckpointError
+from reconstruct.types import GridHierarchy, VoxelGrid
+
+from .format import PREDICTION_CHANNELS, TRUNCATION, encode_grid
+from .groups import GROUPS, OFFSETS, cells
+from .net import LevelNet, decode_labels
+from .numerics import Numerics, choose_numerics
+from .types import CompletionResult, LevelPrediction
+from .weights import available_memory, load_level, model_levels
+
+log = logging.getLogger(__name__)
+
+
+def encode_prediction_t(tdf: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Torch twin of :func:`complete.format.encode_prediction`: (..., x, y, z) TDF and class ids ->
+    (..., 13, x, y, z) float32 (TDF / 3, one-hot class)."""
+    one_hot = torch.nn.functional.one_hot(labels.long(), PREDICTION_CHANNELS - 1).movedim(-1, -4).float()
+    return torch.cat([(tdf.float() / TRUNCATION).clamp(0, 1).unsqueeze(-4), one_hot], -4)
+
+
+@dataclass(frozen=True)
+class Tiling:
+    """Tiles of a level's cell grid: ``size`` cells per tile along x and z (y whole)."""
+
+    shape: tuple[int, int, int]  #: the cell grid
+    size: tuple[int, int, int]
+
+    def tiles(self):
+        """(lo, hi) cell corners of each tile."""
+        nx, ny, nz = (math.ceil(s / t) for s, t in zip(self.shape, self.size))
+        for i in range(nx):
+            for j in range(ny):
+                for k in range(nz):
+                    lo = np.array([i, j, k]) * self.size
+                    yield lo, np.minimum(lo + self.size, self.shape)
+
+    @property
+    def count(self) -> int:
+        return int(np.prod([math.ceil(s / t) for s, t in zip(self.shape, self.size)]))
+
+
+def _window(lo, hi, halo, shape):
+    """Cell window of a tile grown by ``halo`` cells, clipped to the grid: (wlo, whi)."""
+    return np.maximum(np.asarray(lo) - halo, 0), np.minimum(np.asarray(hi) + halo, shape)
+
+
+def _sl(lo, hi, scale: int = 1):
+    return tuple(slice(int(a) * scale, int(b) * scale) for a, b in zip(lo, hi))
+
+
+class LevelRunner:
+    """Runs one level network over a scene (whole or tiled)."""
+
+    def __init__(self, net: LevelNet, device, numerics: Numerics, max_memory: int | None):
+        self.net, self.device, self.numerics, self.max_memory = net, torch.device(device), numerics, max_memory
+
+    def bytes_per_cell(self) -> int:
+        """Peak activation bytes per cell of a tile's window (a conservative estimate)."""
+        c = self.net.config
+        per_voxel = 4 * c.scan_width + 2 * 2  # scan branch: a few live full-resolution tensors
+        scan = 8 * per_voxel * 3
+        group = 4 * (self.net.trunk_inputs * 2 + c.trunk_width * 4 + GROUPS * (c.prev_width + PREDICTION_CHANNELS) * 2
+                     + c.coarse_width * 3 + c.tdf_channels + 24)
+        return int(max(scan, group) * 1.5)
+
+    def tiling(self, shape) -> Tiling:
+        cshape = cells(shape)
+        budget = self.max_memory if self.max_memory is not None else available_memory() // 2
+        halo = self.net.halo_cells
+        per_cell = self.bytes_per_cell()
+        ny = cshape[1]
+        whole = per_cell * np.prod(cshape)
+        if whole <= budget:
+            return Tiling(cshape, cshape)
+        # square tiles in x, z (the whole height): the largest whose window fits the budget
+        side = int(math.sqrt(max(budget / (per_cell * (ny + 2 * halo)), 1))) - 2 * halo
+        side = max(side, 4)
+        return Tiling(cshape, (min(side, cshape[0]), ny, min(side, cshape[2])))
+
+    @torch.no_grad()
+    def run(self, scan: np.ndarray, coarse: tuple[np.ndarray, np.ndarray] | None,
+            tiling: Tiling | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(2, X, Y, Z) encoded scan and the coarser level's (tdf, labels) on the coarse grid ->
+        this level's (tdf float32, labels uint8), (X, Y, Z)."""
+        net, dev = self.net, self.device
+        shape = scan.shape[1:]
+        cshape = cells(shape)
+        tiling = tiling or self.tiling(shape)
+        scan_t = torch.full((1, 2) + tuple(2 * s for s in cshape), 0.0)
+        scan_t[:, 0] = -1.0  # padding voxels are unknown
+        scan_t[0, :, : shape[0], : shape[1], : shape[2]] = torch.from_numpy(scan)
+        coarse_t = None
+        if net.coarse is not None:
+            if coarse is None:
+                raise ValueError(f"level {net.config.level} needs the coarser level's prediction")
+            tdf = torch.full(cshape, TRUNCATION)
+            lab = torch.zeros(cshape, dtype=torch.uint8)
+            ctdf, clab = coarse
+            n = tuple(min(a, b) for a, b in zip(cshape, ctdf.shape))
+            tdf[: n[0], : n[1], : n[2]] = torch.from_numpy(np.ascontiguousarray(ctdf[: n[0], : n[1], : n[2]]))
+            lab[: n[0], : n[1], : n[2]] = torch.from_numpy(np.ascontiguousarray(clab[: n[0], : n[1], : n[2]]))
+            coarse_t = encode_prediction_t(tdf, lab)[None]
+        pred_tdf = torch.zeros((GROUPS,) + cshape)
+        pred_lab = torch.zeros((GROUPS,) + cshape, dtype=torch.uint8)
+        tiles = list(tiling.tiles())
+        trunk_halo = net.trunk_halo_cells
+        # One tile: the branch features and every group's prev features are computed once and kept.
+        kept: dict = {}
+        for g in range(GROUPS):
+            for lo, hi in tiles:
+                w_lo, w_hi = _window(lo, hi, trunk_halo, cshape)  # where the trunk reads branch features
+                if len(tiles) == 1 and "shared" in kept:
+                    shared_f = kept["shared"]
+                else:
+                    shared_f = self._shared(scan_t, coarse_t, w_lo, w_hi, cshape)
+                    if len(tiles) == 1:
+                        kept["shared"] = shared_f
+                prev_f = self._prev(pred_tdf, pred_lab, g, w_lo, w_hi, cshape, kept if len(tiles) == 1 else None)
+                with self.numerics.autocast(dev):
+                    out = net.predict_group(shared_f, prev_f, g)
+                tdf = net.decode_tdf(out.tdf.float())
+                labels = decode_labels(out.semantics.float(), tdf)
+                inner = _sl(lo - w_lo, hi - w_lo)
+                pred_tdf[g][_sl(lo, hi)] = tdf[0][inner].cpu()
+                pred_lab[g][_sl(lo, hi)] = labels[0][inner].to(torch.uint8).cpu()
+        return _merge(pred_tdf, shape), _merge(pred_lab, shape)
+
+    def _to(self, x):
+        return self.numerics.prepare(x.to(self.device))
+
+    def _shared(self, scan_t, coarse_t, w_lo, w_hi, cshape):
+        """The shared (scan and coarse) features over the cell window [w_lo, w_hi), each branch run
+        on the window grown by its own depth, so that they are exact."""
+        net = self.net
+        s_lo, s_hi = _window(w_lo, w_hi, net.scan.depth, cshape)
+        x = self._to(scan_t[(slice(None), slice(None)) + _sl(s_lo, s_hi, 2)])
+        with self.numerics.autocast(self.device):
+            parts = [net.scan_features(x).float()[(slice(None), slice(None)) + _sl(w_lo - s_lo, w_hi - s_lo)]]
+        if net.coarse is not None:
+            c_lo, c_hi = _window(w_lo, w_hi, net.coarse.depth, cshape)
+            with self.numerics.autocast(self.device):
+                f = net.coarse_features(self._to(coarse_t[(slice(None), slice(None)) + _sl(c_lo, c_hi)])).float()
+            parts.append(f[(slice(None), slice(None)) + _sl(w_lo - c_lo, w_hi - c_lo)])
+        return self.numerics.prepare(torch.cat(parts, 1) if len(parts) > 1 else parts[0].contiguous())
+
+    def _prev(self, pred_tdf, pred_lab, g, w_lo, w_hi, cshape, kept):
+        """(1, g * prev_width, window) features of groups 0..g-1, in order (None for g = 0 or a
+        non-autoregressive level). With ``kept`` (one tile), each group's are computed once."""
+        net = self.net
+        if net.prev is None or g == 0:
+            return None
+        cp = net.config.prev_width
+        size = tuple(int(b - a) for a, b in zip(w_lo, w_hi))
+        if kept is not None and "prev" not in kept:
+            kept["prev"] = torch.empty((1, GROUPS * cp) + size, device=self.device)
+        buf = kept["prev"] if kept is not None else torch.empty((1, g * cp) + size, device=self.device)
+        p_lo, p_hi = _window(w_lo, w_hi, net.prev.depth, cshape)
+        for s in range(kept.get("prev_done", 0) if kept is not None else 0, g):
+            x = encode_prediction_t(pred_tdf[s][_sl(p_lo, p_hi)], pred_lab[s][_sl(p_lo, p_hi)])[None]
+            with self.numerics.autocast(self.device):
+                f = net.prev_features(self._to(x)).float()
+            buf[:, s * cp:(s + 1) * cp] = f[(slice(None), slice(None)) + _sl(w_lo - p_lo, w_hi - p_lo)]
+        if kept is not None:
+            kept["prev_done"] = g
+        return buf[:, : g * cp]
+
+
+def _merge(groups: torch.Tensor, shape) -> np.ndarray:
+    """(8, x, y, z) per-group values -> (X, Y, Z) voxels."""
+    out = torch.empty(tuple(2 * s for s in groups.shape[1:]), dtype=groups.dtype)
+    for g, (a, b, c) in enumerate(OFFSETS):
+        out[a::2, b::2, c::2] = groups[g]
+    return out[: shape[0], : shape[1], : shape[2]].numpy().copy()
+
+
+class ScanComplete:
+    """The ScanComplete hierarchy: level networks, coarsest conditioning the next finer.
+
+    Args:
+        nets: the level networks of consecutive levels, finest first (a full model starts at
+            level 0; a chain of coarser levels, as training a finer level reads, at a later one).
+        device: torch device for inference ("cpu", "cuda", "cuda:N").
+        max_memory: bytes that one pass's activations may take (default: half the memory
+            available when a level starts); larger scenes are tiled.
+        numerics: see :func:`complete.numerics.choose_numerics` ("auto", "fp32", "bf16",
+            "fp32-channels-last").
+    """
+
+    def __init__(self, nets: list[LevelNet], device="cpu", max_memory: int | None = None, numerics: str = "auto"):
+        if not nets:
+            raise CheckpointError("a ScanComplete model needs at least one level")
+        self.first = nets[0].config.level
+        for i, net in enumerate(nets):
+            if net.config.level != self.first + i:
+                raise CheckpointError(f"level networks must be consecutive levels, finest first: position {i} "
+                                      f"holds level {net.config.level}")
+            if net.config.coarse != (i + 1 < len(nets)):
+                raise CheckpointError(f"level {i} {'expects' if net.config.coarse else 'does not expect'} a coarser "
+                                      f"level, but the model has {len(nets)} level(s)")
+        self.device = torch.device(device)
+        self.numerics = choose_numerics(self.device, numerics)
+        self.nets = [self.numerics.prepare_module(net.to(self.device).eval()) for net in nets]
+        self.max_memory = max_memory
+        self.source: str | None = None
+
+    @classmethod
+    def load(cls, path, device="cpu", levels: list[int] | None = None, **kwargs) -> "ScanComplete":
+        """The model in folder ``path`` (``level0.safetensors`` + ``level0.json``, ...): all its
+        levels, or those in ``levels``."""
+        found = model_levels(path)
+        levels = found if levels is None else list(levels)
+        if levels != list(range(levels[0], levels[0] + len(levels))) or not set(levels) <= set(found):
+            raise CheckpointError(f"{path}: holds weights of levels {found}; expected consecutive levels {levels}")
+        if levels[0] == 0 and found != list(range(len(found))):
+            raise CheckpointError(f"{path}: holds weights of levels {found}; a model needs levels 0..N-1")
+        nets = [load_level(path, lv)[0] for lv in levels]
+        model = cls(nets, device=device, **kwargs)
+        model.source = str(Path(path))
+        return model
+
+    @property
+    def levels(self) -> int:
+        return len(self.nets)
+
+    def complete_levels(self, scans: list[np.ndarray], tiling: list[Tiling] | None = None, progress=None):
+        """Encoded scans of the model's levels (finest first, (2, X, Y, Z) each, the next coarser
+        of shape ``shape // 2``) -> per level (tdf, labels, seconds), finest first."""
+        if len(scans) < self.levels:
+            raise ValueError(f"the model has {self.levels} levels but only {len(scans)} grids were given")
+        out = [None] * self.levels
+        coarse = None
+        for lv in reversed(range(self.levels)):
+            t = time.perf_counter()
+            runner = LevelRunner(self.nets[lv], self.device, self.numerics, self.max_memory)
+            tiles = tiling[lv] if tiling is not None else None
+            tdf, labels = runner.run(scans[lv], coarse, tiles)
+            out[lv] = (tdf, labels, time.perf_counter() - t)
+            if progress is not None:
+                progress(lv)
+            coarse = tdf, labels
+        return out
+
+    def complete(self, grids: GridHierarchy) -> CompletionResult:
+        """Complete a scan's fused grids (the :class:`complete.Completer` protocol)."""
+        grid_levels = grids.levels[self.first: self.first + self.levels]
+        if len(grid_levels) < self.levels:
+            raise ValueError(f"the model's levels {self.first}..{self.first + self.levels - 1} need "
+                             f"{self.first + self.levels} grids; got {len(grids.levels)}")
+        results = self.complete_levels([encode_grid(g) for g in grid_levels])
+        levels = tuple(LevelPrediction(tdf, labels, grid, seconds)
+                       for (tdf, labels, seconds), grid in zip(results, grid_levels))
+        finest = levels[0]
+        return CompletionResult(finest.tdf, finest.labels, finest.grid, levels=levels)
+

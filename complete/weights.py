@@ -1,0 +1,179 @@
+"""Trained weights and training checkpoints on disk.
+
+* **Weights** of one hierarchy level: ``levelK.safetensors`` (the parameters; loading executes
+  no pickled code) and ``levelK.json`` beside it (the :class:`~complete.net.LevelConfig`, the
+  weights format and architecture versions, and how they were trained). A *model* is a folder
+  holding one such pair per level; :class:`complete.model.ScanComplete` loads it.
+* **Checkpoints** of a training run: ``checkpoint.pt``, a dict of tensors and plain values
+  (model and optimizer state, step, config, format version) that ``torch.load(...,
+  weights_only=True)`` reads.
+
+Anything that does not match the code (format, architecture, level) fails with a
+:class:`~reconstruct.errors.CheckpointError` that says what was expected and what was found.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from reconstruct.errors import CheckpointError
+from reconstruct.io import atomic_path
+
+from .net import ARCH_VERSION, LevelConfig, LevelNet
+
+WEIGHTS_FORMAT = "scancomplete-level-weights"
+WEIGHTS_VERSION = 1
+CHECKPOINT_FORMAT = "scancomplete-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+def level_files(folder, level: int) -> tuple[Path, Path]:
+    """The (safetensors, json) paths of ``level``'s weights in ``folder``."""
+    folder = Path(folder)
+    return folder / f"level{level}.safetensors", folder / f"level{level}.json"
+
+
+def save_level(net: LevelNet, folder, info: dict | None = None) -> Path:
+    """Write ``net``'s weights as ``folder/levelK.safetensors`` + ``levelK.json`` (atomically)."""
+    from safetensors.torch import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tensors, meta = level_files(folder, net.config.level)
+    state = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
+    with atomic_path(tensors) as tmp:
+        save_file(state, str(tmp), metadata={"format": WEIGHTS_FORMAT, "level": str(net.config.level)})
+    doc = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "arch_version": ARCH_VERSION,
+           "config": net.config.to_dict(), "info": info or {}}
+    with atomic_path(meta) as tmp:
+        Path(tmp).write_text(json.dumps(doc, indent=2))
+    return tensors
+
+
+def read_level_json(path) -> dict:
+    """The JSON beside a level's weights, checked for format and versions."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no such weights file") from None
+    except (OSError, ValueError) as err:
+        raise CheckpointError(f"{path}: not a readable weights JSON ({err})") from None
+    if not isinstance(doc, dict) or doc.get("format") != WEIGHTS_FORMAT:
+        raise CheckpointError(f"{path}: expected {WEIGHTS_FORMAT!r} weights, found "
+                              f"{doc.get('format') if isinstance(doc, dict) else type(doc).__name__!r}")
+    if doc.get("version") != WEIGHTS_VERSION or doc.get("arch_version") != ARCH_VERSION:
+        raise CheckpointError(f"{path}: weights format {doc.get('version')} / architecture {doc.get('arch_version')}, "
+                              f"this code reads format {WEIGHTS_VERSION} / architecture {ARCH_VERSION}")
+    return doc
+
+
+def load_level(folder, level: int, device="cpu") -> tuple[LevelNet, dict]:
+    """The network of ``level`` from ``folder`` (and its JSON document)."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    tensors, meta = level_files(folder, level)
+    doc = read_level_json(meta)
+    try:
+        config = LevelConfig.from_dict(doc["config"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"{meta}: bad level config ({err})") from None
+    if config.level != level:
+        raise CheckpointError(f"{meta}: expected the weights of level {level}, found level {config.level}")
+    try:
+        state = load_file(str(tensors), device="cpu")
+    except FileNotFoundError:
+        raise CheckpointError(f"{tensors}: no such weights file (its JSON is there)") from None
+    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
+        raise CheckpointError(f"{tensors}: not a readable safetensors file ({err})") from None
+    net = LevelNet(config)
+    load_state(net, state, tensors)
+    return net.to(device).eval(), doc
+
+
+def load_state(net: torch.nn.Module, state: dict, source) -> None:
+    """``net.load_state_dict(state)``, failing in one line when names or shapes differ."""
+    mine = net.state_dict()
+    missing, unexpected = sorted(set(mine) - set(state)), sorted(set(state) - set(mine))
+    if missing or unexpected:
+        raise CheckpointError(f"{source}: parameters do not match the architecture in its config "
+                              f"(missing {missing[:3]}{'...' if len(missing) > 3 else ''}, "
+                              f"unexpected {unexpected[:3]}{'...' if len(unexpected) > 3 else ''})")
+    for k, v in mine.items():
+        if tuple(state[k].shape) != tuple(v.shape):
+            raise CheckpointError(f"{source}: parameter {k} has shape {tuple(state[k].shape)}, "
+                                  f"the architecture expects {tuple(v.shape)}")
+    net.load_state_dict(state)
+
+
+def model_levels(folder) -> list[int]:
+    """The levels whose weights ``folder`` holds, finest first."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise CheckpointError(f"{folder}: expected a folder of ScanComplete weights (level0.safetensors + "
+                              f"level0.json, ...), found {'a file' if folder.exists() else 'nothing'}")
+    levels = sorted(int(p.stem[5:]) for p in folder.glob("level*.json") if p.stem[5:].isdigit())
+    if not levels:
+        raise CheckpointError(f"{folder}: holds no level*.json weights")
+    return levels
+
+
+# -- checkpoints -----------------------------------------------------------------------------------
+def save_checkpoint(path, net: torch.nn.Module, optimizer, step: int, config: LevelConfig, train: dict,
+                    extra: dict | None = None) -> Path:
+    """A training checkpoint (atomically); ``torch.load(path, weights_only=True)`` reads it."""
+    doc = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "arch_version": ARCH_VERSION,
+           "config": config.to_dict(), "train": json.loads(json.dumps(train)), "step": int(step),
+           "model": net.state_dict(), "optimizer": optimizer.state_dict(), "extra": extra or {}}
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        torch.save(doc, tmp)
+    return path
+
+
+def load_checkpoint(path, config: LevelConfig | None = None) -> dict:
+    """A checkpoint's dict, checked against the code (and ``config``, when given)."""
+    path = Path(path)
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no such checkpoint") from None
+    except Exception as err:  # torch raises many kinds for a file that is not a checkpoint  # noqa: BLE001
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__}: "
+                              f"{str(err).splitlines()[0] if str(err) else ''})") from None
+    if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: expected a {CHECKPOINT_FORMAT!r} file")
+    if doc.get("version") != CHECKPOINT_VERSION or doc.get("arch_version") != ARCH_VERSION:
+        raise CheckpointError(f"{path}: checkpoint format {doc.get('version')} / architecture "
+                              f"{doc.get('arch_version')}, this code reads {CHECKPOINT_VERSION} / {ARCH_VERSION}")
+    if config is not None and doc.get("config") != config.to_dict():
+        theirs = doc.get("config") or {}
+        diff = {k: (theirs.get(k), v) for k, v in config.to_dict().items() if theirs.get(k) != v}
+        raise CheckpointError(f"{path}: checkpoint of another architecture: "
+                              + ", ".join(f"{k} {a!r} there, {b!r} asked for" for k, (a, b) in diff.items()))
+    return doc
+
+
+def available_memory() -> int:
+    """Bytes of memory available to this process now (MemAvailable; cgroup limit if lower)."""
+    avail = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                avail = int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    if avail is None:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    for limit_file in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(limit_file).read_text().strip()
+            if text.isdigit():
+                avail = min(avail, int(text))
+        except OSError:
+            pass
+    return int(avail)

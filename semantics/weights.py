@@ -1,0 +1,15 @@
+"""Class weights of the semantic loss (Dai et al. 2018, Sec. 5: structural classes to objects 1:10)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .labels import CLASS_ID, NUM_CLASSES, STRUCTURAL
+
+
+def class_weights(structural: float = 1.0, objects: float = 10.0, empty: float = 1.0) -> np.ndarray:
+    """(12,) float32 cross-entropy weights by class id: ``empty`` for empty space, ``structural``
+    for walls, floor and ceiling, ``objects`` for the other 8 classes (furniture, objects, ...)."""
+    w = np.full(NUM_CLASSES, objects, np.float32)
+    w[list(STRUCTURAL)] = structural
+    w[CLASS_ID["empty"]] = empty
+    return w
