@@ -262,8 +262,9 @@ LOG_FIELDS = ("step", "lr", "loss", "geo", "sem", "val_l1", "val_l1_unknown", "i
               "val_sem_acc", "seconds")
 
 
-def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None) -> dict:
-    """Train level ``cfg.level``; returns the final record (also in ``RUN/levelL.json``)."""
+def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, on_step=None) -> dict:
+    """Train level ``cfg.level``; returns the final record (also in ``RUN/levelL.json``).
+    ``on_step(step)`` is called after each step (and its checkpoint, if one is due)."""
     from tqdm import tqdm
 
     dist_info = _init_distributed(cfg.device)
@@ -389,6 +390,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None) 
                                 extra={"seconds": seconds, "val": last_val})
             if dist_info.world > 1:
                 torch.distributed.barrier()
+        if on_step is not None:
+            on_step(done)
     bar.close()
     final = {"steps": cfg.steps, "seconds": round(seconds, 1), "numerics": numerics.mode,
              "parameters": count_parameters(net), "train": json.loads(json.dumps(asdict(cfg))),

@@ -1,0 +1,147 @@
+"""sc-train: weights and checkpoints on disk, exact resume, the hierarchy, DDP, clear errors."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from complete.model import ScanComplete
+from complete.train import TrainConfig, main, read_log, train
+from complete.weights import load_checkpoint, load_level, save_level
+from reconstruct.errors import CheckpointError
+
+TINY = dict(preset="tiny", batch=2, val_every=3, val_crops=2, checkpoint_every=3, crop=(16, 16, 16))
+
+
+def tiny_config(root: Path, out: Path, level: int = 2, steps: int = 6, **kw) -> TrainConfig:
+    return TrainConfig(data=str(root), level=level, out=str(out), steps=steps, **{**TINY, **kw})
+
+
+@pytest.fixture(scope="module")
+def coarse_run(dataset, tmp_path_factory):
+    """Level 2 (coarsest) trained for 6 steps, and its final record."""
+    out = tmp_path_factory.mktemp("run")
+    return out, train(tiny_config(dataset[0], out), progress=False)
+
+
+def test_a_level_trains_into_weights_and_a_log(coarse_run):
+    out, final = coarse_run
+    assert (out / "level2.safetensors").exists() and (out / "level2.json").exists()
+    rows = read_log(out / "level2" / "log.csv")
+    assert [int(r["step"]) for r in rows] == list(range(1, 7))
+    assert all(np.isfinite(r["loss"]) for r in rows)
+    validated = [r for r in rows if r["val_l1"] is not None]
+    assert [int(r["step"]) for r in validated] == [3, 6]
+    assert 0 <= validated[-1]["val_sem_acc"] <= 1 and validated[-1]["input_l1"] > 0
+    assert final["validation"]["val_l1"] == pytest.approx(validated[-1]["val_l1"], rel=1e-4)
+    doc = json.loads((out / "level2.json").read_text())
+    assert doc["config"]["level"] == 2 and doc["info"]["steps"] == 6
+
+
+def test_weights_round_trip_bit_for_bit(coarse_run, tmp_path):
+    net, _ = load_level(coarse_run[0], 2)
+    save_level(net, tmp_path)
+    again, _ = load_level(tmp_path, 2)
+    for (k, a), (_, b) in zip(net.state_dict().items(), again.state_dict().items()):
+        assert torch.equal(a, b), k
+    ckpt = torch.load(coarse_run[0] / "level2" / "checkpoint.pt", weights_only=True)
+    assert ckpt["step"] == 6 and ckpt["format"] == "scancomplete-checkpoint"
+    for k, v in net.state_dict().items():
+        assert torch.equal(ckpt["model"][k], v), k
+
+
+def test_resume_continues_the_same_loss_curve(dataset, coarse_run, tmp_path):
+    """Stopped after 3 steps and resumed, a run logs the losses an uninterrupted run logged."""
+    out = tmp_path / "resumed"
+
+    def interrupt(step):
+        if step == 4:  # one step past the checkpoint at 3: that step is redone
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_config(dataset[0], out), progress=False, on_step=interrupt)
+    assert load_checkpoint(out / "level2" / "checkpoint.pt")["step"] == 3
+    train(tiny_config(dataset[0], out), resume=True, progress=False)
+    straight = read_log(coarse_run[0] / "level2" / "log.csv")
+    resumed = read_log(out / "level2" / "log.csv")
+    assert [r["step"] for r in resumed] == [r["step"] for r in straight]
+    for a, b in zip(straight, resumed):
+        assert a["loss"] == pytest.approx(b["loss"], rel=1e-5, abs=1e-6), a["step"]
+    a, _ = load_level(coarse_run[0], 2)
+    b, _ = load_level(out, 2)
+    for k, v in a.state_dict().items():
+        torch.testing.assert_close(b.state_dict()[k], v, rtol=1e-5, atol=1e-6)
+
+
+def test_finer_level_trains_on_the_coarser_predictions(dataset, coarse_run, tmp_path):
+    out = tmp_path / "hier"
+    shutil.copytree(coarse_run[0], out, ignore=shutil.ignore_patterns("level2"))
+    final = train(tiny_config(dataset[0], out, level=1, steps=2), progress=False)
+    assert final["validation"]
+    cache = out / "level1" / "coarse-train.npz"
+    assert cache.exists()
+    model = ScanComplete.load(out)  # levels 1 and 2: not a model (no level 0) ...
+    assert model.first == 1 and model.levels == 2
+
+
+def test_a_mismatched_checkpoint_fails_in_one_line(dataset, coarse_run, tmp_path, capsys):
+    out = tmp_path / "other"
+    shutil.copytree(coarse_run[0], out)
+    with pytest.raises(CheckpointError, match="another architecture: .*shared"):
+        load_checkpoint(out / "level2" / "checkpoint.pt",
+                        tiny_config(dataset[0], out, group_weights="shared").level_config())
+    args = ["--data", str(dataset[0]), "--level", "2", "--preset", "cpu", "--out", str(out), "--resume", "--steps", "6"]
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "checkpoint of another architecture" in err and "scan_width" in err
+
+
+@pytest.mark.parametrize("damage", ["missing", "truncated", "other architecture", "other version"])
+def test_bad_weights_fail_in_one_line(coarse_run, tmp_path, damage):
+    out = tmp_path / "w"
+    shutil.copytree(coarse_run[0], out, ignore=shutil.ignore_patterns("level2"))
+    tensors, meta = out / "level2.safetensors", out / "level2.json"
+    if damage == "missing":
+        tensors.unlink()
+    elif damage == "truncated":
+        tensors.write_bytes(tensors.read_bytes()[:100])
+    elif damage == "other architecture":
+        doc = json.loads(meta.read_text())
+        doc["config"]["trunk_width"] *= 2
+        meta.write_text(json.dumps(doc))
+    else:
+        doc = json.loads(meta.read_text())
+        doc["arch_version"] = 99
+        meta.write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError) as err:
+        ScanComplete.load(out, levels=[2])
+    assert "\n" not in str(err.value) and str(out) in str(err.value)
+
+
+def test_cli_refuses_to_overwrite_a_run_without_resume(dataset, coarse_run, capsys):
+    args = ["--data", str(dataset[0]), "--level", "2", "--preset", "tiny", "--out", str(coarse_run[0]), "--steps", "1"]
+    assert main(args) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_two_process_ddp_training(dataset, tmp_path):
+    """torchrun with 2 CPU processes (gloo): one run, rank 0 writes the weights and the log."""
+    torchrun = Path(sys.executable).with_name("torchrun")
+    if not torchrun.exists():
+        pytest.skip(f"{torchrun} is absent")
+    out = tmp_path / "ddp"
+    cmd = [str(torchrun), "--nproc-per-node", "2", "--master-port", str(29500 + os.getpid() % 1000),
+           "-m", "complete.train", "--data", str(dataset[0]), "--level", "2", "--preset", "tiny",
+           "--out", str(out), "--steps", "2", "--batch", "1", "--crop", "16", "16", "16", "--val-crops", "1"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=Path(__file__).parents[2])
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (out / "level2.safetensors").exists()
+    assert [int(r["step"]) for r in read_log(out / "level2" / "log.csv")] == [1, 2]
+    info = json.loads((out / "level2.json").read_text())["info"]
+    assert info["steps"] == 2
