@@ -132,18 +132,40 @@ class LevelRunner:
         pred_lab = torch.zeros((GROUPS,) + cshape, dtype=torch.uint8)
         tiles = list(tiling.tiles())
         trunk_halo = net.trunk_halo_cells
-        # One tile: the branch features and every group's prev features are computed once and kept.
-        kept: dict = {}
+        # Scene-sized feature maps (computed tile by tile, each tile exact with its branch's halo)
+        # when they fit a quarter of the budget each; else every tile recomputes what it reads.
+        n_cells = int(np.prod(cshape))
+        budget = self._budget()
+        ns = net.config.scan_width + (net.config.coarse_width if net.coarse is not None else 0)
+        cp = net.config.prev_width
+        one = len(tiles) == 1
+        shared_all = prev_all = None
+        if one or 4 * ns * n_cells <= budget // 4:
+            shared_all = torch.empty((1, ns) + cshape, device=dev)
+            for lo, hi in tiles:
+                shared_all[(slice(None), slice(None)) + _sl(lo, hi)] = self._shared(scan_t, coarse_t, lo, hi, cshape)
+            shared_all = self.numerics.prepare(shared_all)
+        if net.prev is not None and (one or 4 * GROUPS * cp * n_cells <= budget // 4):
+            prev_all = torch.empty((1, GROUPS * cp) + cshape, device=dev)
         for g in range(GROUPS):
+            if prev_all is not None and g > 0:  # the features of the group just predicted, everywhere
+                for lo, hi in tiles:
+                    prev_all[(slice(None), slice((g - 1) * cp, g * cp)) + _sl(lo, hi)] = \
+                        self._prev_slot(pred_tdf, pred_lab, g - 1, lo, hi, cshape)
             for lo, hi in tiles:
                 w_lo, w_hi = _window(lo, hi, trunk_halo, cshape)  # where the trunk reads branch features
-                if len(tiles) == 1 and "shared" in kept:
-                    shared_f = kept["shared"]
+                window = _sl(w_lo, w_hi)
+                if shared_all is not None:
+                    shared_f = shared_all[(slice(None), slice(None)) + window]
                 else:
                     shared_f = self._shared(scan_t, coarse_t, w_lo, w_hi, cshape)
-                    if len(tiles) == 1:
-                        kept["shared"] = shared_f
-                prev_f = self._prev(pred_tdf, pred_lab, g, w_lo, w_hi, cshape, kept if len(tiles) == 1 else None)
+                prev_f = None
+                if net.prev is not None and g > 0:
+                    if prev_all is not None:
+                        prev_f = prev_all[(slice(None), slice(0, g * cp)) + window]
+                    else:
+                        prev_f = torch.cat([self._prev_slot(pred_tdf, pred_lab, s, w_lo, w_hi, cshape)
+                                            for s in range(g)], 1)
                 with self.numerics.autocast(dev):
                     out = net.predict_group(shared_f, prev_f, g)
                 tdf = net.decode_tdf(out.tdf.float())
@@ -152,6 +174,9 @@ class LevelRunner:
                 pred_tdf[g][_sl(lo, hi)] = tdf[0][inner].cpu()
                 pred_lab[g][_sl(lo, hi)] = labels[0][inner].to(torch.uint8).cpu()
         return _merge(pred_tdf, shape), _merge(pred_lab, shape)
+
+    def _budget(self) -> int:
+        return self.max_memory if self.max_memory is not None else available_memory() // 2
 
     def _to(self, x):
         return self.numerics.prepare(x.to(self.device))
@@ -171,26 +196,14 @@ class LevelRunner:
             parts.append(f[(slice(None), slice(None)) + _sl(w_lo - c_lo, w_hi - c_lo)])
         return self.numerics.prepare(torch.cat(parts, 1) if len(parts) > 1 else parts[0].contiguous())
 
-    def _prev(self, pred_tdf, pred_lab, g, w_lo, w_hi, cshape, kept):
-        """(1, g * prev_width, window) features of groups 0..g-1, in order (None for g = 0 or a
-        non-autoregressive level). With ``kept`` (one tile), each group's are computed once."""
+    def _prev_slot(self, pred_tdf, pred_lab, s, w_lo, w_hi, cshape):
+        """(1, prev_width, window) features of group ``s``'s predictions over [w_lo, w_hi), exact."""
         net = self.net
-        if net.prev is None or g == 0:
-            return None
-        cp = net.config.prev_width
-        size = tuple(int(b - a) for a, b in zip(w_lo, w_hi))
-        if kept is not None and "prev" not in kept:
-            kept["prev"] = torch.empty((1, GROUPS * cp) + size, device=self.device)
-        buf = kept["prev"] if kept is not None else torch.empty((1, g * cp) + size, device=self.device)
         p_lo, p_hi = _window(w_lo, w_hi, net.prev.depth, cshape)
-        for s in range(kept.get("prev_done", 0) if kept is not None else 0, g):
-            x = encode_prediction_t(pred_tdf[s][_sl(p_lo, p_hi)], pred_lab[s][_sl(p_lo, p_hi)])[None]
-            with self.numerics.autocast(self.device):
-                f = net.prev_features(self._to(x)).float()
-            buf[:, s * cp:(s + 1) * cp] = f[(slice(None), slice(None)) + _sl(w_lo - p_lo, w_hi - p_lo)]
-        if kept is not None:
-            kept["prev_done"] = g
-        return buf[:, : g * cp]
+        x = encode_prediction_t(pred_tdf[s][_sl(p_lo, p_hi)], pred_lab[s][_sl(p_lo, p_hi)])[None]
+        with self.numerics.autocast(self.device):
+            f = net.prev_features(self._to(x)).float()
+        return f[(slice(None), slice(None)) + _sl(w_lo - p_lo, w_hi - p_lo)]
 
 
 def _merge(groups: torch.Tensor, shape) -> np.ndarray:

@@ -158,7 +158,8 @@ def test_output_has_the_input_size(shape):
         assert labels.max() < 12
 
 
-def test_tiled_inference_equals_whole_scene_inference():
+@pytest.mark.parametrize("max_memory", [None, 1], ids=["scene-sized feature maps", "recomputed per tile"])
+def test_tiled_inference_equals_whole_scene_inference(max_memory):
     nets = [random_net(preset("tiny", lv), seed=lv) for lv in range(2)]
     for net in nets:  # a level of the hierarchy: conditioned on the coarser one, per-group weights
         assert net.config.level < 2
@@ -169,6 +170,7 @@ def test_tiled_inference_equals_whole_scene_inference():
     whole = model.complete_levels(scans)
     tilings = [Tiling((12, 6, 10), (7, 4, 6)), Tiling((6, 3, 5), (6, 3, 5))]
     assert tilings[0].count == 8 and all(n > 1 for n in np.ceil(np.array(tilings[0].shape) / tilings[0].size))
+    model.max_memory = max_memory  # 1 byte: no scene-sized map fits, every tile recomputes its features
     tiled = model.complete_levels(scans, tiling=tilings)
     for (wt, wl, _), (tt, tl, _) in zip(whole, tiled):
         assert np.abs(wt - tt).max() <= TILED_ATOL
