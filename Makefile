@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 APT_PACKAGES := libusb-1.0-0 libgomp1 libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: setup system venv demo test bench data clean
+.PHONY: setup system venv demo test bench data weights clean
 
 system:
 	@if command -v apt-get >/dev/null 2>&1; then \
@@ -37,6 +37,7 @@ test: setup
 bench: setup
 	$(BIN)/python benchmarks/bench_fusion.py
 	$(BIN)/python benchmarks/bench_datagen.py
+	$(BIN)/python benchmarks/bench_completion.py
 
 # The training data of the shipped weights (issue 12): fixed seeds; the test split's seed (7) is
 # used by nothing else. Resumable: rerunning skips finished scenes.
@@ -46,6 +47,19 @@ data: setup
 	$(BIN)/sc-datagen --out $(DATA)/train --scenes $(TRAIN_SCENES) --seed 0 --split train --workers 2
 	$(BIN)/sc-datagen --out $(DATA)/val --scenes 30 --seed 1 --split val --workers 2
 	$(BIN)/sc-datagen --out $(DATA)/test --scenes 30 --seed 7 --split test --workers 2
+
+# Train the cpu preset, coarsest level first (finer levels read the coarser levels' predictions).
+# Resumable: rerunning continues each level from its last checkpoint; a finished level is kept.
+RUN ?= runs/cpu
+STEPS2 ?= 1600
+STEPS1 ?= 1500
+STEPS0 ?= 1200
+weights: setup
+	@for spec in 2:$(STEPS2) 1:$(STEPS1) 0:$(STEPS0); do lv=$${spec%%:*}; steps=$${spec##*:}; \
+	  if [ -f $(RUN)/level$$lv.safetensors ]; then echo "level $$lv: done ($(RUN)/level$$lv.safetensors)"; continue; fi; \
+	  resume=$$( [ -f $(RUN)/level$$lv/checkpoint.pt ] && echo --resume ); \
+	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $(RUN) --steps $$steps --seed 0 $$resume || exit 1; \
+	done
 
 clean:
 	rm -rf $(VENV) *.egg-info demo.ply demo.ply.json demo.png

@@ -1,0 +1,62 @@
+"""Completion metrics against hand-computed cases."""
+import numpy as np
+import pytest
+
+from complete.metrics import input_tdf, mesh_metrics, region_masks, tdf_l1
+
+
+def test_l1_regions_are_the_right_voxel_sets():
+    target = np.full((4, 1, 1), 3.0, np.float32)
+    target[0] = 0.5          # target surface
+    pred = np.full((4, 1, 1), 3.0, np.float32)
+    pred[0], pred[1] = 1.0, 1.0  # predicted surface: voxels 0 and 1 (1.0 < 1.5)
+    known = np.array([True, True, False, False])[:, None, None]
+    masks = region_masks(pred, target, known)
+    assert masks["entire"].ravel().tolist() == [True] * 4
+    assert masks["predicted_surface"].ravel().tolist() == [True, True, False, False]
+    assert masks["target_surface"].ravel().tolist() == [True, False, False, False]
+    assert masks["unknown"].ravel().tolist() == [False, False, True, True]
+    l1 = tdf_l1(pred, target, known)
+    # errors: 0.5, 2.0, 0, 0
+    assert l1["entire"] == pytest.approx(2.5 / 4)
+    assert l1["predicted_surface"] == pytest.approx(2.5 / 2)
+    assert l1["target_surface"] == pytest.approx(0.5)
+    assert l1["unknown"] == pytest.approx(0.0)
+
+
+def test_l1_truncates_at_3_and_an_empty_region_is_nan():
+    pred = np.array([5.0, -1.0], np.float32).reshape(2, 1, 1)
+    target = np.array([3.0, 0.0], np.float32).reshape(2, 1, 1)
+    l1 = tdf_l1(pred, target, np.ones((2, 1, 1), bool))
+    assert l1["entire"] == pytest.approx(0.0)  # 5 -> 3, -1 -> 0
+    assert np.isnan(l1["unknown"])
+
+
+def test_input_tdf_is_the_observed_distance_and_truncated_elsewhere():
+    tsdf = np.array([-1.0, 2.0, -3.0], np.float32)
+    known = np.array([True, True, False])
+    np.testing.assert_array_equal(input_tdf(tsdf, known), [1.0, 2.0, 3.0])
+
+
+def square(z: float, size: float = 1.0):
+    v = np.array([[0, 0, z], [size, 0, z], [size, size, z], [0, size, z]], np.float64)
+    return v, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def test_mesh_metrics_of_two_planes_at_a_known_offset():
+    a, fa = square(0.0)
+    b, fb = square(0.03)  # 3 cm apart: within a 5 cm threshold, outside a 2 cm one
+    m = mesh_metrics(a, fa, b, fb, threshold=0.05, samples=20_000)
+    # away from the borders every point is 3 cm from the other plane
+    assert m["accuracy"] == pytest.approx(0.03, abs=1e-3) and m["completeness"] == pytest.approx(0.03, abs=1e-3)
+    assert m["chamfer"] == pytest.approx(0.03, abs=1e-3) and m["fscore"] == pytest.approx(1.0)
+    assert mesh_metrics(a, fa, b, fb, threshold=0.02, samples=20_000)["fscore"] < 0.01
+
+
+def test_mesh_metrics_see_missing_surface_as_lost_completeness():
+    a, fa = square(0.0)
+    half, fh = square(0.0, size=0.5)  # a quarter of the reference
+    m = mesh_metrics(half, fh, a, fa, samples=20_000)
+    assert m["precision"] == pytest.approx(1.0)
+    assert m["recall"] == pytest.approx(0.25 + 0.75 * 0.0 + 0.06, abs=0.04)  # the quarter plus a 5 cm rim
+    assert m["completeness"] > m["accuracy"]
