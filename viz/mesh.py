@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reconstruct.types import BlockGrid, VoxelGrid
+from reconstruct.types import TRUNCATION_VOXELS, BlockGrid, VoxelGrid
 from semantics.labels import CLASSES, NUM_CLASSES
 
 log = logging.getLogger(__name__)
@@ -105,7 +105,7 @@ def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np
         observed = grid.weight >= config.min_weight if grid.weight is not None else grid.known
     # Unobserved voxels read "free"; cells with an unobserved corner are skipped altogether (the
     # mask), so no surface appears at the border between observed and unobserved space.
-    volume = np.where(observed, grid.tsdf, np.float32(3.0))
+    volume = np.where(observed, grid.tsdf, np.float32(TRUNCATION_VOXELS))
     vertices, faces = _marching_cubes_cells(volume, observed_cells(observed))
     colors = None
     if grid.color is not None:
@@ -152,9 +152,9 @@ def extract_block_mesh(blocks: BlockGrid, config: MeshConfig | None = None) -> M
         return Mesh.empty()
     a = int(np.ceil(n ** (1 / 3)))
     layout = np.array([a, a, -(-n // (a * a))])  # blocks along x, y and z of the cube
-    tsdf, observed = pad_blocks([blocks.tsdf, observed], [np.float32(3.0), False], neighbours, crossing,
+    tsdf, observed = pad_blocks([blocks.tsdf, observed], [np.float32(TRUNCATION_VOXELS), False], neighbours, crossing,
                                 rows=int(layout.prod()))
-    tsdf[~observed] = 3.0  # unobserved voxels read "free", as in extract_mesh
+    tsdf[~observed] = TRUNCATION_VOXELS  # unobserved voxels read "free", as in extract_mesh
     keys = blocks.keys[crossing]
     cells = observed_cells(observed, axes=(1, 2, 3))  # a block's first layers are False: the seams
     side = b + 1
