@@ -24,6 +24,13 @@ from .errors import InputError
 
 #: ScanComplete truncates the (T)SDF at 3 voxels (Dai et al. 2018, Sec. 4).
 TRUNCATION_VOXELS = 3.0
+#: The largest image side and size the toolkit accepts (8K video is 7680 x 4320, 33 MP; depth
+#: cameras are far smaller): larger headers are corrupt files or decompression bombs.
+MAX_IMAGE_SIDE = 16384
+MAX_IMAGE_PIXELS = 50_000_000
+#: Rotation parts whose R @ R.T is within this of the identity count as rigid (poses written with
+#: 6 decimals pass; a 0.1 % scale does not).
+RIGID_ATOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -41,8 +48,15 @@ class Intrinsics:
         values = (self.fx, self.fy, self.cx, self.cy)
         if not all(np.isfinite(v) for v in values) or self.fx <= 0 or self.fy <= 0:
             raise InputError(f"intrinsics must have finite fx, fy > 0, got {values}")
-        if self.width <= 0 or self.height <= 0:
-            raise InputError(f"intrinsics need a positive image size, got {self.width}x{self.height}")
+        if not (0 < self.width <= MAX_IMAGE_SIDE and 0 < self.height <= MAX_IMAGE_SIDE
+                and self.width * self.height <= MAX_IMAGE_PIXELS):
+            raise InputError(f"intrinsics need an image size of 1 to {MAX_IMAGE_SIDE} pixels a side "
+                             f"({MAX_IMAGE_PIXELS // 10**6} MP at most), got {self.width}x{self.height}")
+        # Pixel centres sit at integer coordinates, so the image spans -0.5 .. size - 0.5.
+        if not (-0.5 <= self.cx <= self.width - 0.5 and -0.5 <= self.cy <= self.height - 0.5):
+            raise InputError(f"principal point ({self.cx:g}, {self.cy:g}) lies outside the "
+                             f"{self.width}x{self.height} image; the intrinsics are probably for another "
+                             f"resolution (such as the colour camera's)")
 
     @classmethod
     def from_matrix(cls, matrix, width: int, height: int, source: str = "intrinsics") -> "Intrinsics":
@@ -53,7 +67,8 @@ class Intrinsics:
         if not np.all(np.isfinite(k)):
             raise InputError(f"{source}: camera matrix has non-finite entries")
         try:
-            return cls(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]), int(width), int(height))
+            return cls(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]),
+                       image_side(width, "width"), image_side(height, "height"))
         except InputError as err:
             raise InputError(f"{source}: {err}") from None
 
@@ -78,18 +93,43 @@ class Intrinsics:
                           (self.cy + 0.5) * sy - 0.5, width, height)
 
 
+def image_side(value, what: str = "width") -> int:
+    """An image width or height read from a file: a whole number (checked for range by
+    :class:`Intrinsics`)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(value) or value != int(value):
+        raise InputError(f"image {what} must be a whole number of pixels, got {value!r}")
+    return int(value)
+
+
 def check_pose(pose, source: str) -> np.ndarray:
-    """Validate a 4x4 rigid camera-to-world matrix; returns it as float64."""
+    """Validate a 4x4 rigid camera-to-world matrix; returns it as float64. A pose that is not rigid
+    is named for what it does: a scale (a similarity transform), a shear, a reflection."""
     p = np.asarray(pose, dtype=np.float64)
     if p.shape != (4, 4):
         raise InputError(f"{source}: expected a 4x4 camera-to-world pose, got shape {p.shape}")
     if not np.all(np.isfinite(p)):
         raise InputError(f"{source}: pose has non-finite entries (inf or nan)")
+    if not np.allclose(p[3], [0, 0, 0, 1]):
+        raise InputError(f"{source}: pose is not a rigid transform: its last row is "
+                         f"{' '.join(f'{v:g}' for v in p[3])}, expected 0 0 0 1")
     rotation = p[:3, :3]
-    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-3) or not np.allclose(p[3], [0, 0, 0, 1]):
-        raise InputError(f"{source}: pose is not a rigid transform (rotation not orthonormal "
-                         f"or last row not 0 0 0 1)")
+    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=RIGID_ATOL):
+        raise InputError(f"{source}: pose is not a rigid transform: {_not_a_rotation(rotation)}")
+    if np.linalg.det(rotation) < 0:
+        raise InputError(f"{source}: pose is not a rigid transform: its rotation part is a reflection "
+                         f"(determinant -1; a left-handed camera or world frame)")
     return p
+
+
+def _not_a_rotation(rotation: np.ndarray) -> str:
+    """What a 3x3 matrix that is not orthonormal does instead: scale uniformly, or scale and shear."""
+    s = np.linalg.svd(rotation, compute_uv=False)
+    if s.max() - s.min() <= RIGID_ATOL:
+        return (f"its rotation part scales by {s.mean():.4g} (a similarity transform); divide the "
+                f"rotation by the scale, or export metric camera-to-world poses")
+    return (f"its rotation part scales and shears (singular values {', '.join(f'{v:.4g}' for v in s)}; "
+            f"a rotation has 1, 1, 1)")
 
 
 @dataclass(frozen=True, eq=False)
