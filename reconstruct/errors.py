@@ -14,6 +14,9 @@ Which error to raise:
   :class:`~reconstruct.types.VoxelGrid` whose arrays disagree in shape, a mesh whose faces are not
   triangles), which no input can cause once the loaders have checked it.
 """
+import contextlib
+import signal
+import threading
 
 
 class ScanCompleteError(Exception):
@@ -32,10 +35,16 @@ class CheckpointError(ScanCompleteError):
     """A model checkpoint is missing, of the wrong format version or the wrong config."""
 
 
+class Terminated(BaseException):
+    """SIGTERM arrived: raised in the main thread, like ``KeyboardInterrupt`` for Ctrl-C, so that
+    every ``finally`` runs (temporary files are removed) before the command exits with 143."""
+
+
 def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupted") -> int:
     """A console script's ``main``: parse ``argv``, set up logging (``-v``), call ``run(args)``,
     and turn the toolkit's errors into one line on stderr and an exit code: 2 for bad input, 3 for
-    a missing dependency, 1 for any other toolkit error, 130 when interrupted."""
+    a missing dependency, 1 for any other toolkit error or running out of memory, 130 when
+    interrupted (SIGINT, Ctrl-C), 143 when terminated (SIGTERM)."""
     import logging
     import sys
 
@@ -43,7 +52,8 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(getattr(args, "verbose", 0), 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     try:
-        return run(args)
+        with _signals_raise():
+            return run(args)
     except InputError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
@@ -53,6 +63,40 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
     except ScanCompleteError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 1
+    except MemoryError as err:
+        print(f"{prog}: error: out of memory ({err or 'an allocation failed'}); use a larger voxel size or "
+              f"fewer frames", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"{prog}: {interrupted}", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"{prog}: {interrupted} (SIGTERM)", file=sys.stderr)
+        return 143
+
+
+@contextlib.contextmanager
+def _signals_raise():
+    """While the block runs, SIGINT raises ``KeyboardInterrupt`` and SIGTERM :class:`Terminated`
+    in the main thread, once: later ones are ignored until the block ends, so that the cleanup the
+    first one started (removing temporary files) is not cut short. Signals that were ignored when
+    the block began stay ignored (``nohup``)."""
+    if threading.current_thread() is not threading.main_thread():  # only it may set handlers
+        yield
+        return
+    signals = (signal.SIGINT, signal.SIGTERM)
+
+    def handler(signum, frame):
+        for s in signals:
+            signal.signal(s, signal.SIG_IGN)
+        raise KeyboardInterrupt if signum == signal.SIGINT else Terminated()
+
+    previous = {s: signal.getsignal(s) for s in signals}
+    for s in signals:
+        if previous[s] is not signal.SIG_IGN:
+            signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
