@@ -1,4 +1,6 @@
-"""Grid files: a round trip, and files that are not grids."""
+"""Grid files: a round trip, and files that are not grids; outputs written together or not at all."""
+import os
+
 import numpy as np
 import pytest
 
@@ -30,3 +32,34 @@ def test_a_file_whose_arrays_disagree_is_an_input_error(tmp_path):
                       "world_from_grid": grid.world_from_grid}, tmp_path / "bad.npz")
     with pytest.raises(InputError, match="bad.npz: not a consistent grid"):
         load_grid(path)
+
+
+def test_outputs_appear_together_or_not_at_all(tmp_path):
+    from reconstruct.io import make_output_folder, outputs_together, write_json
+
+    with pytest.raises(RuntimeError, match="stopped"):
+        with outputs_together():
+            grids = make_output_folder(tmp_path / "run" / "grids")
+            save_grid(_grid(), grids / "level0.npz")
+            write_json({"a": 1}, tmp_path / "run.json")
+            pid = os.getpid()  # both written, under their temporary names
+            assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == [
+                f".level0.npz.partial-{pid}.npz", f".run.json.partial-{pid}.json"]
+            raise RuntimeError("stopped")
+    assert list(tmp_path.iterdir()) == []  # no files, no temporary files, no folders it created
+    with outputs_together():
+        save_grid(_grid(), make_output_folder(tmp_path / "grids") / "level0.npz")
+        write_json({"a": 1}, tmp_path / "run.json")
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["grids", "level0.npz", "run.json"]
+
+
+def test_a_full_disk_is_an_input_error_that_leaves_no_file(tmp_path, monkeypatch):
+    import errno
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(np, "savez_compressed", full)
+    with pytest.raises(InputError, match=r"g.npz: cannot write it \(No space left on device\)"):
+        save_grid(_grid(), tmp_path / "g.npz")
+    assert list(tmp_path.iterdir()) == []
