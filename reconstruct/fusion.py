@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import DependencyError, InputError
+from .frame_warnings import FrameWarnings, note
 from .types import TRUNCATION_VOXELS, BlockGrid, GridHierarchy, RGBDFrame, VoxelGrid
 
 log = logging.getLogger(__name__)
@@ -69,8 +70,8 @@ class FusionConfig:
             raise InputError(f"voxel_size must be between 0.002 and 1 m, got {self.voxel_size}")
         if not 1 <= self.levels <= 5:
             raise InputError(f"levels must be 1-5, got {self.levels}")
-        if not self.max_depth > 0:
-            raise InputError(f"max_depth must be positive, got {self.max_depth}")
+        if not 0 < self.max_depth < np.inf:
+            raise InputError(f"max_depth must be a positive number of metres, got {self.max_depth}")
 
     def level_voxel_size(self, level: int) -> float:
         return self.voxel_size * 2 ** level
@@ -119,6 +120,25 @@ BLOCKS_PER_SURVEY_AREA = 30
 CARVE_REACH_BLOCKS = 0.5
 
 
+def reserved_blocks(config: FusionConfig, level: int, carve: bool, surface_area_m2: float | None) -> int:
+    """Blocks that :class:`TSDFFusion` reserves for level ``level`` up front (Open3D allocates and
+    zeroes all of them at once): ``BLOCKS_PER_SURVEY_AREA`` per block face of surveyed surface,
+    twice that at the carving level."""
+    blocks = config.initial_blocks
+    if surface_area_m2:
+        side = config.level_block_resolution(level) * config.level_voxel_size(level)
+        carving = 2 if carve and level == config.levels - 1 else 1
+        blocks = max(blocks, int(np.ceil(BLOCKS_PER_SURVEY_AREA * carving * surface_area_m2 / side ** 2)))
+    return blocks
+
+
+def block_bytes(config: FusionConfig, level: int, color: bool) -> int:
+    """Bytes of one Open3D voxel block of level ``level``: float32 tsdf and weight per voxel, and
+    float32 RGB at level 0 with colour."""
+    channels = 2 + (3 if color and level == 0 else 0)
+    return config.level_block_resolution(level) ** 3 * channels * 4
+
+
 def _translation(offset) -> np.ndarray:
     m = np.eye(4)
     m[:3, 3] = offset
@@ -136,10 +156,12 @@ class TSDFFusion:
         carve: carve observed free space (off for a quick survey of the surfaces).
         surface_area_m2: expected visible surface area (from a survey); sizes the block pools up
             front, since growing an Open3D hashmap copies every block allocated so far.
+        warnings: where skipped frames are noted, folded per kind (see
+            :mod:`reconstruct.frame_warnings`); None logs a warning per frame.
     """
 
     def __init__(self, config: FusionConfig | None = None, world_from_aligned=None, color: bool = True,
-                 carve: bool = True, surface_area_m2: float | None = None):
+                 carve: bool = True, surface_area_m2: float | None = None, warnings: FrameWarnings | None = None):
         import open3d as o3d
         import open3d.core as o3c
 
@@ -149,17 +171,14 @@ class TSDFFusion:
         self.world_from_aligned = np.eye(4) if world_from_aligned is None else np.asarray(world_from_aligned, float)
         self.aligned_from_world = np.linalg.inv(self.world_from_aligned)
         self.with_color = color
+        self.warnings = warnings
         # The coarsest level carves free space; finer levels inherit it (see export).
         self.carve_level = self.config.levels - 1 if carve else None
         self.grids = []
         # lattice_from_world[l]: world metres to the metric frame of level l's Open3D lattice.
         self.lattice_from_world = []
         for level in range(self.config.levels):
-            blocks = self.config.initial_blocks
-            if surface_area_m2:
-                side = self.config.level_block_resolution(level) * self.config.level_voxel_size(level)
-                carving = 2 if carve and level == self.config.levels - 1 else 1
-                blocks = max(blocks, int(np.ceil(BLOCKS_PER_SURVEY_AREA * carving * surface_area_m2 / side ** 2)))
+            blocks = reserved_blocks(self.config, level, carve, surface_area_m2)
             names, dtypes, channels = ["tsdf", "weight"], [o3c.float32, o3c.float32], [1, 1]
             if level == 0 and color:
                 names.append("color"), dtypes.append(o3c.float32), channels.append(3)
@@ -181,8 +200,10 @@ class TSDFFusion:
         o3d, o3c, cfg = self._o3d, self._o3c, self.config
         depth = frame.depth
         if not ((depth > 0) & (depth <= cfg.max_depth)).any():
-            log.warning("%s: depth is invalid everywhere (0 or beyond %.1f m); frame skipped",
-                        frame.name or "frame", cfg.max_depth)
+            why = (f"all depth is beyond max_depth {cfg.max_depth:g} m (a wrong depth scale?); frame skipped"
+                   if (depth > 0).any()
+                   else "depth is 0 (invalid) everywhere; frame skipped")
+            note(self.warnings, log, why, frame.name or "frame")
             return False
         self.camera_poses.append(frame.pose)
         intrinsic = o3c.Tensor(frame.intrinsics.matrix, o3c.float64)

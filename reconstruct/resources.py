@@ -1,0 +1,253 @@
+"""What a run will need, estimated from the survey before any frame is fused, against what the
+machine has: memory (:func:`estimate_memory`, :func:`check_memory`) and room for the outputs
+(:func:`check_output_space`).
+
+A run that cannot fit fails in one line before the work, saying the estimate, the limit and the
+way out, instead of being killed by the kernel half-way through. Open3D allocates (and zeroes) each
+level's whole block pool when the fusion is built, and the dense grids are boxes around the
+scene, so both are known from the survey: its surface area sizes the pools
+(:func:`reconstruct.fusion.reserved_blocks`), its extent the grids.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .fusion import FusionConfig, block_bytes, reserved_blocks
+
+log = logging.getLogger(__name__)
+
+#: Bytes per voxel of the finest dense grid while the grids are exported: tsdf (float32), known
+#: (bool), weight (float32) and colour (3 x uint8) are kept, 12 bytes, and carving the free space
+#: takes about 4 more in temporary masks. With the constants below, the estimate of the HoloLens
+#: room with grids (a 424x184x512 finest grid at 2 cm) is 0.98 GB against a measured peak of
+#: 0.94 GB above the process's start; at 4.7 cm, 119 MB against 138 MB.
+FINEST_GRID_BYTES_PER_VOXEL = 16
+#: Bytes per voxel of a coarser level: 9 kept (no colour) and the free-space distances it hands
+#: down (float32, and their upsampled copy at the next finer level).
+COARSE_GRID_BYTES_PER_VOXEL = 17
+#: The completion stage, per finest voxel: its TDF input, the predicted TDF and class
+#: probabilities of each level and the label buffers, about 64 bytes. Not yet wired into
+#: sc-reconstruct; counted whenever a completer runs. Tiled completion (the network runs on one
+#: tile at a time) bounds its activations, so they are not counted here.
+COMPLETION_BYTES_PER_VOXEL = 64
+#: The mesh of the finest level's blocks: their tsdf, weight and colour gathered out of Open3D
+#: (float32), copied to [x, y, z], then padded with their neighbours' first layers
+#: (``viz.mesh.extract_block_mesh``), per voxel of the block pool (the HoloLens room at 2 cm
+#: without grids: 0.32 GB estimated with fusion, 0.37 GB measured).
+MESH_BYTES_PER_BLOCK_VOXEL = 24
+#: A run plans for at most this share of the memory available; the rest is for Python, Open3D,
+#: the frames being decoded and what the estimate misses.
+MEMORY_SHARE = 0.8
+#: A mesh file per voxel face of the surveyed surface (surface area / voxel size^2): a vertex
+#: (15 bytes in binary PLY) and two faces (13 bytes each) per voxel face of fused surface, which is
+#: several times what the survey's frames see (the HoloLens room: 230 bytes at 4.7 cm, 260 at 2 cm).
+MESH_FILE_BYTES_PER_VOXEL_FACE = 320
+#: Compressed dense grids on disk, all levels, per finest voxel (unknown space compresses well:
+#: the HoloLens room takes 1.0 byte at 4.7 cm, 0.45 at 2 cm).
+GRID_FILE_BYTES_PER_VOXEL = 2.0
+#: Whatever the estimate, the output folder must have this much room (the JSON and the snapshot).
+MIN_FREE_BYTES = 16 * 2 ** 20
+
+
+def format_bytes(n: float) -> str:
+    for unit, size in (("GB", 2 ** 30), ("MB", 2 ** 20), ("kB", 2 ** 10)):
+        if n >= size:
+            return f"{n / size:.1f} {unit}"
+    return f"{int(n)} B"
+
+
+@dataclass(frozen=True)
+class MemoryEstimate:
+    """Bytes a run will hold at its peak, by part."""
+
+    fusion: int  #: Open3D's block pools, every fused level
+    mesh: int  #: marching cubes on the finest level's blocks
+    grids: int  #: the dense grids of every level while they are exported (0 when none are)
+    completion: int  #: the completion stage (0 without a completer)
+    grid_shape: tuple[int, int, int]  #: the finest dense grid's shape, voxels
+
+    @property
+    def total(self) -> int:
+        return self.fusion + self.mesh + self.grids + self.completion
+
+    def describe(self) -> str:
+        parts = [f"fusion {format_bytes(self.fusion)}", f"mesh {format_bytes(self.mesh)}"]
+        if self.grids:
+            parts.append(f"dense grids {format_bytes(self.grids)} ({'x'.join(map(str, self.grid_shape))} voxels)")
+        if self.completion:
+            parts.append(f"completion {format_bytes(self.completion)}")
+        return ", ".join(parts)
+
+
+def grid_shape(config: FusionConfig, extent_m) -> tuple[int, int, int]:
+    """The finest dense grid's shape for a scene ``extent_m`` (3,) metres wide, rounded as
+    :meth:`TSDFFusion.export` rounds it (every level nests; one coarsest voxel for the start)."""
+    step = 2 ** config.levels  # the finest shape is a multiple of twice the coarsest voxel
+    voxels = np.asarray(extent_m, float) / config.voxel_size + 2 ** (config.levels - 1)
+    return tuple(int(v) for v in np.ceil(voxels / step) * step)
+
+
+def estimate_memory(config: FusionConfig, extent_m, surface_area_m2: float, grids: bool,
+                    completion: bool = False) -> MemoryEstimate:
+    """The memory of a run that fuses with ``config`` a scene ``extent_m`` (3,) metres wide (in the
+    aligned frame, padding included) whose survey saw ``surface_area_m2``.
+
+    ``grids``: every level is fused with free-space carving and the dense grids are exported;
+    False fuses the finest level alone (``PipelineConfig.grids``). ``completion``: a completer runs.
+    """
+    levels = range(config.levels if grids else 1)
+    fusion = sum(reserved_blocks(config, level, grids, surface_area_m2) * block_bytes(config, level, True)
+                 for level in levels)
+    pool0 = reserved_blocks(config, 0, grids, surface_area_m2) * config.level_block_resolution(0) ** 3
+    shape = grid_shape(config, extent_m)
+    finest = int(np.prod(shape, dtype=np.int64))
+    dense = 0
+    if grids or completion:
+        dense = finest * FINEST_GRID_BYTES_PER_VOXEL + sum(
+            finest // 8 ** level * COARSE_GRID_BYTES_PER_VOXEL for level in range(1, config.levels))
+    return MemoryEstimate(fusion, pool0 * MESH_BYTES_PER_BLOCK_VOXEL, dense,
+                          finest * COMPLETION_BYTES_PER_VOXEL if completion else 0, shape)
+
+
+def available_memory(root: Path = Path("/")) -> tuple[int, str] | None:
+    """(bytes, where that figure comes from): ``MemAvailable`` of ``/proc/meminfo``, or what is
+    left under this process's cgroup memory limit when that is lower; None where neither can be
+    read (not Linux). ``root``: where ``/proc`` and ``/sys`` are (tests)."""
+    found = []
+    try:
+        for line in (root / "proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                found.append((int(line.split()[1]) * 1024, "MemAvailable in /proc/meminfo"))
+    except (OSError, ValueError, IndexError):
+        pass
+    cgroup = _cgroup_room(root)
+    if cgroup is not None:
+        found.append(cgroup)
+    return min(found) if found else None
+
+
+def _cgroup_room(root: Path) -> tuple[int, str] | None:
+    """The memory left under this process's cgroup limit (v2, else v1), if it has one."""
+    try:
+        lines = (root / "proc/self/cgroup").read_text().splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        if line.count(":") < 2:
+            continue
+        _, controllers, path = line.split(":", 2)
+        folders = []
+        if controllers == "":  # cgroup v2
+            folder = root / "sys/fs/cgroup" / path.lstrip("/")
+            folders.append((folder / "memory.max", folder / "memory.current"))
+        elif "memory" in controllers.split(","):
+            for folder in (root / "sys/fs/cgroup/memory" / path.lstrip("/"), root / "sys/fs/cgroup/memory"):
+                folders.append((folder / "memory.limit_in_bytes", folder / "memory.usage_in_bytes"))
+        for limit_path, usage_path in folders:
+            try:
+                text = limit_path.read_text().strip()
+                limit = None if text == "max" else int(text)
+                usage = int(usage_path.read_text())
+            except (OSError, ValueError):
+                continue
+            if limit is not None and limit < 2 ** 60:  # v1 writes "no limit" as about 2^63
+                return max(0, limit - usage), f"the cgroup limit in /{limit_path.relative_to(root)}"
+    return None
+
+
+def check_memory(estimate_at: Callable[[float], MemoryEstimate], voxel_size: float, max_depth: float,
+                 available: tuple[int, str] | None = None) -> MemoryEstimate:
+    """Raise :class:`InputError` when the run at ``voxel_size`` needs more than ``MEMORY_SHARE`` of
+    the memory available (:func:`available_memory` unless given), naming the estimate, the limit and
+    the way out: the voxel size that would fit, a smaller max depth, tiled completion. Returns the
+    estimate. ``estimate_at(voxel_size)``: the run's estimate at another finest voxel size."""
+    estimate = estimate_at(voxel_size)
+    available = available if available is not None else available_memory()
+    if available is None:
+        log.info("memory: estimated %s (%s); the memory available is unknown here",
+                 format_bytes(estimate.total), estimate.describe())
+        return estimate
+    room, source = available
+    limit = int(room * MEMORY_SHARE)
+    log.info("memory: estimated %s (%s), limit %s", format_bytes(estimate.total), estimate.describe(),
+             format_bytes(limit))
+    if estimate.total <= limit:
+        return estimate
+    fits = _fitting_voxel_size(estimate_at, voxel_size, limit)
+    ways = [f"a larger --voxel-size ({fits:.3g} m fits)" if fits else "a larger --voxel-size",
+            f"a smaller --max-depth (now {max_depth:g} m)"]
+    if estimate.completion:
+        ways.append("tiled completion")
+    raise InputError(f"this run needs about {format_bytes(estimate.total)} of memory ({estimate.describe()}) "
+                     f"at {voxel_size:g} m voxels, more than the {format_bytes(limit)} it may use "
+                     f"({MEMORY_SHARE:.0%} of {format_bytes(room)} available: {source}); use "
+                     + ", ".join(ways[:-1]) + " or " + ways[-1])
+
+
+#: The largest voxel size FusionConfig accepts, metres: where the search for one that fits stops.
+MAX_VOXEL_SIZE = 1.0
+
+
+def _fitting_voxel_size(estimate_at: Callable[[float], MemoryEstimate], voxel_size: float, limit: int) -> float | None:
+    """The smallest voxel size on a 5 % ladder above ``voxel_size`` whose estimate fits ``limit``."""
+    for v in voxel_size * 1.05 ** np.arange(1, 200):
+        if v > MAX_VOXEL_SIZE:
+            break
+        if estimate_at(float(v)).total <= limit:
+            return float(v)
+    return None
+
+
+def output_bytes(surface_area_m2: float, voxel_size: float, grid: tuple[int, int, int] | None) -> tuple[int, int]:
+    """(mesh file, grid files) bytes estimated from the survey; ``grid``: the finest grid's shape,
+    None when no grids are written."""
+    mesh = int(surface_area_m2 / voxel_size ** 2 * MESH_FILE_BYTES_PER_VOXEL_FACE)
+    grids = int(np.prod(grid, dtype=np.int64) * GRID_FILE_BYTES_PER_VOXEL) if grid is not None else 0
+    return mesh, grids
+
+
+def check_output_space(needs: dict) -> None:
+    """Each output's folder takes a new file and has room for what is written there: ``needs``
+    maps output paths to their estimated bytes (at least :data:`MIN_FREE_BYTES` a folder).
+    Raises :class:`InputError` naming the folder otherwise."""
+    folders: dict[Path, int] = {}
+    for path, size in needs.items():
+        folder = _existing_folder(Path(path))
+        folders[folder] = folders.get(folder, 0) + int(size)
+    for folder, size in folders.items():
+        _check_writable(folder)
+        needed = max(size, MIN_FREE_BYTES)
+        free = shutil.disk_usage(folder).free
+        if free < needed:
+            raise InputError(f"{folder}: only {format_bytes(free)} free, and the outputs need about "
+                             f"{format_bytes(needed)}; free some space or write elsewhere")
+
+
+def _existing_folder(path: Path) -> Path:
+    """The folder that will hold ``path``: its parent, or the nearest existing ancestor when the
+    parent is created on writing (``--save-grids DIR``)."""
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return folder
+
+
+def _check_writable(folder: Path) -> None:
+    """Create and remove a file in ``folder``: permissions, read-only file systems and full inode
+    tables all show up here (``os.access`` does not see the latter two, nor applies to root)."""
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".sc-write-test-", dir=folder)
+    except OSError as err:
+        raise InputError(f"{folder}: cannot write the outputs here ({err.strerror or err})") from None
+    os.close(fd)
+    os.unlink(probe)
