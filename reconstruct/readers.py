@@ -32,7 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .types import Intrinsics, RGBDFrame, check_pose
+from .frame_warnings import FrameWarnings, note
+from .fusion import FusionConfig
+from .types import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, Intrinsics, RGBDFrame, check_pose
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +76,7 @@ class DecodeOptions:
 
 def decode_depth(record: FrameRecord, options: DecodeOptions) -> np.ndarray:
     """(H, W) float32 metres of one frame, 0 = invalid."""
-    raw = read_depth_png(record.depth_path)
+    raw = read_depth_png(record.depth_path, options.depth_scale)
     depth = raw.astype(np.float32) * np.float32(1.0 / options.depth_scale)
     for value in options.invalid_depth:
         if value:
@@ -88,10 +90,10 @@ def decode_depth(record: FrameRecord, options: DecodeOptions) -> np.ndarray:
     return depth
 
 
-def decode_frame(record: FrameRecord, options: DecodeOptions) -> RGBDFrame:
-    """Read and check one frame's images."""
+def decode_frame(record: FrameRecord, options: DecodeOptions, warnings: FrameWarnings | None = None) -> RGBDFrame:
+    """Read and check one frame's images; colour that needs converting is noted in ``warnings``."""
     depth = decode_depth(record, options)
-    color = read_color(record.color_path)
+    color = read_color(record.color_path, warnings)
     height, width = depth.shape
     if options.resize_color and color.shape[:2] != depth.shape:
         color = _resize(color, width, height)
@@ -112,7 +114,7 @@ class FrameSequence(Sequence):
     """
 
     def __init__(self, records: list[FrameRecord], options: DecodeOptions, format: str = "",
-                 root: Path | None = None, workers: int | None = None):
+                 root: Path | None = None, workers: int | None = None, warnings: FrameWarnings | None = None):
         if not records:
             raise InputError(f"{root}: no frames found ({format} layout)")
         self.records = records
@@ -120,6 +122,8 @@ class FrameSequence(Sequence):
         self.format = format
         self.root = root
         self.workers = default_workers() if workers is None else workers
+        #: Problems of single frames met while decoding (converted colour), folded per kind.
+        self.warnings = warnings if warnings is not None else FrameWarnings()
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -130,11 +134,13 @@ class FrameSequence(Sequence):
 
     def __getitem__(self, index):
         if isinstance(index, slice):
-            return FrameSequence(self.records[index], self.options, self.format, self.root, self.workers)
-        return decode_frame(self.records[index], self.options)
+            return FrameSequence(self.records[index], self.options, self.format, self.root, self.workers,
+                                 self.warnings)
+        return decode_frame(self.records[index], self.options, self.warnings)
 
     def __iter__(self) -> Iterator[RGBDFrame]:
-        yield from decode_batches(self.records, partial(decode_frame, options=self.options), self.workers)
+        decode = partial(decode_frame, options=self.options, warnings=self.warnings)
+        yield from decode_batches(self.records, decode, self.workers)
 
     def depth_frame(self, index: int) -> RGBDFrame:
         """Frame ``index`` with its depth only (colour left black): half the decoding work."""
@@ -180,9 +186,12 @@ def decode_batches(items: list, decode, workers: int) -> Iterator:
     from concurrent.futures import ThreadPoolExecutor
 
     size = FRAMES_PER_WORKER * workers
-    with ThreadPoolExecutor(workers, thread_name_prefix="decode") as pool:
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="decode")
+    try:
         for start in range(0, len(items), size):
             yield from pool.map(decode, items[start:start + size])
+    finally:  # interrupted (Ctrl-C, a bad frame): the batch's frames not yet started are dropped
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -192,6 +201,7 @@ def decode_batches(items: list, decode, workers: int) -> Iterator:
 def _read_o3d(path: Path):
     import open3d as o3d
 
+    image_size(path)  # the header first: a corrupt or huge one must not be decoded
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         image = o3d.t.io.read_image(str(path))
     if image.is_empty():
@@ -200,40 +210,50 @@ def _read_o3d(path: Path):
 
 
 def _explain_unreadable(path: Path):
-    if not path.is_file():
-        raise InputError(f"{path}: image file is missing")
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image
 
     try:
         with Image.open(path) as img:
             img.load()
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as err:
-        raise InputError(f"{path}: cannot decode image, the file is corrupt or truncated ({err})") from None
+    except Exception as err:  # Pillow's decoders raise many types for corrupt files
+        raise InputError(f"{path}: cannot decode image, the file is corrupt or truncated "
+                         f"({type(err).__name__}: {err})") from None
     raise InputError(f"{path}: cannot decode image (expected an 8-bit or 16-bit PNG, or a JPEG)")
 
 
-def read_depth_png(path: Path) -> np.ndarray:
-    """(H, W) uint16 raw depth from a 16-bit single-channel PNG."""
+def read_depth_png(path: Path, depth_scale: float = 1000.0) -> np.ndarray:
+    """(H, W) uint16 raw depth from a 16-bit single-channel PNG (``depth_scale`` raw units per
+    metre, for the message about 8-bit depth)."""
     array = _read_o3d(path)
+    if array.dtype == np.uint8:
+        raise InputError(f"{path}: depth is an 8-bit image ({array.shape[2]} channel(s)), which holds at most "
+                         f"255 raw units ({255 / depth_scale:.3g} m at {depth_scale:g} per metre): probably a "
+                         f"visualisation; expected the sensor's 16-bit single-channel depth PNG")
     if array.dtype != np.uint16 or array.shape[2] != 1:
         raise InputError(f"{path}: depth must be a 16-bit single-channel PNG, got {array.dtype} "
                          f"with {array.shape[2]} channel(s)")
     return array[:, :, 0]
 
 
-def read_color(path: Path) -> np.ndarray:
-    """(H, W, 3) uint8 RGB from an 8-bit PNG or JPEG (grey is replicated, alpha dropped)."""
+def read_color(path: Path, warnings: FrameWarnings | None = None) -> np.ndarray:
+    """(H, W, 3) uint8 RGB from a PNG or JPEG. Grey is replicated; an alpha channel is dropped and
+    16-bit colour is rounded to 8 bits, each noted in ``warnings`` (one line per kind)."""
     array = _read_o3d(path)
+    if array.dtype == np.uint16:
+        note(warnings, log, "colour is 16-bit; converted to 8 bits", str(path))
+        array = np.rint(array / np.float32(257)).astype(np.uint8)  # 65535 -> 255
     if array.dtype != np.uint8:
-        raise InputError(f"{path}: color must be an 8-bit image, got {array.dtype}")
+        raise InputError(f"{path}: color must be an 8- or 16-bit image, got {array.dtype}")
     channels = array.shape[2]
+    if channels in (2, 4):  # grey or RGB, with alpha
+        note(warnings, log, "colour has an alpha channel; dropped (transparency is not fused)", str(path))
+        array = array[:, :, : channels - 1]
+        channels -= 1
     if channels == 1:
         return np.repeat(array, 3, axis=2)
-    if channels == 4:
-        return np.ascontiguousarray(array[:, :, :3])
     if channels != 3:
-        raise InputError(f"{path}: color must have 1, 3 or 4 channels, got {channels}")
-    return array
+        raise InputError(f"{path}: color must have 1 to 4 channels, got {channels}")
+    return np.ascontiguousarray(array)
 
 
 def _resize(color: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -242,32 +262,98 @@ def _resize(color: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.asarray(Image.fromarray(color).resize((width, height), Image.BILINEAR))
 
 
-def _image_size(path: Path) -> tuple[int, int]:
-    """(width, height) from the image header only."""
-    from PIL import Image, UnidentifiedImageError
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) from the image header only, checked against :data:`MAX_IMAGE_SIDE` and
+    :data:`MAX_IMAGE_PIXELS` (a larger one is a corrupt file or a decompression bomb).
+
+    A PNG's size is read from its first 24 bytes (every frame's images are checked before they are
+    decoded: a few microseconds); other formats go through Pillow.
+    """
+    try:
+        with open(path, "rb") as f:
+            head = f.read(24)
+    except FileNotFoundError:
+        raise InputError(f"{path}: image file is missing") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read image ({err.strerror or err})") from None
+    if head[:8] == _PNG_SIGNATURE and head[12:16] == b"IHDR":
+        width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    else:
+        width, height = _pillow_size(path)
+    if not (0 < width <= MAX_IMAGE_SIDE and 0 < height <= MAX_IMAGE_SIDE and width * height <= MAX_IMAGE_PIXELS):
+        raise InputError(f"{path}: the image header says {width}x{height} pixels; expected 1 to "
+                         f"{MAX_IMAGE_SIDE} a side and at most {MAX_IMAGE_PIXELS // 10**6} MP (a corrupt "
+                         f"file?)")
+    return width, height
+
+
+def _pillow_size(path: Path) -> tuple[int, int]:
+    import warnings
+
+    from PIL import Image
 
     try:
-        with Image.open(path) as img:
-            return img.size
-    except (UnidentifiedImageError, OSError) as err:
-        raise InputError(f"{path}: cannot read image header, the file is corrupt ({err})") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # checked by image_size
+            with Image.open(path) as img:
+                return img.size
+    except Image.DecompressionBombError as err:
+        raise InputError(f"{path}: the image header says more than {MAX_IMAGE_PIXELS // 10**6} MP ({err}); "
+                         f"a corrupt file?") from None
+    except Exception as err:  # Pillow's format plugins raise many types for corrupt headers
+        raise InputError(f"{path}: cannot read image header, the file is not an image or is corrupt "
+                         f"({type(err).__name__}: {err})") from None
 
 
 # ---------------------------------------------------------------------------------------------
 # Metadata helpers
 
-def _load_numbers(path: Path, what: str) -> np.ndarray:
-    """A text file of whitespace-separated numbers as a 2-D float64 array (one row per line)."""
+#: A camera matrix or single pose file is a few hundred bytes; anything over this is not one.
+MAX_MATRIX_FILE_BYTES = 64 * 1024
+
+
+def _load_numbers(path: Path, what: str, max_bytes: int | None = None) -> np.ndarray:
+    """A text file of whitespace-separated numbers as a 2-D float64 array (one row per line);
+    ``max_bytes`` bounds the file's size."""
+    if not path.is_file():
+        raise InputError(f"{path}: {what} file is missing")
+    if max_bytes is not None and path.stat().st_size > max_bytes:
+        raise InputError(f"{path}: a {what} file of {path.stat().st_size} bytes; expected a few numbers "
+                         f"(at most {max_bytes} bytes)")
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # numpy's "input contained no data"
+            return np.loadtxt(path, dtype=np.float64, ndmin=2, comments="#")
+    except (ValueError, OverflowError) as err:  # UnicodeDecodeError is a ValueError
+        raise InputError(f"{path}: {what} must be whitespace-separated numbers ({_first_line(err)})") from None
+
+
+def _first_line(err: Exception) -> str:
+    """An exception's message on one line (numpy's span several)."""
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else type(err).__name__
+
+
+def _read_text(path: Path, what: str) -> str:
+    """A text file's content; missing or undecodable files are InputErrors naming it."""
     if not path.is_file():
         raise InputError(f"{path}: {what} file is missing")
     try:
-        return np.loadtxt(path, dtype=np.float64, ndmin=2)
-    except ValueError as err:
-        raise InputError(f"{path}: {what} must be whitespace-separated numbers ({err})") from None
+        return path.read_text()
+    except UnicodeDecodeError as err:
+        raise InputError(f"{path}: {what} must be a text file, got undecodable bytes at offset "
+                         f"{err.start}") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read the {what} file ({err.strerror or err})") from None
 
 
 def _load_matrix(path: Path, shape: tuple[int, ...], what: str) -> np.ndarray:
-    values = _load_numbers(path, what)
+    values = _load_numbers(path, what, MAX_MATRIX_FILE_BYTES)
     if values.size != int(np.prod(shape)):
         raise InputError(f"{path}: {what} must hold {'x'.join(map(str, shape))} numbers, "
                          f"got {values.size} (shape {values.shape})")
@@ -275,15 +361,18 @@ def _load_matrix(path: Path, shape: tuple[int, ...], what: str) -> np.ndarray:
 
 
 def _load_intrinsics(path: Path, width: int, height: int) -> Intrinsics:
-    k = _load_numbers(path, "intrinsics")
+    k = _load_numbers(path, "intrinsics", MAX_MATRIX_FILE_BYTES)
     if k.shape not in ((3, 3), (4, 4)):
         raise InputError(f"{path}: expected a 3x3 (or 4x4) camera matrix, got shape {k.shape}")
     return Intrinsics.from_matrix(k, width, height, source=str(path))
 
 
-def _intrinsics_from_tuple(values, width, height) -> Intrinsics:
+def _intrinsics_from_tuple(values, width, height, source: str) -> Intrinsics:
     fx, fy, cx, cy = values
-    return Intrinsics(fx, fy, cx, cy, width, height)
+    try:
+        return Intrinsics(fx, fy, cx, cy, width, height)
+    except InputError as err:
+        raise InputError(f"{source}: {err}") from None
 
 
 def _natural_key(path: Path):
@@ -340,20 +429,23 @@ def _detect_tum(root: Path) -> bool:
 
 
 def _read_tum_list(path: Path) -> list[tuple[float, list[str]]]:
-    if not path.is_file():
-        raise InputError(f"{path}: TUM index file is missing")
+    """``(timestamp, values)`` per line of a TUM index file (``rgb.txt``, ``depth.txt``,
+    ``groundtruth.txt``); comments and one uncommented header line are skipped."""
     rows = []
-    for number, line in enumerate(path.read_text().splitlines(), 1):
+    for number, line in enumerate(_read_text(path, "TUM index").splitlines(), 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
         parts = line.split()
         try:
-            rows.append((float(parts[0]), parts[1:]))
+            t = float(parts[0])
         except ValueError:
             if not rows:  # an uncommented header line, as some copies of the index files have
                 continue
-            raise InputError(f"{path}:{number}: expected 'timestamp ...', got {line!r}") from None
+            raise InputError(f"{path}:{number}: expected 'timestamp ...', got {line[:80]!r}") from None
+        if not np.isfinite(t):
+            raise InputError(f"{path}:{number}: timestamp must be a finite number of seconds, got {parts[0]!r}")
+        rows.append((t, parts[1:]))
     return rows
 
 
@@ -368,9 +460,13 @@ def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def tum_pose(values, source: str = "pose") -> np.ndarray:
     """4x4 camera-to-world from TUM's ``tx ty tz qx qy qz qw``."""
-    v = np.asarray(values, dtype=np.float64)
+    try:
+        v = np.asarray([float(value) for value in values], dtype=np.float64)
+    except (TypeError, ValueError):
+        v = np.zeros(0)
     if v.shape != (7,) or not np.all(np.isfinite(v)):
-        raise InputError(f"{source}: expected 'tx ty tz qx qy qz qw' (7 finite numbers), got {list(values)}")
+        raise InputError(f"{source}: expected 'tx ty tz qx qy qz qw' (7 finite numbers), got "
+                         f"{' '.join(map(str, values))[:120]!r}")
     if np.linalg.norm(v[3:]) < 1e-9:
         raise InputError(f"{source}: quaternion has zero length")
     pose = np.eye(4)
@@ -411,13 +507,14 @@ def associate_tum(rgb, depth, groundtruth, max_gap: float = TUM_MAX_GAP_S, root:
     Returns ``[(timestamp, rgb_file, depth_file, pose)]``; frames with no colour image or
     mocap pose within ``max_gap`` seconds are dropped (the mocap often starts late or ends early).
     """
+    rgb = sorted(rgb, key=lambda row: row[0])  # the nearest-neighbour search needs them in order
     rgb_times = np.array([t for t, _ in rgb])
     gt_times = np.array([t for t, _ in groundtruth])
     if len(gt_times) == 0:
         raise InputError(f"{root / 'groundtruth.txt'}: holds no poses")
     gt_poses, gt_quats = [], []
     for t, values in groundtruth:
-        pose = tum_pose([float(v) for v in values], source=f"{root / 'groundtruth.txt'} at {t}")
+        pose = tum_pose(values[:7], source=f"{root / 'groundtruth.txt'} at {t}")
         gt_poses.append(pose)
         q = np.array([float(v) for v in values[3:7]])
         gt_quats.append(q / np.linalg.norm(q))
@@ -438,6 +535,25 @@ def associate_tum(rgb, depth, groundtruth, max_gap: float = TUM_MAX_GAP_S, root:
     return frames
 
 
+def _explain_unpaired(root: Path, rgb, depth, gt, max_gap: float) -> str:
+    """Why no depth image of a TUM sequence found a colour image and a pose within ``max_gap``."""
+    if not depth:
+        return f"{root / 'depth.txt'}: lists no depth images"
+    if not rgb:
+        return f"{root / 'rgb.txt'}: lists no colour images"
+    depth_times = np.array([t for t, _ in depth])
+    rgb_times = np.sort([t for t, _ in rgb])
+    nearest = np.abs(rgb_times[[_nearest(rgb_times, t) for t in depth_times]] - depth_times).min()
+    span = lambda times: f"{min(times):.3f}-{max(times):.3f} s"
+    if nearest > max_gap:
+        return (f"{root}: no depth image has a colour image within {max_gap:g} s (the closest pair is "
+                f"{nearest:.3g} s apart; depth.txt spans {span(depth_times)}, rgb.txt {span(rgb_times)}): "
+                f"the two lists are from different recordings or clocks")
+    gt_times = [t for t, _ in gt]
+    return (f"{root}: no depth image paired with a colour image has a groundtruth pose within {max_gap:g} s "
+            f"(depth.txt spans {span(depth_times)}, groundtruth.txt {span(gt_times)})")
+
+
 def _tum_intrinsics(root: Path, width: int, height: int) -> Intrinsics:
     for name in ("K.txt", "intrinsics.txt", "kinect_params.txt"):
         if (root / name).is_file():
@@ -446,10 +562,10 @@ def _tum_intrinsics(root: Path, width: int, height: int) -> Intrinsics:
     for key, values in TUM_CAMERAS.items():
         if key in str(root.resolve()):
             log.info("TUM intrinsics: calibrated %s camera", key)
-            return _intrinsics_from_tuple(values, width, height)
+            return _intrinsics_from_tuple(values, width, height, f"{root}: the calibrated {key} intrinsics")
     log.warning("%s: no K.txt and no freiburg1/2/3 in the name; using the Kinect default %s",
                 root, KINECT_DEFAULT)
-    return _intrinsics_from_tuple(KINECT_DEFAULT, width, height)
+    return _intrinsics_from_tuple(KINECT_DEFAULT, width, height, f"{root}: the Kinect default intrinsics")
 
 
 def _load_tum(root: Path, max_gap: float = TUM_MAX_GAP_S) -> _Listing:
@@ -463,14 +579,14 @@ def _load_tum(root: Path, max_gap: float = TUM_MAX_GAP_S) -> _Listing:
             raise InputError(f"{source}: expected {width} value(s) after each timestamp, got {bad[0]}")
     matched = associate_tum(rgb, depth, gt, max_gap, root)
     if not matched:
-        raise InputError(f"{root}: no depth frame has a colour image and a groundtruth pose within "
-                         f"{max_gap} s")
+        raise InputError(_explain_unpaired(root, rgb, depth, gt, max_gap))
     dropped = len(depth) - len(matched)
     if dropped:
         log.info("TUM: %d of %d depth frames had no colour image or pose within %.3f s and were skipped",
                  dropped, len(depth), max_gap)
-    records = [FrameRecord(root / c, root / d, p, t) for t, c, d, p in matched]
-    width, height = _image_size(records[0].depth_path)
+    records = [FrameRecord(root / c, root / d, check_pose(p, f"{root / 'groundtruth.txt'} at {t}"), t)
+               for t, c, d, p in matched]
+    width, height = image_size(records[0].depth_path)
     return _Listing(records, _tum_intrinsics(root, width, height), {"depth_scale": 5000.0})
 
 
@@ -493,13 +609,14 @@ def _load_7scenes(root: Path) -> _Listing:
         pose_path = root / f"{stem}.pose.txt"
         pose = check_pose(_load_matrix(pose_path, (4, 4), "pose"), str(pose_path))
         records.append(FrameRecord(color, depth_path, pose))
-    width, height = _image_size(depths[0])
+    width, height = image_size(depths[0])
     k_path = root / "camera-intrinsics.txt"
     if k_path.is_file():
         intrinsics = _load_intrinsics(k_path, width, height)
     else:
         log.warning("%s: no camera-intrinsics.txt; using the 7-Scenes default %s", root, SEVEN_SCENES_DEFAULT)
-        intrinsics = _intrinsics_from_tuple(SEVEN_SCENES_DEFAULT, width, height)
+        intrinsics = _intrinsics_from_tuple(SEVEN_SCENES_DEFAULT, width, height,
+                                            f"{root}: no camera-intrinsics.txt, and the 7-Scenes default")
     return _Listing(records, intrinsics, {"depth_scale": 1000.0, "invalid_depth": (0, 65535)})
 
 
@@ -516,7 +633,7 @@ def _load_scannet(root: Path) -> _Listing:
         pose_path = root / "pose" / f"{depth_path.stem}.txt"
         pose = check_pose(_load_matrix(pose_path, (4, 4), "pose"), str(pose_path))
         records.append(FrameRecord(color, depth_path, pose))
-    width, height = _image_size(depths[0])
+    width, height = image_size(depths[0])
     intrinsics = _load_intrinsics(root / "intrinsic" / "intrinsic_depth.txt", width, height)
     return _Listing(records, intrinsics, {"depth_scale": 1000.0, "resize_color": True})
 
@@ -531,7 +648,7 @@ def _detect_redwood(root: Path) -> bool:
 
 def read_trajectory_log(path: Path) -> list[np.ndarray]:
     """Camera-to-world poses from an Open3D / Redwood ``.log`` (a header line, then 4 rows, per frame)."""
-    lines = [line.split() for line in path.read_text().splitlines() if line.strip()]
+    lines = [line.split() for line in _read_text(path, "trajectory").splitlines() if line.strip()]
     if len(lines) % 5:
         raise InputError(f"{path}: a trajectory .log holds 5 lines per frame (a header and a 4x4 matrix), "
                          f"got {len(lines)} lines")
@@ -540,12 +657,32 @@ def read_trajectory_log(path: Path) -> list[np.ndarray]:
         rows = lines[i + 1: i + 5]
         try:
             matrix = np.array([[float(v) for v in row] for row in rows])
-        except ValueError:
+        except ValueError:  # also rows of different lengths
             raise InputError(f"{path}:{i + 2}: expected 4 rows of 4 numbers") from None
         if matrix.shape != (4, 4):
             raise InputError(f"{path}:{i + 2}: expected 4 rows of 4 numbers, got shape {matrix.shape}")
         poses.append(check_pose(matrix, f"{path} frame {i // 5}"))
     return poses
+
+
+def read_pinhole_json(path: Path, width: int, height: int) -> Intrinsics | None:
+    """The intrinsics of an Open3D PinholeCameraIntrinsic ``.json`` (``intrinsic_matrix``: 9 numbers,
+    column-major; ``width``, ``height``, else the depth images'); None for JSON of another kind."""
+    try:
+        data = json.loads(_read_text(path, "JSON"))
+    except (json.JSONDecodeError, RecursionError) as err:
+        raise InputError(f"{path}: is not valid JSON ({_first_line(err)})") from None
+    if not isinstance(data, dict) or "intrinsic_matrix" not in data:
+        return None
+    try:
+        values = np.asarray(data["intrinsic_matrix"], dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        values = np.zeros(0)
+    if values.size != 9 or values.ndim != 1:
+        raise InputError(f"{path}: intrinsic_matrix must be a list of 9 numbers (3x3, column-major), "
+                         f"got {str(data['intrinsic_matrix'])[:80]}")
+    return Intrinsics.from_matrix(values.reshape(3, 3).T, data.get("width", width), data.get("height", height),
+                                  source=str(path))
 
 
 def _load_redwood(root: Path) -> _Listing:
@@ -557,24 +694,15 @@ def _load_redwood(root: Path) -> _Listing:
         raise InputError(f"{root}: {len(colors)} color and {len(depths)} depth images; expected as many of each")
     poses = read_trajectory_log(log_path)
     _check_count(poses, len(depths), log_path)
-    width, height = _image_size(depths[0])
+    width, height = image_size(depths[0])
     intrinsics = None
     for json_path in sorted(root.glob("*.json")):
-        try:
-            data = json.loads(json_path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as err:
-            raise InputError(f"{json_path}: is not valid JSON ({err})") from None
-        if isinstance(data, dict) and "intrinsic_matrix" in data:
-            values = np.asarray(data["intrinsic_matrix"], dtype=np.float64)
-            if values.size != 9:
-                raise InputError(f"{json_path}: intrinsic_matrix must hold 9 numbers (3x3, column-major), "
-                                 f"got {values.size}")
-            intrinsics = Intrinsics.from_matrix(values.reshape(3, 3).T, data.get("width", width),
-                                                data.get("height", height), source=str(json_path))
+        intrinsics = read_pinhole_json(json_path, width, height)
+        if intrinsics is not None:
             break
     if intrinsics is None:
         log.warning("%s: no PinholeCameraIntrinsic .json; using the PrimeSense default %s", root, KINECT_DEFAULT)
-        intrinsics = _intrinsics_from_tuple(KINECT_DEFAULT, width, height)
+        intrinsics = _intrinsics_from_tuple(KINECT_DEFAULT, width, height, f"{root}: the PrimeSense default")
     records = [FrameRecord(c, d, p) for c, d, p in zip(colors, depths, poses)]
     return _Listing(records, intrinsics, {"depth_scale": 1000.0})
 
@@ -592,7 +720,7 @@ def _load_dvmvs(root: Path) -> _Listing:
                          f"got {flat.shape[1]}")
     _check_count(flat, len(pairs), root / "poses.txt")
     poses = [check_pose(row.reshape(4, 4), f"{root / 'poses.txt'} line {i + 1}") for i, row in enumerate(flat)]
-    width, height = _image_size(pairs[0][1])
+    width, height = image_size(pairs[0][1])
     intrinsics = _load_intrinsics(root / "K.txt", width, height)
     records = [FrameRecord(c, d, p) for (c, d), p in zip(pairs, poses)]
     return _Listing(records, intrinsics, {"depth_scale": 1000.0})
@@ -655,4 +783,74 @@ def load_frames(path, format: str = "auto", stride: int = 1, max_frames: int | N
     options = dict(listing.decode, **({"depth_scale": depth_scale} if depth_scale is not None else {}))
     log.info("%s: %s layout, %d frames, %dx%d", root, format, len(records), intrinsics.width, intrinsics.height)
     decode = DecodeOptions(intrinsics, max_depth=max_depth, **options)
+    if records:
+        _check_depth_size(records[0].depth_path, intrinsics)
+        check_depth_units(records, decode, root, given=depth_scale is not None, max_depth=FusionConfig.max_depth)
     return FrameSequence(records, decode, format=format, root=root, workers=workers)
+
+
+def _check_depth_size(path: Path, intrinsics: Intrinsics) -> None:
+    """The first depth image is as large as the intrinsics say (before anything is decoded)."""
+    width, height = image_size(path)
+    if (width, height) != (intrinsics.width, intrinsics.height):
+        raise InputError(f"{path}: depth is {width}x{height} but the sequence's intrinsics are for "
+                         f"{intrinsics.width}x{intrinsics.height}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Depth units. A depth PNG holds integers; the layout says how many make a metre. A wrong guess is
+# off by orders of magnitude, so the median valid depth of a few frames tells it apart from a scene.
+
+#: Median valid depth of a plausible RGB-D scan, metres (from a desk at arm's length to a hall).
+PLAUSIBLE_MEDIAN_DEPTH_M = (0.1, 20.0)
+#: Frames (spread over the sequence) whose depth is sampled at load, and every n-th pixel of them.
+DEPTH_CHECK_FRAMES = 3
+DEPTH_CHECK_PIXEL_STRIDE = 4
+#: The depth units that datasets use, as (raw units per metre, name); the suggestion is the one
+#: that puts the median nearest TYPICAL_MEDIAN_DEPTH_M.
+DEPTH_UNITS = ((1.0, "whole metres"), (100.0, "centimetres"), (1000.0, "millimetres"),
+               (5000.0, "TUM's 1/5000 m"), (10000.0, "0.1 mm"))
+TYPICAL_MEDIAN_DEPTH_M = 2.0
+#: When less than this share of the sampled depth lies within the max depth, almost nothing would
+#: be fused: the depth scale is named.
+BEYOND_MAX_DEPTH_SHARE = 0.01
+
+
+def check_depth_units(records: list[FrameRecord], options: DecodeOptions, root: Path, given: bool = False,
+                      max_depth: float | None = None) -> None:
+    """Raise :class:`InputError` when the median valid depth of a few frames (before any
+    ``max_depth`` cut) is implausible at ``options.depth_scale``, or when nearly all of it lies
+    beyond ``max_depth`` (metres; the fusion's, which ``options.max_depth`` overrides), saying
+    which units the depth looks like and the ``--depth-scale`` that reads it so. ``given``: the
+    scale came from the user."""
+    picks = np.unique(np.linspace(0, len(records) - 1, min(len(records), DEPTH_CHECK_FRAMES)).round().astype(int))
+    samples = []
+    for i in picks:
+        path = records[int(i)].depth_path
+        raw = read_depth_png(path, options.depth_scale)[::DEPTH_CHECK_PIXEL_STRIDE, ::DEPTH_CHECK_PIXEL_STRIDE]
+        samples.append(raw[(raw > 0) & ~np.isin(raw, options.invalid_depth)])
+    valid = np.concatenate(samples)
+    if len(valid) == 0:
+        return  # no depth to judge by; fusion says so if no frame has any
+    raw_median = float(np.median(valid))
+    median = raw_median / options.depth_scale
+    low, high = PLAUSIBLE_MEDIAN_DEPTH_M
+    max_depth = options.max_depth if options.max_depth is not None else max_depth
+    beyond = max_depth is not None and np.mean(valid > max_depth * options.depth_scale) > 1 - BEYOND_MAX_DEPTH_SHARE
+    if low <= median <= high and not beyond:
+        return
+    units = [u for u in DEPTH_UNITS if u[0] != options.depth_scale and low <= raw_median / u[0] <= high
+             and (not beyond or raw_median / u[0] <= max_depth)]
+    source = "--depth-scale" if given else "the layout's default"
+    found = (f"{root}: the median valid depth of {len(picks)} frames is {median:.3g} m (raw {raw_median:g} at "
+             f"{options.depth_scale:g} units per metre, {source}; expected {low:g}-{high:g} m")
+    found += f", and within the max depth {max_depth:g} m)" if beyond else ")"
+    if not units:
+        raise InputError(f"{found}: pass the sensor's --depth-scale (raw units per metre)"
+                         + (" or a larger --max-depth" if beyond else ""))
+    scale, unit = min(units, key=lambda u: abs(np.log(raw_median / u[0] / TYPICAL_MEDIAN_DEPTH_M)))
+    if scale == 1.0:
+        raise InputError(f"{found}: the depth looks like {unit} stored as 16-bit integers, too coarse to "
+                         f"fuse; re-export it in millimetres, or pass --depth-scale 1 to fuse it anyway")
+    other = f", or a --max-depth above {median:.3g} m" if beyond else ""
+    raise InputError(f"{found}: the depth looks like {unit}; pass --depth-scale {scale:g}{other}")
