@@ -1,8 +1,11 @@
 """``sc-reconstruct``: RGB-D sequence in, mesh out.
 
 Exit codes: 0 success, 2 bad input (one line on stderr saying what and where), 3 a missing
-dependency, 1 anything unexpected. Outputs are written under temporary names and renamed when
-complete, so a failed run leaves no output file behind. Next to the mesh, ``<out>.json`` holds the
+dependency, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 1 anything unexpected. The outputs
+are checked before any frame is read (their folders exist and take a new file), the memory and
+disk space the run needs after the survey, before fusion. Outputs are written under temporary
+names and renamed together when all are complete, so a failed or interrupted run leaves no output
+file behind. Next to the mesh, ``<out>.json`` holds the
 run's numbers (vertices, faces, bounding box, label histogram, seconds per stage), the resolved
 config and the mesh's ``aligned_from_world`` transform (which ``sc-render`` reads). The files are
 written by :meth:`PipelineResult.write`, which :meth:`PipelineResult.save` writes through too.
@@ -17,6 +20,7 @@ from pathlib import Path
 
 from .errors import InputError, run_command
 from .io import check_new_outputs, sidecar
+from .resources import check_output_space, output_bytes
 
 log = logging.getLogger("sc-reconstruct")
 
@@ -41,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="finest voxel size in metres (default 0.047; coarser levels double it)")
     p.add_argument("--max-depth", type=float, default=None, metavar="M",
                    help="ignore depth beyond M metres (default 4.0)")
+    p.add_argument("--depth-scale", type=float, default=None, metavar="N",
+                   help="raw depth units per metre (default: the layout's, 1000 or TUM's 5000)")
     p.add_argument("--device", default="cpu", help="Open3D fusion device: cpu, cuda or cuda:N")
     p.add_argument("--no-complete", action="store_true", help="reconstruction only, no scene completion")
     p.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
@@ -56,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--snapshot-view", default="persp", choices=("top", "persp"),
                    help="camera of --snapshot: bird's-eye (ceiling cut away) or three-quarter (default %(default)s)")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out, --snapshot and their JSON")
-    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging: -v lists every frame of a folded warning, -vv for debug")
     return p
 
 
@@ -69,7 +75,7 @@ def run(args) -> int:
     if not args.no_complete:
         print("sc-reconstruct: note: scene completion is not available yet (no trained network ships with "
               "this version); running reconstruction only", file=sys.stderr)
-    result = Pipeline(config).run(frames)
+    result = Pipeline(config).run(frames, before_fusion=lambda survey, _: _check_space(args, config, survey))
     if len(result.mesh.faces) == 0:
         raise InputError(f"no surface was seen by at least {config.mesh.min_weight:g} frames, so the mesh is "
                          f"empty; the scan is too sparse or its depth too noisy")
@@ -92,6 +98,18 @@ def _check_args(args) -> None:
         require_offscreen()
     if args.stride < 1:
         raise InputError(f"--stride must be >= 1, got {args.stride}")
+    if args.depth_scale is not None and not 0 < args.depth_scale < float("inf"):
+        raise InputError(f"--depth-scale must be a positive number of raw units per metre, got {args.depth_scale}")
+
+
+def _outputs(args) -> list[Path]:
+    """Every file the run will write."""
+    paths = [args.out, sidecar(args.out)]
+    if args.snapshot is not None:
+        paths.append(args.snapshot)
+    if args.save_grids is not None:
+        paths += [args.save_grids / f"level{i}.npz" for i in range(3)]
+    return paths
 
 
 def _check_outputs(args) -> None:
@@ -105,6 +123,19 @@ def _check_outputs(args) -> None:
         check_output(args.snapshot, args.force, "--snapshot")
     if args.save_grids is not None and args.save_grids.exists() and not args.save_grids.is_dir():
         raise InputError(f"{args.save_grids}: --save-grids must be a folder, and this is a file")
+    check_output_space({path: 0 for path in _outputs(args)})  # writable, with MIN_FREE_BYTES free
+
+
+def _check_space(args, config, survey) -> None:
+    """After the survey, before fusion: room on disk for the outputs (estimated from the survey)."""
+    from .resources import grid_shape
+
+    grids = grid_shape(config.fusion, survey.extent_m) if args.save_grids is not None else None
+    mesh, grid_files = output_bytes(survey.surface_area_m2, config.fusion.voxel_size, grids)
+    needs = {args.out: mesh}
+    if args.save_grids is not None:
+        needs[args.save_grids / "level0.npz"] = grid_files
+    check_output_space(needs)
 
 
 def pipeline_config(args):
@@ -128,7 +159,7 @@ def _frames(args):
     from .readers import load_frames
 
     return load_frames(args.rgbd, format=args.format, stride=args.stride, max_frames=args.max_frames,
-                       max_depth=args.max_depth)
+                       depth_scale=args.depth_scale, max_depth=args.max_depth)
 
 
 def _snapshot(args, result):

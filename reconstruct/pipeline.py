@@ -4,7 +4,9 @@
 :class:`FrameSequence` from :func:`load_frames` streams from disk). It runs in stages:
 
 1. survey: a few frames, depth only, fused at a coarse voxel size to find the gravity-aligned
-   frame (:mod:`reconstruct.gravity`);
+   frame (:mod:`reconstruct.gravity`) and the scene's extent, from which the memory of the run is
+   estimated: a run that needs more than the machine has fails here, before any frame is fused
+   (:mod:`reconstruct.resources`);
 2. fuse: every frame, fused at all hierarchy levels directly in the aligned frame, with free-space
    carving (``PipelineConfig.grids=False``: the finest level alone, which is all a mesh needs);
 3. export: dense grids in ScanComplete's encoding (:meth:`TSDFFusion.export`), when something
@@ -33,9 +35,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import InputError
+from .frame_warnings import FrameWarnings
 from .fusion import FusionConfig, TSDFFusion
 from .gravity import Alignment, estimate_alignment
-from .io import save_grid, write_json
+from .io import make_output_folder, outputs_together, save_grid, write_json
+from .resources import MemoryEstimate, check_memory, estimate_memory
 from .types import GridHierarchy, RGBDFrame
 
 if TYPE_CHECKING:  # viz imports scikit-image and trimesh: only for the annotation
@@ -77,6 +81,7 @@ class Survey:
 
     alignment: Alignment  #: the gravity-aligned frame to fuse in
     surface_area_m2: float  #: surface seen by the surveyed frames; sizes fusion's block pools
+    extent_m: np.ndarray  #: (3,) size of the surveyed surface in the aligned frame, padding included, metres
 
 
 @dataclass(eq=False)
@@ -168,7 +173,7 @@ class PipelineResult:
     def save_grids(self, folder) -> list[Path]:
         """``level0.npz`` (finest), ``level1.npz``, ... in ``folder`` (created if missing)."""
         grids, folder = self.grids, Path(folder)  # raises before creating anything if there are none
-        folder.mkdir(parents=True, exist_ok=True)
+        make_output_folder(folder)
         return [save_grid(grid, folder / f"level{i}.npz", grids.world_from_aligned)
                 for i, grid in enumerate(grids.levels)]
 
@@ -177,31 +182,35 @@ class PipelineResult:
         ``grids_folder`` (when given), the mesh at ``mesh_path``, the snapshot (a ``(path, (H, W, 3)
         uint8 image)`` pair, when given), then :meth:`record` at ``json_path``; returns that record.
 
-        Each file is written under a temporary name and renamed when complete. The grids are
-        exported first (timed as 'export'); writing the files is timed as 'write'.
+        Each file is written under a temporary name, and they are renamed together once all are
+        complete (:func:`reconstruct.io.outputs_together`): an error or an interrupt leaves none of
+        them, and no grids folder that this call created. The grids are exported first (timed as
+        'export'); writing the files is timed as 'write'.
         """
         from viz.export import write_mesh
 
         if grids_folder is not None:
             self.grids  # exported here, before the writing is timed
-        with _timed(self.timings, "write"):
-            if grids_folder is not None:
-                self.save_grids(grids_folder)
-            write_mesh(self.mesh, mesh_path)
-            if snapshot is not None:
-                from viz.snapshot import write_png
+        with outputs_together():
+            with _timed(self.timings, "write"):
+                if grids_folder is not None:
+                    self.save_grids(grids_folder)
+                write_mesh(self.mesh, mesh_path)
+                if snapshot is not None:
+                    from viz.snapshot import write_png
 
-                write_png(snapshot[1], snapshot[0])
-        record = self.record(mesh_path, snapshot[0] if snapshot is not None else None)
-        write_json(record, json_path)
+                    write_png(snapshot[1], snapshot[0])
+            record = self.record(mesh_path, snapshot[0] if snapshot is not None else None)
+            write_json(record, json_path)
         return record
 
     def save(self, folder, mesh_name: str = "mesh.ply") -> Path:
         """Mesh, grids (unless the run fused none: ``PipelineConfig.grids=False``) and ``run.json``
         (:meth:`record`) in ``folder``, through :meth:`write`."""
         folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        self.write(folder / mesh_name, folder / "run.json", folder if self.has_grids else None)
+        with outputs_together():
+            make_output_folder(folder)
+            self.write(folder / mesh_name, folder / "run.json", folder if self.has_grids else None)
         return folder
 
 
@@ -234,50 +243,90 @@ class Pipeline:
         return tqdm(iterable, desc=desc, total=total, file=sys.stderr, unit="frame", leave=False,
                     disable=not _show_progress(self.config.progress), dynamic_ncols=True)
 
-    def survey(self, frames: Sequence[RGBDFrame]) -> Survey:
-        """The gravity-aligned frame and the seen surface, from a coarse fusion of a few frames' depth."""
+    def survey(self, frames: Sequence[RGBDFrame], warnings: FrameWarnings | None = None) -> Survey:
+        """The gravity-aligned frame and the seen surface, from a coarse fusion of a few frames' depth.
+        Frames skipped for their depth are noted in ``warnings``, for the caller to report (without
+        it, they are reported here, one line per kind)."""
         cfg = self.config
         n = len(frames)
         picks = np.unique(np.linspace(0, n - 1, min(n, max(1, cfg.survey_frames))).round().astype(int))
         coarse = FusionConfig(voxel_size=max(cfg.survey_voxel_size, cfg.fusion.voxel_size), levels=1,
                               max_depth=cfg.fusion.max_depth, device=cfg.fusion.device,
                               min_surface_weight=1.0 if len(picks) < 8 else 2.0)
-        fusion = TSDFFusion(coarse, color=False, carve=False)
+        own = warnings is None  # called on its own: it reports the frames it skipped itself
+        warnings = FrameWarnings() if own else warnings
+        fusion = TSDFFusion(coarse, color=False, carve=False, warnings=warnings)
         depth_only = getattr(frames, "depth_frames", None)
         picked = depth_only(picks) if depth_only else (frames[int(i)] for i in picks)
         for frame in self._progress(picked, "survey", total=len(picks)):
             fusion.integrate(frame)
         if fusion.frames_fused == 0:
             raise InputError(f"depth is invalid everywhere in all {len(picks)} surveyed frames"
-                             f"{_where(frames)} (0, or beyond {cfg.fusion.max_depth:g} m)")
+                             f"{_where(frames)} ({_reasons(warnings)})")
+        if own:
+            warnings.report(len(picks))
         surface = fusion.surface_samples(0)
         alignment = estimate_alignment(surface, fusion.camera_poses, cfg.gravity, cfg.align_walls)
-        return Survey(alignment, len(surface.points) * coarse.voxel_size ** 2)
+        extent = np.zeros(3)
+        if len(surface.points):
+            a = alignment.aligned_from_world
+            aligned = surface.points @ a[:3, :3].T + a[:3, 3]
+            extent = aligned.max(axis=0) - aligned.min(axis=0)
+        return Survey(alignment, len(surface.points) * coarse.voxel_size ** 2, extent + 2 * cfg.fusion.padding)
 
-    def fuse(self, frames: Sequence[RGBDFrame], survey: Survey) -> TSDFFusion:
+    def estimate(self, survey: Survey, voxel_size: float | None = None) -> MemoryEstimate:
+        """The memory this run will need after its survey (:func:`reconstruct.resources.estimate_memory`),
+        at the configured voxel size or at ``voxel_size``."""
+        cfg = self.config
+        fusion = cfg.fusion if voxel_size is None else replace(cfg.fusion, voxel_size=voxel_size)
+        return estimate_memory(fusion, survey.extent_m, survey.surface_area_m2, cfg.grids,
+                               completion=self.completer is not None)
+
+    def fuse(self, frames: Sequence[RGBDFrame], survey: Survey, warnings: FrameWarnings | None = None) -> TSDFFusion:
         """Every frame fused in the surveyed aligned frame: every level with free-space carving,
-        or the finest level alone with ``PipelineConfig.grids=False``."""
+        or the finest level alone with ``PipelineConfig.grids=False``. Frames skipped for their
+        depth are noted in ``warnings``, for the caller to report (without it, here)."""
         cfg = self.config
         fusion_config = cfg.fusion if cfg.grids else replace(cfg.fusion, levels=1)
+        own = warnings is None  # called on its own: it reports the frames it skipped itself
+        warnings = FrameWarnings() if own else warnings
         fusion = TSDFFusion(fusion_config, survey.alignment.world_from_aligned, carve=cfg.grids,
-                            surface_area_m2=survey.surface_area_m2)
+                            surface_area_m2=survey.surface_area_m2, warnings=warnings)
         for frame in self._progress(frames, "fuse", total=len(frames)):
             fusion.integrate(frame)
         if fusion.frames_fused == 0:
             raise InputError(f"depth is invalid everywhere in all {len(frames)} frames{_where(frames)} "
-                             f"(0, or beyond {cfg.fusion.max_depth:g} m)")
+                             f"({_reasons(warnings)})")
+        if own:
+            warnings.report(len(frames))
         return fusion
 
-    def run(self, frames: Iterable[RGBDFrame]) -> PipelineResult:
-        """The stages of the module docstring, each timed in ``PipelineResult.timings``."""
+    def run(self, frames: Iterable[RGBDFrame],
+            before_fusion: Callable[[Survey, MemoryEstimate], None] | None = None) -> PipelineResult:
+        """The stages of the module docstring, each timed in ``PipelineResult.timings``.
+
+        After the survey the run's memory is estimated and checked against what is available
+        (:func:`reconstruct.resources.check_memory`); ``before_fusion(survey, estimate)``, when
+        given, runs next and may raise to stop the run before any frame is fused (the CLI checks
+        the room for its outputs there).
+
+        Problems of single frames (depth invalid everywhere, colour converted) are logged as one
+        warning per kind once the frames are fused (:mod:`reconstruct.frame_warnings`).
+        """
         cfg = self.config
         self._check_config()
         frames = _as_sequence(frames)
+        warnings = getattr(frames, "warnings", None) or FrameWarnings()
+        warnings.clear()
         timings: dict[str, float] = {}
         with _timed(timings, "survey"):
-            survey = self.survey(frames)
+            survey = self.survey(frames, warnings)
+        estimate = check_memory(lambda v: self.estimate(survey, v), cfg.fusion.voxel_size, cfg.fusion.max_depth)
+        if before_fusion is not None:
+            before_fusion(survey, estimate)
         with _timed(timings, "fuse"):
-            fusion = self.fuse(frames, survey)
+            fusion = self.fuse(frames, survey, warnings)
+        warnings.report(len(frames))
         step = self._complete if self.completer is not None else self._mesh_blocks
         meshed = step(fusion, survey.alignment, timings)
         log.info("mesh: %d vertices, %d faces", len(meshed.mesh.vertices), len(meshed.mesh.faces))
@@ -349,6 +398,12 @@ def _mesh_config():
     from viz.mesh import MeshConfig
 
     return MeshConfig()
+
+
+def _reasons(warnings: FrameWarnings) -> str:
+    """Why the frames were skipped, for the message that none was fused."""
+    return "; ".join(f"{n} with {kind.split(';')[0]}, first {first}"
+                     for kind, n, first in warnings.summary()) or "no valid depth"
 
 
 def _where(frames) -> str:

@@ -93,3 +93,10 @@ def write_dvmvs(root: Path, frames):
 WRITERS = {"tum": write_tum, "7scenes": write_7scenes, "scannet": write_scannet, "redwood": write_redwood,
            "dvmvs": write_dvmvs}
 DEPTH_STEP = {"tum": 1 / 5000, "7scenes": 1e-3, "scannet": 1e-3, "redwood": 1e-3, "dvmvs": 1e-3}
+
+
+def write_scan(tmp_path: Path, frames, layout: str = "dvmvs") -> Path:
+    """``frames`` written as a ``layout`` sequence in ``tmp_path / "scan"``."""
+    root = tmp_path / "scan"
+    WRITERS[layout](root, frames)
+    return root

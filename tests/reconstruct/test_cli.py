@@ -1,41 +1,16 @@
-"""sc-reconstruct end to end, and its handling of bad input (exit code 2, one line, no output)."""
+"""sc-reconstruct end to end; its handling of bad input is in test_bad_inputs.py."""
 import json
 
 import numpy as np
 import pytest
 
 from reconstruct.cli import main
-from tests.reconstruct.layouts import WRITERS
+from tests.reconstruct.layouts import write_scan
 
 # The issue gives the HoloLens room as about 9.3 x 2.7 x 10.2 m; a few noisy voxels at the scan's
 # far edges move a bounding box by a few decimetres.
 HOLOLENS_ROOM_M = np.array([9.3, 2.7, 10.2])
 ROOM_TOLERANCE_M = 0.5
-
-
-@pytest.fixture(scope="module")
-def frames():
-    from reconstruct.synthetic import RenderedSequence, demo_intrinsics, demo_poses, demo_room
-
-    seq = RenderedSequence(demo_room(), demo_intrinsics(80, 60), demo_poses(48))
-    return [seq[i] for i in range(len(seq))]
-
-
-def _fails_cleanly(capsys, args, out_dir, match):
-    code = main(args)
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2
-    assert len(err) == 1 and err[0].startswith("sc-reconstruct: error:"), err
-    assert match in err[0]
-    assert list(out_dir.iterdir()) == []  # no mesh, no partial file
-    return err[0]
-
-
-@pytest.fixture
-def out_dir(tmp_path):
-    d = tmp_path / "out"
-    d.mkdir()
-    return d
 
 
 def test_hololens_end_to_end(hololens_dir, out_dir, capsys):
@@ -92,7 +67,7 @@ def test_the_cli_writes_what_pipeline_result_save_writes(out_dir, monkeypatch, s
 
     results = []
     run = Pipeline.run
-    monkeypatch.setattr(Pipeline, "run", lambda self, frames: results.append(run(self, frames)) or results[-1])
+    monkeypatch.setattr(Pipeline, "run", lambda self, frames, **kw: results.append(run(self, frames, **kw)) or results[-1])
     out = out_dir / "mesh.ply"
     grids = ["--save-grids", str(out_dir)] if save_grids else []
     assert main(["--demo", "--stride", "2", "--voxel-size", "0.1", "--out", str(out), *grids]) == 0
@@ -112,88 +87,8 @@ def test_the_cli_writes_what_pipeline_result_save_writes(out_dir, monkeypatch, s
     assert saved["config"]["grids"] is save_grids and saved["stats"]["faces"] > 1000
 
 
-def test_missing_folder(tmp_path, out_dir, capsys):
-    _fails_cleanly(capsys, ["--rgbd", str(tmp_path / "nope"), "--out", str(out_dir / "m.ply")], out_dir,
-                   "no such folder")
-
-
-def test_unknown_layout(tmp_path, out_dir, capsys):
-    (tmp_path / "scan").mkdir()
-    _fails_cleanly(capsys, ["--rgbd", str(tmp_path / "scan"), "--out", str(out_dir / "m.ply")], out_dir,
-                   "unknown RGB-D layout")
-
-
-def _scan(tmp_path, frames, layout="dvmvs"):
-    root = tmp_path / "scan"
-    WRITERS[layout](root, frames)
-    return root
-
-
-def test_corrupt_image(tmp_path, frames, out_dir, capsys):
-    root = _scan(tmp_path, frames)
-    bad = root / "depth" / "00007.png"
-    bad.write_bytes(bad.read_bytes()[:100])
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--no-complete"], out_dir,
-                   "00007.png: cannot decode image")
-
-
-def test_depth_color_size_mismatch(tmp_path, frames, out_dir, capsys):
-    from PIL import Image
-
-    root = _scan(tmp_path, frames)
-    path = root / "images" / "00003.png"
-    Image.open(path).resize((40, 30)).save(path)
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--no-complete"], out_dir,
-                   "color is 40x30 but its depth")
-
-
-def test_non_finite_pose(tmp_path, frames, out_dir, capsys):
-    root = _scan(tmp_path, frames)
-    poses = np.loadtxt(root / "poses.txt")
-    poses[4, 3] = np.inf
-    np.savetxt(root / "poses.txt", poses)
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
-                   "poses.txt line 5: pose has non-finite")
-
-
-def test_pose_count_mismatch(tmp_path, frames, out_dir, capsys):
-    root = _scan(tmp_path, frames)
-    np.savetxt(root / "poses.txt", np.loadtxt(root / "poses.txt")[:-2])
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
-                   "has 46 poses but there are 48 frames")
-
-
-def test_missing_pose_file(tmp_path, frames, out_dir, capsys):
-    root = _scan(tmp_path, frames, "7scenes")
-    (root / "frame-000003.pose.txt").unlink()
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
-                   "frame-000003.pose.txt: pose file is missing")
-
-
-def test_depth_invalid_everywhere(tmp_path, frames, out_dir, capsys):
-    from reconstruct.types import RGBDFrame
-
-    blank = [RGBDFrame(f.color, np.zeros_like(f.depth), f.intrinsics, f.pose) for f in frames]
-    root = _scan(tmp_path, blank)
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--no-complete"], out_dir,
-                   "depth is invalid everywhere")
-
-
-def test_intrinsics_of_the_wrong_shape(tmp_path, frames, out_dir, capsys):
-    root = _scan(tmp_path, frames)
-    np.savetxt(root / "K.txt", np.ones((2, 3)))
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.ply")], out_dir,
-                   "K.txt: expected a 3x3")
-
-
-def test_out_in_a_missing_folder(tmp_path, frames, out_dir, capsys):
-    root = _scan(tmp_path, frames)
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "no" / "m.ply")], out_dir,
-                   "does not exist")
-
-
-def test_existing_out_needs_force(tmp_path, frames, out_dir, capsys):
-    root = _scan(tmp_path, frames)
+def test_existing_out_needs_force(tmp_path, scan_frames, out_dir, capsys):
+    root = write_scan(tmp_path, scan_frames)
     out = out_dir / "m.ply"
     out.write_text("keep me")
     code = main(["--rgbd", str(root), "--out", str(out)])
@@ -202,12 +97,6 @@ def test_existing_out_needs_force(tmp_path, frames, out_dir, capsys):
     assert out.read_text() == "keep me"
     assert main(["--rgbd", str(root), "--out", str(out), "--force", "--no-complete"]) == 0
     assert out.read_bytes().startswith(b"ply")
-
-
-def test_unsupported_extension(tmp_path, frames, out_dir, capsys):
-    root = _scan(tmp_path, frames)
-    _fails_cleanly(capsys, ["--rgbd", str(root), "--out", str(out_dir / "m.stl")], out_dir,
-                   "unsupported mesh extension")
 
 
 def test_demo_snapshot_and_numbers(offscreen, out_dir, capsys):
@@ -242,8 +131,8 @@ def test_demo_snapshot_and_numbers(offscreen, out_dir, capsys):
                                                    ("no/s.png", None, "does not exist"),
                                                    ("s.png", "s.png", "already exists; pass --force"),
                                                    ("s.png", "m.ply.json", "already exists; pass --force")])
-def test_bad_snapshot_fails_before_fusion(tmp_path, frames, out_dir, capsys, name, existing, match):
-    root = _scan(tmp_path, frames)
+def test_bad_snapshot_fails_before_fusion(tmp_path, scan_frames, out_dir, capsys, name, existing, match):
+    root = write_scan(tmp_path, scan_frames)
     if existing:
         (out_dir / existing).write_text("keep me")
     code = main(["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--snapshot", str(out_dir / name)])
