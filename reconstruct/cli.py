@@ -48,7 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-scale", type=float, default=None, metavar="N",
                    help="raw depth units per metre (default: the layout's, 1000 or TUM's 5000)")
     p.add_argument("--device", default="cpu", help="Open3D fusion device: cpu, cuda or cuda:N")
-    p.add_argument("--no-complete", action="store_true", help="reconstruction only, no scene completion")
+    p.add_argument("--weights", type=Path, metavar="DIR",
+                   help="complete the scan with these ScanComplete weights (a folder of level0-2 .safetensors + "
+                        ".json, as sc-train writes); no trained weights ship with this version yet")
+    p.add_argument("--no-complete", action="store_true", help="reconstruction only, even with --weights")
     p.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
                    help="known gravity direction in the input's world frame (default: estimated)")
     p.add_argument("--aligned", action="store_true",
@@ -70,12 +73,14 @@ def run(args) -> int:
     from .pipeline import Pipeline
 
     _check_args(args)
-    config = pipeline_config(args)
+    completer = _completer(args)  # bad weights fail before any frame is read
+    config = pipeline_config(args, complete=completer is not None)
     frames = _frames(args)
-    if not args.no_complete:
-        print("sc-reconstruct: note: scene completion is not available yet (no trained network ships with "
-              "this version); running reconstruction only", file=sys.stderr)
-    result = Pipeline(config).run(frames, before_fusion=lambda survey, _: _check_space(args, config, survey))
+    if completer is None and not args.no_complete:
+        print("sc-reconstruct: note: no trained weights ship with this version yet; pass --weights DIR to complete "
+              "the scan (running reconstruction only)", file=sys.stderr)
+    result = Pipeline(config, completer=completer).run(
+        frames, before_fusion=lambda survey, _: _check_space(args, config, survey))
     if len(result.mesh.faces) == 0:
         raise InputError(f"no surface was seen by at least {config.mesh.min_weight:g} frames, so the mesh is "
                          f"empty; the scan is too sparse or its depth too noisy")
@@ -138,8 +143,21 @@ def _check_space(args, config, survey) -> None:
     check_output_space(needs)
 
 
-def pipeline_config(args):
-    """The :class:`PipelineConfig` that the arguments ask for."""
+def _completer(args):
+    """The ScanComplete model of ``--weights`` (None without it, or with ``--no-complete``)."""
+    if args.weights is None or args.no_complete:
+        return None
+    from complete.model import ScanComplete
+
+    model = ScanComplete.load(args.weights, device=args.device)
+    if model.first != 0:
+        raise InputError(f"--weights {args.weights}: holds levels {model.first}..{model.first + model.levels - 1}; "
+                         f"completing a scan needs level 0 (the finest) and the coarser ones")
+    return model
+
+
+def pipeline_config(args, complete: bool = False):
+    """The :class:`PipelineConfig` that the arguments ask for (``complete``: with a completer)."""
     from .fusion import FusionConfig
     from .pipeline import PipelineConfig
 
@@ -147,7 +165,7 @@ def pipeline_config(args):
     fusion = FusionConfig(voxel_size=args.voxel_size, max_depth=max_depth, device=args.device)
     return PipelineConfig(fusion=fusion, gravity=tuple(args.gravity) if args.gravity else None,
                           mesh_frame="aligned" if args.aligned else "world",
-                          grids=args.save_grids is not None)  # a mesh alone needs the finest level only
+                          grids=args.save_grids is not None or complete)  # a fused mesh needs the finest level only
 
 
 def _frames(args):

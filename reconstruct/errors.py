@@ -1,7 +1,7 @@
 """The toolkit's error hierarchy.
 
 Library code raises these and logs; only the CLI turns them into messages and
-exit codes (2 for :class:`InputError`).
+exit codes (2 for :class:`InputError` and :class:`CheckpointError`).
 
 Which error to raise:
 
@@ -42,7 +42,8 @@ class Terminated(BaseException):
 
 def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupted") -> int:
     """A console script's ``main``: parse ``argv``, set up logging (``-v``), call ``run(args)``,
-    and turn the toolkit's errors into one line on stderr and an exit code: 2 for bad input, 3 for
+    and turn the toolkit's errors into one line on stderr and an exit code: 2 for bad input (weights
+    and checkpoints included), 3 for
     a missing dependency, 1 for any other toolkit error or running out of memory, 130 when
     interrupted (SIGINT, Ctrl-C), 143 when terminated (SIGTERM)."""
     import logging
@@ -54,7 +55,7 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
     try:
         with _signals_raise():
             return run(args)
-    except InputError as err:
+    except (InputError, CheckpointError) as err:  # a weights or checkpoint file is the user's input too
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
     except DependencyError as err:

@@ -96,7 +96,7 @@ def test_a_mismatched_checkpoint_fails_in_one_line(dataset, coarse_run, tmp_path
         load_checkpoint(out / "level2" / "checkpoint.pt",
                         tiny_config(dataset[0], out, group_weights="shared").level_config())
     args = ["--data", str(dataset[0]), "--level", "2", "--preset", "cpu", "--out", str(out), "--resume", "--steps", "6"]
-    assert main(args) == 1
+    assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "checkpoint of another architecture" in err and "scan_width" in err
 

@@ -139,3 +139,58 @@ def test_bad_snapshot_fails_before_fusion(tmp_path, scan_frames, out_dir, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and match in err[0], err
     assert sorted(p.name for p in out_dir.iterdir()) == ([existing] if existing else [])
+
+
+@pytest.fixture(scope="module")
+def random_weights(tmp_path_factory):
+    """A 3-level tiny-preset model with random weights (they complete nonsense, but all of it)."""
+    import torch
+
+    from complete.net import LevelNet, preset
+    from complete.weights import save_level
+
+    folder = tmp_path_factory.mktemp("weights")
+    torch.manual_seed(0)
+    for level in range(3):
+        net = LevelNet(preset("tiny", level))
+        for p in net.parameters():
+            torch.nn.init.normal_(p, std=0.3)
+        save_level(net, folder)
+    return folder
+
+
+def test_weights_complete_the_demo_scan(random_weights, out_dir, capsys):
+    import trimesh
+
+    out = out_dir / "done.ply"
+    assert main(["--demo", "--out", str(out), "--weights", str(random_weights)]) == 0
+    record = json.loads((out_dir / "done.ply.json").read_text())
+    assert record["stats"]["completed"] is True and record["config"]["grids"] is True
+    assert "complete" in record["stats"]["seconds"]
+    assert "note" not in capsys.readouterr().err
+    mesh = trimesh.load(out, process=False)
+    assert "label" in mesh.metadata["_ply_raw"]["vertex"]["data"].dtype.names
+    # --no-complete wins over --weights
+    assert main(["--demo", "--out", str(out), "--weights", str(random_weights), "--no-complete", "--force"]) == 0
+    assert json.loads((out_dir / "done.ply.json").read_text())["stats"]["completed"] is False
+
+
+@pytest.mark.parametrize("damage", ["missing", "truncated", "no level 0"])
+def test_bad_weights_exit_2_before_fusion(random_weights, tmp_path, out_dir, capsys, damage):
+    import shutil
+
+    weights = tmp_path / "w"
+    shutil.copytree(random_weights, weights)
+    if damage == "missing":
+        shutil.rmtree(weights)
+    elif damage == "truncated":
+        path = weights / "level0.safetensors"
+        path.write_bytes(path.read_bytes()[:64])
+    else:
+        (weights / "level0.safetensors").unlink()
+        (weights / "level0.json").unlink()
+    out = out_dir / "bad.ply"
+    assert main(["--demo", "--out", str(out), "--weights", str(weights)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(weights) in err
+    assert not out.exists()
