@@ -44,7 +44,7 @@ def test_demo(out_dir, capsys):
     out = out_dir / "demo.obj"
     assert main(["--demo", "--out", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "completion is not available" in err
+    assert "no trained weights ship" in err and "--weights" in err
     summary = err.strip().splitlines()[-1]
     assert "voxels fused" in summary and "export" not in summary  # a mesh-only run: no dense grids
     # ... and it fused the finest level alone (no --save-grids).
