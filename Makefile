@@ -51,9 +51,9 @@ data: setup
 # Train the cpu preset, coarsest level first (finer levels read the coarser levels' predictions).
 # Resumable: rerunning continues each level from its last checkpoint; a finished level is kept.
 RUN ?= runs/cpu
-STEPS2 ?= 1600
-STEPS1 ?= 1500
-STEPS0 ?= 1200
+STEPS2 ?= 2500
+STEPS1 ?= 2000
+STEPS0 ?= 1600
 weights: setup
 	@for spec in 2:$(STEPS2) 1:$(STEPS1) 0:$(STEPS0); do lv=$${spec%%:*}; steps=$${spec##*:}; \
 	  if [ -f $(RUN)/level$$lv.safetensors ]; then echo "level $$lv: done ($(RUN)/level$$lv.safetensors)"; continue; fi; \
