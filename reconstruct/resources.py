@@ -33,11 +33,14 @@ FINEST_GRID_BYTES_PER_VOXEL = 16
 #: Bytes per voxel of a coarser level: 9 kept (no colour) and the free-space distances it hands
 #: down (float32, and their upsampled copy at the next finer level).
 COARSE_GRID_BYTES_PER_VOXEL = 17
-#: The completion stage, per finest voxel: its TDF input, the predicted TDF and class
-#: probabilities of each level and the label buffers, about 64 bytes. Not yet wired into
-#: sc-reconstruct; counted whenever a completer runs. Tiled completion (the network runs on one
-#: tile at a time) bounds its activations, so they are not counted here.
-COMPLETION_BYTES_PER_VOXEL = 64
+#: The completion stage (``complete.model``), per finest voxel, besides its activations: the
+#: encoded scan and its padded copy (16), the per-group TDF and class buffers and the merged
+#: result (10), and the scene-sized feature maps it keeps when they fit (up to 88 for the ``cpu``
+#: preset); the coarser levels add an eighth each. Its activations are bounded by the tiling's
+#: budget (half the memory available when a level starts), so they are not counted here. Measured:
+#: 204x64x222 voxels, whole scene, 1.11 GB peak RSS of which about 0.3 GB is the interpreter and
+#: torch, i.e. about 280 bytes per voxel with the activations.
+COMPLETION_BYTES_PER_VOXEL = 128
 #: The mesh of the finest level's blocks: their tsdf, weight and colour gathered out of Open3D
 #: (float32), copied to [x, y, z], then padded with their neighbours' first layers
 #: (``viz.mesh.extract_block_mesh``), per voxel of the block pool (the HoloLens room at 2 cm
