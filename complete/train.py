@@ -286,9 +286,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
     start_step, ckpt = 0, None
     if resume and ckpt_path.exists():
         ckpt = load_checkpoint(ckpt_path, config)
-        if ckpt["train"] != json.loads(json.dumps(train_doc)):
-            theirs = ckpt["train"]
-            diff = [k for k in train_doc if theirs.get(k) != json.loads(json.dumps(train_doc[k]))]
+        diff = _settings_diff(ckpt["train"], train_doc)
+        if diff:
             raise CheckpointError(f"{ckpt_path}: was trained with other settings ({', '.join(diff)}); "
                                   f"use another --out or the same settings to resume")
         start_step = int(ckpt["step"])
@@ -404,6 +403,16 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()
     return final
+
+
+def _settings_diff(theirs: dict, mine: dict) -> list[str]:
+    """The training settings in which a checkpoint's differ from this run's. A setting that the
+    checkpoint does not record (it was written by a version without it) counts as its default."""
+    from dataclasses import MISSING, fields
+
+    defaults = json.loads(json.dumps({f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}))
+    mine = json.loads(json.dumps(mine))
+    return [k for k, v in mine.items() if theirs.get(k, defaults.get(k)) != v]
 
 
 def _collate(samples: list[dict], device, numerics) -> dict:

@@ -145,3 +145,12 @@ def test_two_process_ddp_training(dataset, tmp_path):
     assert [int(r["step"]) for r in read_log(out / "level2" / "log.csv")] == [1, 2]
     info = json.loads((out / "level2.json").read_text())["info"]
     assert info["steps"] == 2
+
+
+def test_resume_takes_settings_a_checkpoint_predates_as_their_defaults():
+    from complete.train import _settings_diff
+
+    mine = {"seed": 0, "object_bias": 0.5, "batch": 4}
+    assert _settings_diff({"seed": 0, "batch": 4}, mine) == []  # object_bias: the default, 0.5
+    assert _settings_diff({"seed": 0, "batch": 4}, dict(mine, object_bias=0.9)) == ["object_bias"]
+    assert _settings_diff({"seed": 1, "batch": 4, "object_bias": 0.5}, mine) == ["seed"]
