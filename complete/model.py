@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from reconstruct.errors import CheckpointError
-from reconstruct.types import GridHierarchy, VoxelGrid
+from reconstruct.types import GridHierarchy
 
 from .format import PREDICTION_CHANNELS, TRUNCATION, encode_grid
 from .groups import GROUPS, OFFSETS, cells

@@ -34,7 +34,7 @@ import logging
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +48,7 @@ from .data import CropDataset, RandomCrops, SceneDataset, read_manifest
 from .format import TRUNCATION, encode_scan, key
 from .groups import split_groups
 from .metrics import input_tdf, l1_sums
-from .net import LEVELS, PRESETS, LevelConfig, LevelNet, count_parameters, decode_labels, preset
+from .net import LEVELS, PRESETS, LevelConfig, LevelNet, count_parameters, preset
 from .numerics import choose_numerics
 from .weights import load_checkpoint, save_checkpoint, save_level
 
