@@ -27,8 +27,7 @@ OUT = Path(__file__).parent / "results" / "scale.json"
 def main() -> None:
     from bench_completion import cpu_description, make_model, make_scans
 
-    from complete.model import LevelRunner
-    from complete.weights import available_memory
+    from complete.model import LevelRunner, memory_available
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="600x64x600", help="finest grid, voxels (x, y up, z)")
@@ -37,7 +36,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     shape = tuple(int(v) for v in args.size.split("x"))
-    available = available_memory()
+    available = memory_available()
     model = make_model(args.preset, "auto")
     model.max_memory = int(args.max_memory_gb * 2 ** 30) if args.max_memory_gb else None
     scans = make_scans(shape)

@@ -33,11 +33,8 @@ def region_masks(pred: np.ndarray, target: np.ndarray, known: np.ndarray) -> dic
 
 def tdf_l1(pred: np.ndarray, target: np.ndarray, known: np.ndarray) -> dict[str, float]:
     """Mean |pred - target| (voxels, both clipped to [0, 3]) per region; NaN for an empty region."""
-    p = np.clip(pred.astype(np.float32), 0, TRUNCATION)
-    t = np.clip(target.astype(np.float32), 0, TRUNCATION)
-    err = np.abs(p - t)
-    return {name: float(err[m].mean()) if m.any() else float("nan")
-            for name, m in region_masks(p, t, known).items()}
+    return {name: total / count if count else float("nan")
+            for name, (total, count) in l1_sums(pred, target, known).items()}
 
 
 def l1_sums(pred: np.ndarray, target: np.ndarray, known: np.ndarray) -> dict[str, tuple[float, int]]:

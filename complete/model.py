@@ -30,20 +30,13 @@ from reconstruct.errors import CheckpointError
 from reconstruct.types import GridHierarchy
 
 from .format import PREDICTION_CHANNELS, TRUNCATION, encode_grid
-from .groups import GROUPS, OFFSETS, cells
-from .net import LevelNet, decode_labels
+from .groups import GROUPS, cells, merge_groups
+from .net import LevelNet, decode_labels, encode_prediction_t
 from .numerics import Numerics, choose_numerics
 from .types import CompletionResult, LevelPrediction
-from .weights import available_memory, load_level, model_levels
+from .weights import load_level, model_levels
 
 log = logging.getLogger(__name__)
-
-
-def encode_prediction_t(tdf: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-    """Torch twin of :func:`complete.format.encode_prediction`: (..., x, y, z) TDF and class ids ->
-    (..., 13, x, y, z) float32 (TDF / 3, one-hot class)."""
-    one_hot = torch.nn.functional.one_hot(labels.long(), PREDICTION_CHANNELS - 1).movedim(-1, -4).float()
-    return torch.cat([(tdf.float() / TRUNCATION).clamp(0, 1).unsqueeze(-4), one_hot], -4)
 
 
 @dataclass(frozen=True)
@@ -93,7 +86,7 @@ class LevelRunner:
 
     def tiling(self, shape) -> Tiling:
         cshape = cells(shape)
-        budget = self.max_memory if self.max_memory is not None else available_memory() // 2
+        budget = self._budget()
         halo = self.net.halo_cells
         per_cell = self.bytes_per_cell()
         ny = cshape[1]
@@ -176,7 +169,8 @@ class LevelRunner:
         return _merge(pred_tdf, shape), _merge(pred_lab, shape)
 
     def _budget(self) -> int:
-        return self.max_memory if self.max_memory is not None else available_memory() // 2
+        """Bytes one pass may take: ``max_memory``, else half the memory available now."""
+        return self.max_memory if self.max_memory is not None else memory_available() // 2
 
     def _to(self, x):
         return self.numerics.prepare(x.to(self.device))
@@ -208,10 +202,18 @@ class LevelRunner:
 
 def _merge(groups: torch.Tensor, shape) -> np.ndarray:
     """(8, x, y, z) per-group values -> (X, Y, Z) voxels."""
-    out = torch.empty(tuple(2 * s for s in groups.shape[1:]), dtype=groups.dtype)
-    for g, (a, b, c) in enumerate(OFFSETS):
-        out[a::2, b::2, c::2] = groups[g]
-    return out[: shape[0], : shape[1], : shape[2]].numpy().copy()
+    return merge_groups(groups[None, :, None], shape)[0, 0].numpy().copy()
+
+
+def memory_available() -> int:
+    """Bytes of memory this process may still use (:func:`reconstruct.memory.available_memory`;
+    where the system says nothing, the free physical pages)."""
+    import os
+
+    from reconstruct.memory import available_memory
+
+    room = available_memory()
+    return room[0] if room is not None else os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
 
 
 class ScanComplete:

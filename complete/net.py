@@ -148,6 +148,13 @@ def preset(name: str, level: int, levels: int = LEVELS, **overrides) -> LevelCon
 PRESETS = tuple(_BASE)
 
 
+def encode_prediction_t(tdf: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Torch twin of :func:`complete.format.encode_prediction`: (..., x, y, z) TDF and class ids ->
+    (..., 13, x, y, z) float32 (TDF / 3, one-hot class)."""
+    one_hot = F.one_hot(labels.long(), PREDICTION_CHANNELS - 1).movedim(-1, -4).float()
+    return torch.cat([(tdf.float() / TRUNCATION).clamp(0, 1).unsqueeze(-4), one_hot], -4)
+
+
 # -- building blocks -------------------------------------------------------------------------------
 def conv3d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, padding: int, groups: int = 1):
     """``F.conv3d``, but fp32 inference on the CPU goes to oneDNN directly.
@@ -179,8 +186,14 @@ class GConv(nn.Module):
     def forward(self, x: torch.Tensor, group: int | None = None) -> torch.Tensor:
         if group is None or self.groups == 1:
             return conv3d(x, self.conv.weight, self.conv.bias, self.k // 2, self.groups)
+        return conv3d(x, *self.weights(group), self.k // 2)
+
+    def weights(self, group: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(weight, bias) of copy ``group`` (the only copy with a single group)."""
+        if self.groups == 1:
+            return self.conv.weight, self.conv.bias
         rows = slice(group * self.cout, (group + 1) * self.cout)
-        return conv3d(x, self.conv.weight[rows], self.conv.bias[rows], self.k // 2)
+        return self.conv.weight[rows], self.conv.bias[rows]
 
 
 class Bottleneck(nn.Module):
@@ -357,9 +370,7 @@ class LevelNet(nn.Module):
         later groups (zeros in training) and folding the group's one-hot channel into the bias:
         the same function as in :meth:`forward`, without building the concatenation."""
         c = self.config
-        gconv = self.trunk_in
-        rows = slice(group * gconv.cout, (group + 1) * gconv.cout) if gconv.groups > 1 else slice(None)
-        weight, bias = gconv.conv.weight[rows], gconv.conv.bias[rows]
+        weight, bias = self.trunk_in.weights(group)
         ns = shared_f.shape[1]
         if c.group_weights == "shared":
             bias = bias + weight[:, self.trunk_inputs - GROUPS + group, 0, 0, 0]

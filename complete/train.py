@@ -48,7 +48,7 @@ from .data import CropDataset, RandomCrops, SceneDataset, read_manifest
 from .format import TRUNCATION, encode_scan, key
 from .groups import split_groups
 from .metrics import input_tdf, l1_sums
-from .net import LEVELS, PRESETS, LevelConfig, LevelNet, count_parameters, preset
+from .net import LEVELS, PRESETS, LevelConfig, LevelNet, count_parameters, encode_prediction_t, preset
 from .numerics import choose_numerics
 from .weights import load_checkpoint, save_checkpoint, save_level
 
@@ -177,9 +177,8 @@ def _coarse_cache(cfg: TrainConfig, run_dir: Path, split: str, chain, scenes, na
 # -- loss --------------------------------------------------------------------------------------------
 def encode_targets(tdf: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     """(B, 1, X, Y, Z) TDF and (B, X, Y, Z) labels -> (B, 13, X, Y, Z), as the earlier groups'
-    ground truth is fed to the network (TDF / 3, one-hot class)."""
-    one_hot = F.one_hot(labels, 12).permute(0, 4, 1, 2, 3).to(tdf.dtype)
-    return torch.cat([(tdf / TRUNCATION).clamp(0, 1), one_hot], 1)
+    ground truth is fed to the network: encoded like their predictions at inference."""
+    return encode_prediction_t(tdf[:, 0], labels)
 
 
 def level_loss(net: LevelNet, out, tdf: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor,

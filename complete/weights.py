@@ -14,7 +14,6 @@ Anything that does not match the code (format, architecture, level) fails with a
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import torch
@@ -157,23 +156,3 @@ def load_checkpoint(path, config: LevelConfig | None = None) -> dict:
                               + ", ".join(f"{k} {a!r} there, {b!r} asked for" for k, (a, b) in diff.items()))
     return doc
 
-
-def available_memory() -> int:
-    """Bytes of memory available to this process now (MemAvailable; cgroup limit if lower)."""
-    avail = None
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                avail = int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    if avail is None:
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    for limit_file in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-        try:
-            text = Path(limit_file).read_text().strip()
-            if text.isdigit():
-                avail = min(avail, int(text))
-        except OSError:
-            pass
-    return int(avail)
