@@ -53,7 +53,7 @@ data: setup
 RUN ?= runs/cpu
 STEPS2 ?= 2500
 STEPS1 ?= 1500
-STEPS0 ?= 1200
+STEPS0 ?= 1000
 SELF_FEED ?= 0.5
 weights: setup
 	@for spec in 2:$(STEPS2) 1:$(STEPS1) 0:$(STEPS0); do lv=$${spec%%:*}; steps=$${spec##*:}; \

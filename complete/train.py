@@ -75,7 +75,8 @@ class TrainConfig:
     lr_final: float = 1e-4
     seed: int = 0
     crop: tuple[int, int, int] | None = None
-    """Crop size in voxels (x, y, z; even); default the data's (32x64x32, 32x32x32, 32x16x32)."""
+    """Crop size in voxels (x, y, z; even); default the data's footprint (32 x 32) as tall as the
+    tallest training scene at this level (:func:`full_height_crop`)."""
     jitter_m: float = 0.1875
     """Height jitter of the crops, metres (0 to this)."""
     object_bias: float = 0.5
@@ -145,6 +146,17 @@ def load_scenes(folder: Path, level: int, max_scenes: int | None = None, with_co
             arrays.update(load_shard(ds.root / ds.shards[i], keys))
         scenes.append(arrays)
     return scenes, ds.shards[:n]
+
+
+def full_height_crop(size, scenes: list[dict], level: int) -> tuple[int, int, int]:
+    """The crop ``size``'s footprint (x, z), as tall as the tallest of ``scenes`` at ``level``
+    (rounded up to even), so that every crop holds a scene's floor, ceiling and the space above.
+
+    The data's 3 m crops (Dai et al. 2018) stop below most ceilings: a network trained on them
+    never sees the unobserved space over a ceiling, and over whole scenes it put a smeared second
+    ceiling there (val, 4.7 cm: L1 1.1-1.7 voxels in the top layers against 0.2-0.3 below)."""
+    height = max(int(s[key(level, "known")].shape[1]) for s in scenes)
+    return int(size[0]), height + height % 2, int(size[2])
 
 
 def coarse_predictions(chain, scenes: list[dict], level: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -306,9 +318,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
 
     train_dir, val_dir = _split_folder(cfg, "train"), _split_folder(cfg, "val")
     manifest = read_manifest(train_dir)
-    size = tuple(cfg.crop or manifest["config"]["crops"]["sizes"][cfg.level])
     t0 = time.perf_counter()
     scenes, names = load_scenes(train_dir, cfg.level, cfg.max_scenes)
+    size = tuple(cfg.crop or full_height_crop(manifest["config"]["crops"]["sizes"][cfg.level], scenes, cfg.level))
     val_ds = CropDataset(val_dir, cfg.level)
     chain = None
     coarse_train = coarse_val = None
@@ -353,7 +365,8 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
         _trim_log(log_path, start_step)
         (run_dir / "config.json").write_text(json.dumps({"train": json.loads(json.dumps(asdict(cfg))),
                                                          "level": config.to_dict(), "numerics": numerics.mode,
-                                                         "parameters": count_parameters(net)}, indent=2))
+                                                         "crop": list(size), "parameters": count_parameters(net)},
+                                                        indent=2))
     bar = tqdm(total=cfg.steps, initial=start_step, desc=f"sc-train level {cfg.level}", unit="step", file=sys.stderr,
                dynamic_ncols=True, disable=(not dist_info.main) or (not sys.stderr.isatty() if progress is None else not progress))
     seconds = float(ckpt["extra"].get("seconds", 0.0)) if ckpt is not None else 0.0
@@ -410,7 +423,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
         if on_step is not None:
             on_step(done)
     bar.close()
-    final = {"steps": cfg.steps, "seconds": round(seconds, 1), "numerics": numerics.mode,
+    final = {"steps": cfg.steps, "seconds": round(seconds, 1), "numerics": numerics.mode, "crop": list(size),
              "parameters": count_parameters(net), "train": json.loads(json.dumps(asdict(cfg))),
              "data": {"train": str(train_dir), "train_seed": manifest.get("seed"), "scenes": len(scenes),
                       "code_version": manifest.get("code_version")},
