@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 APT_PACKAGES := libusb-1.0-0 libgomp1 libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: setup system venv demo test bench data weights ship ablations clean
+.PHONY: setup system venv demo test bench data weights ship ablations tables clean
 
 system:
 	@if command -v apt-get >/dev/null 2>&1; then \
@@ -53,13 +53,18 @@ data: setup
 RUN ?= runs/cpu
 STEPS2 ?= 2500
 STEPS1 ?= 1500
-STEPS0 ?= 1000
+STEPS0 ?= 1200
+# Level 0 trains on crops as tall as the tallest scene (4.7 cm: the data's 3 m crops stop below the
+# top of most grids); at 18.8 cm full-height crops did worse on whole val scenes (README model card).
+FLAGS0 ?= --full-height
 SELF_FEED ?= 0.5
 weights: setup
 	@for spec in 2:$(STEPS2) 1:$(STEPS1) 0:$(STEPS0); do lv=$${spec%%:*}; steps=$${spec##*:}; \
 	  if [ -f $(RUN)/level$$lv.safetensors ]; then echo "level $$lv: done ($(RUN)/level$$lv.safetensors)"; continue; fi; \
 	  resume=$$( [ -f $(RUN)/level$$lv/checkpoint.pt ] && echo --resume ); \
-	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $(RUN) --steps $$steps --seed 0 --self-feed $(SELF_FEED) $$resume || exit 1; \
+	  flags=$$( [ $$lv = 0 ] && echo $(FLAGS0) ); \
+	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $(RUN) --steps $$steps --seed 0 --self-feed $(SELF_FEED) \
+	    $$flags $$resume || exit 1; \
 	done
 
 # The ablations of issue 13, each trained like the shipped level (same data, seed and steps) with one
@@ -72,7 +77,7 @@ ablations: setup
 	@for spec in "1:non-autoregressive:--non-autoregressive" \
 	    "1:probabilistic:--tdf-head probabilistic --self-feed $(SELF_FEED)" \
 	    "1:shared:--shared-weights --self-feed $(SELF_FEED)" \
-	    "0:one-level:--no-hierarchy --self-feed $(SELF_FEED)"; do \
+	    "0:one-level:--no-hierarchy --self-feed $(SELF_FEED) $(FLAGS0)"; do \
 	  lv=$${spec%%:*}; rest=$${spec#*:}; name=$${rest%%:*}; flags=$${rest#*:}; out=$(ABLATIONS)/$$name; \
 	  steps=$$( [ $$lv = 0 ] && echo $(STEPS0) || echo $(STEPS1) ); \
 	  if [ -f $$out/level$$lv.safetensors ]; then echo "$$name: done ($$out/level$$lv.safetensors)"; continue; fi; \
@@ -80,6 +85,12 @@ ablations: setup
 	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $$out --coarse $(RUN) --steps $$steps --seed 0 \
 	    $$flags $$resume || exit 1; \
 	done
+
+# The paper's tables (issue 13): every method and ablation on the held-out test split, plots and
+# snapshots into benchmarks/results/ (predictions and reports cached in runs/paper/).
+tables: setup
+	$(BIN)/pip install -q -e ".[bench]"
+	PYOPENGL_PLATFORM=egl $(BIN)/python benchmarks/paper_tables.py --data $(DATA)/test --weights $(RUN) --ablations $(ABLATIONS)
 
 # Copy the trained run into the package: the weights that sc-reconstruct and Pipeline() use by default.
 ship:

@@ -75,8 +75,10 @@ class TrainConfig:
     lr_final: float = 1e-4
     seed: int = 0
     crop: tuple[int, int, int] | None = None
-    """Crop size in voxels (x, y, z; even); default the data's footprint (32 x 32) as tall as the
-    tallest training scene at this level (:func:`full_height_crop`)."""
+    """Crop size in voxels (x, y, z; even); default the data's (32x64x32, 32x32x32, 32x16x32)."""
+    full_height: bool = False
+    """Crops as tall as the tallest training scene at this level (:func:`full_height_crop`), the
+    footprint from ``crop`` or the data's."""
     jitter_m: float = 0.1875
     """Height jitter of the crops, metres (0 to this)."""
     object_bias: float = 0.5
@@ -152,9 +154,10 @@ def full_height_crop(size, scenes: list[dict], level: int) -> tuple[int, int, in
     """The crop ``size``'s footprint (x, z), as tall as the tallest of ``scenes`` at ``level``
     (rounded up to even), so that every crop holds a scene's floor, ceiling and the space above.
 
-    The data's 3 m crops (Dai et al. 2018) stop below most ceilings: a network trained on them
-    never sees the unobserved space over a ceiling, and over whole scenes it put a smeared second
-    ceiling there (val, 4.7 cm: L1 1.1-1.7 voxels in the top layers against 0.2-0.3 below)."""
+    At 4.7 cm the data's 3 m crops (Dai et al. 2018) stop 4-16 voxels below the top of the
+    scenes' grids: a network trained on them never sees the unobserved space over a ceiling, and
+    over whole val scenes it put surface there (L1 1.2-1.7 voxels in the top 6 layers, where the
+    uncompleted input is exact, against 0.2-0.3 in the room)."""
     height = max(int(s[key(level, "known")].shape[1]) for s in scenes)
     return int(size[0]), height + height % 2, int(size[2])
 
@@ -320,7 +323,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
     manifest = read_manifest(train_dir)
     t0 = time.perf_counter()
     scenes, names = load_scenes(train_dir, cfg.level, cfg.max_scenes)
-    size = tuple(cfg.crop or full_height_crop(manifest["config"]["crops"]["sizes"][cfg.level], scenes, cfg.level))
+    size = tuple(cfg.crop or manifest["config"]["crops"]["sizes"][cfg.level])
+    if cfg.full_height:
+        size = full_height_crop(size, scenes, cfg.level)
     val_ds = CropDataset(val_dir, cfg.level)
     chain = None
     coarse_train = coarse_val = None
@@ -503,6 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coarse", type=Path, metavar="DIR", help="coarser levels' weights (default: RUN)")
     p.add_argument("--no-hierarchy", action="store_true", help="train this level alone, unconditioned (1-level ablation)")
     p.add_argument("--non-autoregressive", action="store_true", help="predict all voxel groups in one pass")
+    p.add_argument("--full-height", action="store_true",
+                   help="crops as tall as the tallest training scene at this level (default: the data's crop height)")
     p.add_argument("--self-feed", type=float, default=TrainConfig.self_feed, metavar="P",
                    help="share of each batch fed its own autoregressive predictions as the earlier groups "
                         "(default %(default)s: the preset's recipe uses 0.5)")
@@ -521,6 +528,7 @@ def config_from_args(args) -> TrainConfig:
         val=str(args.val) if args.val else None, val_every=args.val_every, val_crops=args.val_crops,
         checkpoint_every=args.checkpoint_every, coarse=str(args.coarse) if args.coarse else None,
         hierarchy=not args.no_hierarchy, autoregressive=not args.non_autoregressive, self_feed=args.self_feed,
+        full_height=args.full_height,
         group_weights="shared" if args.shared_weights else "per-group", tdf_head=args.tdf_head or "",
         device=args.device, numerics=args.numerics, max_scenes=args.max_scenes)
 
