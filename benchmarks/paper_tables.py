@@ -72,6 +72,7 @@ class Row:
 
 
 ABLATE = "make ablations"
+RUN_ORDER = ("ours", "input", "poisson", "blockwise", "ours-l1")
 METHODS_ROWS = (
     Row("input", "no completion", "input"),
     Row("poisson", "Poisson", "poisson"),
@@ -341,7 +342,9 @@ def main(argv=None) -> int:
     args.work.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
     reports, record_rows = {}, {}
-    all_rows = list(METHODS_ROWS) + [r for _, pair in VARIANT_GROUPS for r in pair]
+    # the shipped weights' rows first: an interrupted run (the rows are cached) has the bars' figures
+    all_rows = sorted(list(METHODS_ROWS) + [r for _, pair in VARIANT_GROUPS for r in pair],
+                      key=lambda r: RUN_ORDER.index(r.id) if r.id in RUN_ORDER else len(RUN_ORDER))
     for row in all_rows:
         if row.id in reports or row.id in record_rows:
             continue

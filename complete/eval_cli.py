@@ -30,7 +30,7 @@ def build_complete_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="ours", choices=sorted(METHODS), help="default %(default)s")
     p.add_argument("--weights", type=Path, metavar="DIR",
                    help="ScanComplete weights (level0-2.safetensors + .json, as sc-train writes) for --method ours "
-                        "and blockwise; default: the weights that ship with the package (none yet)")
+                        "and blockwise; default: the weights that ship with the package")
     p.add_argument("--mesh", action=argparse.BooleanOptionalAction, default=True,
                    help="also write each scene's output mesh (PLY; default: yes)")
     p.add_argument("--device", default="cpu", help="torch device for learned methods (cpu, cuda, cuda:N)")

@@ -15,8 +15,8 @@
 4. complete: the pluggable completion stage: the ``completer`` given to :class:`Pipeline`, else
    the ScanComplete network of ``PipelineConfig.weights``, else the weights that ship with the
    package (:mod:`complete.shipped`), unless ``PipelineConfig.complete`` is False. The weights
-   are loaded before any frame is read. While no weights ship, a default run logs one warning
-   and reconstructs only;
+   are loaded before any frame is read. Without shipped weights (an emptied folder), a default
+   run logs one warning and reconstructs only;
 5. mesh: marching cubes, written back in the input's world frame: on the completed grid
    (:func:`viz.mesh.extract_completion_mesh`: labels, observed flags and colours per vertex),
    or else straight on the finest level's sparse blocks (:func:`viz.mesh.extract_block_mesh`).
