@@ -18,13 +18,16 @@ ARTIFACTS = Path(os.environ.get("SC_TEST_ARTIFACTS", REPO / "test-artifacts"))
 PACKAGE_WEIGHTS = Path(__import__("complete.shipped", fromlist=["SHIPPED"]).SHIPPED)
 
 
-@pytest.fixture(autouse=True)
-def no_shipped_weights(monkeypatch, tmp_path_factory):
+@pytest.fixture(autouse=True, scope="session")
+def no_shipped_weights(tmp_path_factory):
     """Every test sees no shipped weights (complete.shipped.SHIPPED is a folder that does not exist),
-    so that what a test checks does not depend on whether this checkout ships weights yet: a default
-    run warns and reconstructs only. Tests of default completion point SHIPPED at weights of their
-    own; tests of the shipped weights themselves load :data:`PACKAGE_WEIGHTS`."""
-    monkeypatch.setattr("complete.shipped.SHIPPED", tmp_path_factory.getbasetemp() / "no-shipped-weights")
+    so that what a test checks does not depend on the weights that ship: a default run warns and
+    reconstructs only. Session-scoped, so that module-scoped fixtures that run the pipeline see it
+    too. Tests of default completion point SHIPPED at weights of their own (monkeypatch); tests of
+    the shipped weights themselves load :data:`PACKAGE_WEIGHTS`."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr("complete.shipped.SHIPPED", tmp_path_factory.getbasetemp() / "no-shipped-weights")
+        yield
 
 
 def pytest_addoption(parser):
