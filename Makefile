@@ -66,6 +66,7 @@ weights: setup
 	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $(RUN) --steps $$steps --seed 0 --self-feed $(SELF_FEED) \
 	    $$flags $$resume || exit 1; \
 	done
+	@grep -q '"decode"' $(RUN)/level0.json || $(BIN)/sc-calibrate --weights $(RUN) --data $(DATA)/val --max-scenes 15
 
 # The ablations of issue 13, each trained like the shipped level (same data, seed and steps) with one
 # thing changed; the shipped run is the "autoreg., deterministic, per-group, 3 levels" row. At level 1
