@@ -97,7 +97,7 @@ def weight_digests(folder: Path) -> dict:
 
 
 def level_info(folder: Path) -> dict:
-    """Per level file, the run's preset, seed, steps, seconds and commit-free training settings."""
+    """Per level file, its run's preset, seed, steps, seconds, self-feed, crop and data seed."""
     out = {}
     for path in sorted(folder.glob("level*.json")):
         doc = json.loads(path.read_text())
@@ -105,8 +105,7 @@ def level_info(folder: Path) -> dict:
         train = info.get("train", {})
         out[path.stem] = {"preset": train.get("preset"), "seed": train.get("seed"), "steps": info.get("steps"),
                           "seconds": info.get("seconds"), "self_feed": train.get("self_feed"),
-                          "crop": info.get("crop"), "data_seed": info.get("data", {}).get("train_seed"),
-                          "commit": info.get("commit")}
+                          "crop": info.get("crop"), "data_seed": info.get("data", {}).get("train_seed")}
     return out
 
 
@@ -141,10 +140,10 @@ def resolve_weights(row: Row, shipped: Path, ablations: Path, work: Path) -> Pat
 
 def run_row(row: Row, weights: Path | None, data: Path, work: Path, fresh: bool) -> dict:
     """The sc-eval report of ``row``, predicting and scoring the test split when not done yet."""
-    from complete.evaluate import MethodOptions, evaluate, produce, write_report
+    from complete.evaluate import MethodOptions, evaluate, produce, report_paths, write_report
 
     pred, prefix = work / row.id, work / f"{row.id}-report"
-    report_json = prefix.with_name(prefix.name + ".json")
+    report_json, _ = report_paths(prefix)
     if report_json.is_file() and not fresh:
         return json.loads(report_json.read_text())
     t = time.perf_counter()
@@ -271,7 +270,7 @@ def plot_semantics(report: dict, path: Path) -> None:
 def snapshots(data: Path, work: Path, scenes: int, path: Path) -> list[str] | None:
     """Top views of the first ``scenes`` test scenes: input, Poisson, block-wise, ours, the complete
     mesh, and the semantic labels of ours and of the complete mesh. None without offscreen GL."""
-    from complete.evaluate import complete_mesh, grid_bounds, read_split, scene_config
+    from complete.evaluate import grid_bounds, read_split, scene_config
     from complete.synth.scene import generate_scene
     from viz.export import read_mesh
     from viz.mesh import Mesh
@@ -290,7 +289,7 @@ def snapshots(data: Path, work: Path, scenes: int, path: Path) -> list[str] | No
         for shard in split.shards[:scenes]:
             arrays = split.load(shard, levels=1)
             bounds = grid_bounds(arrays)
-            complete_mesh(shard["seed"], scene_config(split.manifest), arrays, data / shard["file"])  # checked
+            # sc-eval has checked that the seed's scene is the shard's (complete.evaluate.complete_mesh)
             scene = generate_scene(int(shard["seed"]), scene_config(split.manifest))
             labels = np.zeros(len(scene.vertices), np.uint8)
             labels[scene.triangles.reshape(-1)] = np.repeat(scene.labels, 3)
@@ -346,7 +345,7 @@ def main(argv=None) -> int:
     all_rows = sorted(list(METHODS_ROWS) + [r for _, pair in VARIANT_GROUPS for r in pair],
                       key=lambda r: RUN_ORDER.index(r.id) if r.id in RUN_ORDER else len(RUN_ORDER))
     for row in all_rows:
-        if row.id in reports or row.id in record_rows:
+        if row.id in reports:  # a row shared by two tables
             continue
         weights = resolve_weights(row, shipped, args.ablations, args.work)
         if row.weights is not None and weights is None:

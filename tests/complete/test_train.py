@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import torch
 
+from complete.format import key
 from complete.model import ScanComplete
-from complete.train import TrainConfig, main, read_log, train
+from complete.train import TrainConfig, build_parser, config_from_args, full_height_crop, main, read_log, train
 from complete.weights import load_checkpoint, load_level, save_level
 from reconstruct.errors import CheckpointError
 
@@ -178,14 +179,9 @@ def test_resume_takes_settings_a_checkpoint_predates_as_their_defaults():
 
 
 def test_full_height_crops_span_the_tallest_scene():
-    from complete.format import key
-    from complete.train import full_height_crop
-
     scenes = [{key(1, "known"): np.zeros((40, h, 30), bool)} for h in (36, 41, 18)]
     assert full_height_crop((32, 32, 32), scenes, 1) == (32, 42, 32)  # 41 rounded up to even
     assert full_height_crop((32, 64, 32), scenes[:1], 1) == (32, 36, 32)
-    from complete.train import build_parser, config_from_args
-
     args = build_parser().parse_args(["--data", "d", "--level", "0", "--out", "o", "--full-height"])
     assert config_from_args(args).full_height and not TrainConfig(data="d", level=0, out="o").full_height
 
