@@ -15,8 +15,14 @@ WAIT_S = 60
 
 
 def _wait_here(stage: str) -> None:
+    """Prints ``stage``, then waits in short sleeps. One long sleep is not woken when the kernel
+    delivers the signal to another of the process's threads (Open3D's, the frame decoders'):
+    CPython runs the handler only when the main thread next runs bytecode, so the run slept on
+    for the whole minute (a CI failure, SIGINT during fusion)."""
     print(stage, flush=True)
-    time.sleep(WAIT_S)
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
 
 
 def main(stage: str, argv: list[str]) -> int:
