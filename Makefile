@@ -74,6 +74,9 @@ weights: setup
 # The hierarchy is ablated where it ends, at level 0: "1 level" is level 0 trained alone against the
 # shipped 3 levels. Resumable like weights.
 ABLATIONS ?= runs/ablation
+# The weights the ablations read as coarser levels, and the ones the tables measure: those that ship
+# (`make ship` copies a run there; SHIPPED=runs/cpu measures a run before it ships).
+SHIPPED ?= complete/models/cpu
 ablations: setup
 	@for spec in "1:non-autoregressive:--non-autoregressive" \
 	    "1:probabilistic:--tdf-head probabilistic --self-feed $(SELF_FEED)" \
@@ -83,7 +86,7 @@ ablations: setup
 	  steps=$$( [ $$lv = 0 ] && echo $(STEPS0) || echo $(STEPS1) ); \
 	  if [ -f $$out/level$$lv.safetensors ]; then echo "$$name: done ($$out/level$$lv.safetensors)"; continue; fi; \
 	  resume=$$( [ -f $$out/level$$lv/checkpoint.pt ] && echo --resume ); \
-	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $$out --coarse $(RUN) --steps $$steps --seed 0 \
+	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $$out --coarse $(SHIPPED) --steps $$steps --seed 0 \
 	    $$flags $$resume || exit 1; \
 	done
 
@@ -91,7 +94,7 @@ ablations: setup
 # snapshots into benchmarks/results/ (predictions and reports cached in runs/paper/).
 tables: setup
 	$(BIN)/pip install -q -e ".[bench]"
-	PYOPENGL_PLATFORM=egl $(BIN)/python benchmarks/paper_tables.py --data $(DATA)/test --weights $(RUN) --ablations $(ABLATIONS)
+	PYOPENGL_PLATFORM=egl $(BIN)/python benchmarks/paper_tables.py --data $(DATA)/test --weights $(SHIPPED) --ablations $(ABLATIONS)
 
 # Copy the trained run into the package: the weights that sc-reconstruct and Pipeline() use by default.
 ship:
