@@ -23,6 +23,8 @@ log = logging.getLogger(__name__)
 HORIZONTAL_CONES_DEG = (30.0, 15.0, 8.0)
 #: The floor is at least this far below the cameras' median height, metres.
 FLOOR_BELOW_CAMERAS_M = 0.5
+#: The floor plane's RANSAC: inlier distance (m) and the number of random triples.
+FLOOR_INLIER_M, FLOOR_RANSAC_ITERATIONS = 0.03, 200
 #: Accept the RANSAC floor normal when it is within this angle of the refined up, degrees.
 FLOOR_NORMAL_MAX_DEG = 5.0
 #: A wall normal is within this angle of horizontal, degrees.
@@ -75,7 +77,6 @@ def refine_up(normals: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, bool]:
 
 def _fit_floor(surface: SurfaceSamples, up: np.ndarray, camera_height: float):
     """(height, normal or None) of the floor: the lowest well-supported upward-facing layer."""
-    import open3d as o3d
 
     heights = surface.points @ up
     facing_up = surface.normals @ up > np.cos(np.radians(15.0))
@@ -92,14 +93,39 @@ def _fit_floor(surface: SurfaceSamples, up: np.ndarray, camera_height: float):
     points = surface.points[layer]
     if len(points) < 30:
         return floor, None
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    o3d.utility.random.seed(0)  # RANSAC: the same scan gives the same frame
-    plane, inliers = cloud.segment_plane(distance_threshold=0.03, ransac_n=3, num_iterations=200)
-    normal = _unit(np.asarray(plane[:3]))
+    normal, inliers = ransac_plane(points, FLOOR_INLIER_M, FLOOR_RANSAC_ITERATIONS)
     if normal @ up < 0:
         normal = -normal
-    inlier_points = points[inliers]
-    return float(np.median(inlier_points @ normal)), normal
+    return float(np.median(inliers @ normal)), normal
+
+
+def ransac_plane(points: np.ndarray, threshold: float, iterations: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(unit normal, inlier points) of the plane through the most of ``points`` ((N, 3)) within
+    ``threshold``: ``iterations`` random triples, the best one's normal refitted to its inliers
+    by least squares.
+
+    Bit for bit the same for the same set of points, in whatever order they come. Fused surface
+    samples leave Open3D's hash map in an order that changes from run to run, and Open3D's own
+    ``segment_plane``, seeded, then drew other triples: the same scan gave frames a millimetre
+    and a fraction of a degree apart, and its grids shifted by a voxel."""
+    points = points[np.lexsort(points.T[::-1])]  # a canonical order: everything below depends on the set only
+    rng = np.random.default_rng(seed)
+    triples = points[rng.integers(0, len(points), size=(iterations, 3))]
+    normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+    length = np.linalg.norm(normals, axis=1)
+    good = length > 1e-12
+    if not good.any():  # every triple was degenerate (the points lie on a line)
+        return np.array([0.0, 1.0, 0.0]), points
+    normals = normals[good] / length[good, None]
+    offsets = np.einsum("ij,ij->i", normals, triples[good, 0])
+    counts = np.concatenate([(np.abs(points @ normals[i:i + 32].T - offsets[i:i + 32]) < threshold).sum(axis=0)
+                             for i in range(0, len(normals), 32)])  # 32 planes at a time: bounded memory
+    best = int(np.argmax(counts))  # the first of equals: deterministic
+    inliers = points[np.abs(points @ normals[best] - offsets[best]) < threshold]
+    centre = inliers.mean(axis=0)
+    normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][-1]
+    normal = normal if normal @ normals[best] > 0 else -normal
+    return normal, points[np.abs((points - centre) @ normal) < threshold]
 
 
 def manhattan_yaw(normals: np.ndarray, x_axis: np.ndarray, z_axis: np.ndarray, up: np.ndarray) -> float | None:

@@ -39,3 +39,35 @@ def test_given_gravity_is_used_as_is():
     alignment = Pipeline(PipelineConfig(gravity=tuple(g), progress=False)).survey(frames).alignment
     assert alignment.method == "given"
     assert _angle(alignment.up, -g) < 1e-6
+
+
+def test_the_floor_plane_fit_finds_a_tilted_plane_among_outliers_whatever_the_order():
+    from reconstruct.gravity import ransac_plane
+
+    rng = np.random.default_rng(3)
+    normal = np.array([0.05, 1.0, -0.03]) / np.linalg.norm([0.05, 1.0, -0.03])
+    on_plane = rng.uniform(-2, 2, (600, 3))
+    on_plane -= np.outer(on_plane @ normal - 0.4, normal)  # the plane n . x = 0.4
+    on_plane += rng.normal(0, 0.005, on_plane.shape)
+    clutter = rng.uniform(-2, 2, (400, 3))  # 40% outliers
+    points = np.concatenate([on_plane, clutter])
+    found, inliers = ransac_plane(points, 0.03, 200)
+    found = found if found @ normal > 0 else -found  # the sign is the caller's to choose (up)
+    assert _angle(found, normal) < 0.5
+    assert np.median(inliers @ found) == pytest.approx(0.4, abs=0.005)
+    assert len(inliers) >= 600
+    # The same set in another order gives the same plane, bit for bit (fused samples come out of
+    # Open3D's hash map in an order of its own; Open3D's seeded RANSAC still varied between runs).
+    shuffled, shuffled_inliers = ransac_plane(points[rng.permutation(len(points))], 0.03, 200)
+    assert np.array_equal(np.abs(found), np.abs(shuffled)) and np.array_equal(inliers, shuffled_inliers)
+
+
+def test_the_real_scan_gets_the_same_frame_every_time(hololens_dir):
+    from reconstruct.readers import load_frames
+
+    frames = load_frames(hololens_dir)
+    half = [frames[i] for i in range(0, len(frames) // 2, 2)]  # real_scan.py's input
+    pipeline = Pipeline(PipelineConfig(complete=False, progress=False))
+    first = pipeline.survey(half).alignment.world_from_aligned
+    for _ in range(4):  # Open3D's seeded RANSAC gave another frame about one run in four
+        assert np.array_equal(pipeline.survey(half).alignment.world_from_aligned, first)
