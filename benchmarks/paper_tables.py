@@ -166,7 +166,9 @@ def l1_table(rows: list[tuple[str, dict | None, str]], paper: dict | None = None
     lines = [head, "|---" * (len(REGIONS) + 1) + "|"]
     for name, report, note in rows:
         if report is None:
-            lines.append(f"| {name} | " + " | ".join("not run" for _ in REGIONS) + f" |{' ' + note if note else ''}")
+            # the note goes in the row's name: a cell after the last column would not be shown
+            lines.append(f"| {name} (not run{': ' + note.strip('()') if note else ''}) | "
+                         + " | ".join("—" for _ in REGIONS) + " |")
             continue
         l1 = report["l1"]["prediction"]
         lines.append(f"| {name} | " + " | ".join(_f(l1[r]) for r in REGIONS) + " |")
@@ -209,7 +211,8 @@ def timing_tables(reports: dict) -> list[str]:
     if scale.is_file():
         for s in json.loads(scale.read_text()):
             lv = s["levels_s"]
-            lines.append(f"| {'x'.join(map(str, s['shape']))} (tiled: {'/'.join(str(t['tiles']) for t in s['tilings'])} tiles) | "
+            cpu = (s.get("machine") or {}).get("cpu", "CPU not recorded")
+            lines.append(f"| {'x'.join(map(str, s['shape']))} (tiled: {'/'.join(str(t['tiles']) for t in s['tilings'])} tiles; {cpu}) | "
                          f"{lv[2]:.1f} | {lv[1]:.1f} | {lv[0]:.1f} | {s['total_s']:.1f} | {1024 * s['peak_rss_gb']:.0f} | — |")
     if reports.get("ours") and reports.get("blockwise"):
         o, b = reports["ours"], reports["blockwise"]

@@ -107,8 +107,10 @@ def timing(data: Path, voxel_size: float, weights) -> dict:
             subprocess.run(cmd, check=True, capture_output=True)
             wall = time.perf_counter() - t
             doc = json.loads(Path(f"{tmp}/{name}.ply.json").read_text())
-            out[name] = {"wall_s": round(wall, 2), "timings": doc.get("timings"),
-                         "grid_shape": doc.get("grid_shape") or doc.get("grids", {}).get("shape")}
+            stats = doc["stats"]  # the JSON beside the mesh: the stages' seconds, the grid's shape
+            out[name] = {"wall_s": round(wall, 2), "stages_s": stats.get("seconds"),
+                         "grid_shape": stats.get("grid_shape"),
+                         "levels_s": (stats.get("completion") or {}).get("seconds_per_level")}
     out["completion_adds_s"] = round(out["complete"]["wall_s"] - out["no-complete"]["wall_s"], 2)
     return out
 
@@ -189,6 +191,10 @@ def main(argv=None) -> int:
         t = doc["timing"]
         print(f"\nsc-reconstruct, all {n} frames at {args.voxel_size * 100:.1f} cm: {t['no-complete']['wall_s']} s "
               f"with --no-complete, {t['complete']['wall_s']} s completed (+{t['completion_adds_s']} s)")
+        for name in ("no-complete", "complete"):
+            stages = ", ".join(f"{k} {v:.2f} s" for k, v in (t[name]["stages_s"] or {}).items())
+            levels = ", ".join(f"{k} {v:.2f} s" for k, v in (t[name]["levels_s"] or {}).items())
+            print(f"  {name}: {stages}" + (f" (completion: {levels}; grid {t[name]['grid_shape']})" if levels else ""))
     return 0
 
 
