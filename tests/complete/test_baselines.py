@@ -4,6 +4,7 @@ answers, and both end to end through sc-complete and sc-eval."""
 import importlib.util
 import json
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -250,3 +251,21 @@ def test_the_seams_figure(split, random_weights, tmp_path, monkeypatch, offscree
     assert record["weights"] == str(random_weights) and record["split"] == "train"
     assert np.all(image == figure.GRID_COLOR, axis=-1).sum() > 1000  # the block grid, on slices and renders
     assert image.shape[0] > 2 * 80 * figure.PIXELS_PER_VOXEL  # a slice row and a render row below it
+
+
+def test_paper_tables_rows_have_the_headers_cells(monkeypatch):
+    """benchmarks/paper_tables.py's L1 tables: a measured row, a row with the paper's figures
+    beside it, and a variant not trained yet (whose note goes in its name: Markdown shows no cell
+    past the header's last) all have the header's number of cells."""
+    spec = importlib.util.spec_from_file_location("paper_tables", REPO / "benchmarks" / "paper_tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "paper_tables", tables)  # its dataclasses look their module up
+    spec.loader.exec_module(tables)
+    measured = {"l1": {"prediction": {"entire": 0.3, "predicted_surface": 0.5, "target_surface": 0.6, "unknown": 0.4}}}
+    paper = {"ours": {"entire": 0.182}}
+    lines = tables.l1_table([("ours", measured, ""), ("1 level", None, "(`make ablations`)")], paper)
+    cells = [line.count("|") for line in lines]
+    assert len(lines) == 5 and len(set(cells)) == 1, lines
+    assert lines[2].startswith("| ours | 0.300 | 0.500 | 0.600 | 0.400 |")
+    assert lines[3].startswith("| *paper (SUNCG): ours* | 0.182 | —")
+    assert lines[4].startswith("| 1 level (not run: `make ablations`) | —")
