@@ -77,7 +77,6 @@ def refine_up(normals: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, bool]:
 
 def _fit_floor(surface: SurfaceSamples, up: np.ndarray, camera_height: float):
     """(height, normal or None) of the floor: the lowest well-supported upward-facing layer."""
-
     heights = surface.points @ up
     facing_up = surface.normals @ up > np.cos(np.radians(15.0))
     candidates = facing_up & (heights < camera_height - FLOOR_BELOW_CAMERAS_M)
@@ -104,10 +103,10 @@ def ransac_plane(points: np.ndarray, threshold: float, iterations: int, seed: in
     ``threshold``: ``iterations`` random triples, the best one's normal refitted to its inliers
     by least squares.
 
-    Bit for bit the same for the same set of points, in whatever order they come. Fused surface
-    samples leave Open3D's hash map in an order that changes from run to run, and Open3D's own
-    ``segment_plane``, seeded, then drew other triples: the same scan gave frames a millimetre
-    and a fraction of a degree apart, and its grids shifted by a voxel."""
+    Bit for bit the same for the same set of points, in whatever order they come. Open3D's own
+    ``segment_plane``, seeded and given the same points in the same order, still returned another
+    plane about one call in four: the same scan gave frames a millimetre and a fraction of a
+    degree apart, and its grids shifted by a voxel."""
     points = points[np.lexsort(points.T[::-1])]  # a canonical order: everything below depends on the set only
     rng = np.random.default_rng(seed)
     triples = points[rng.integers(0, len(points), size=(iterations, 3))]

@@ -56,8 +56,7 @@ def test_the_floor_plane_fit_finds_a_tilted_plane_among_outliers_whatever_the_or
     assert _angle(found, normal) < 0.5
     assert np.median(inliers @ found) == pytest.approx(0.4, abs=0.005)
     assert len(inliers) >= 600
-    # The same set in another order gives the same plane, bit for bit (fused samples come out of
-    # Open3D's hash map in an order of its own; Open3D's seeded RANSAC still varied between runs).
+    # The same set in another order gives the same plane, bit for bit.
     shuffled, shuffled_inliers = ransac_plane(points[rng.permutation(len(points))], 0.03, 200)
     assert np.array_equal(np.abs(found), np.abs(shuffled)) and np.array_equal(inliers, shuffled_inliers)
 
