@@ -55,18 +55,38 @@ def fit_label_bias(logits: np.ndarray, tdf: np.ndarray, target: np.ndarray, grid
                    rounds: int = ROUNDS) -> tuple[np.ndarray, float, float]:
     """The (12,) bias that maximises the class-average accuracy of :func:`decode` against ``target``
     ((N,) class ids) by coordinate ascent over ``grid`` (class 0, empty, is kept at 0); returns
-    (bias, accuracy before, accuracy after)."""
+    (bias, accuracy before, accuracy after).
+
+    A step of the ascent moves one class's bias. The other classes' biased logits do not move,
+    so their best class and value are found once per step, and each bias tried only compares
+    that one class's logit with them: the labels are exactly :func:`decode`'s (the same float32
+    sums; ties go to the lower class id, as ``argmax`` does), at a fraction of the cost."""
+    from .format import TRUNCATION
+    from .net import SURFACE_VOXELS
+
+    z = np.asarray(logits, np.float32)
+    tdf = np.asarray(tdf, np.float32)
+    surface = tdf < SURFACE_VOXELS  # decoded as the best non-empty class
+    truncated = tdf >= TRUNCATION - 1e-3  # decoded as empty whatever the logits
+    rows = np.arange(len(z))
     bias = np.zeros(NUM_CLASSES, np.float32)
     before = best = class_average(decode(logits, tdf, bias), target)
     for _ in range(rounds):
         improved = False
         for c in range(1, NUM_CLASSES):
+            others = z + bias
+            others[:, c] = -np.inf
+            others[surface, 0] = -np.inf
+            rival = others.argmax(1)
+            top = others[rows, rival]
+            rival[truncated] = 0
             keep = bias[c]
             for b in grid:
-                bias[c] = b
-                acc = class_average(decode(logits, tdf, bias), target)
+                value = z[:, c] + np.float32(b)
+                wins = ((value > top) | ((value == top) & (c < rival))) & ~truncated
+                acc = class_average(np.where(wins, c, rival), target)
                 if acc > best + 1e-9:
-                    best, keep, improved = acc, b, True
+                    best, keep, improved = acc, np.float32(b), True
             bias[c] = keep
         if not improved:
             break

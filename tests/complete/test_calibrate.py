@@ -29,6 +29,44 @@ def test_the_fitted_bias_undoes_a_known_skew():
     np.testing.assert_array_equal(decode(logits, tdf, np.zeros(12, np.float32)) == target, logits.argmax(1) == target)
 
 
+def reference_fit(logits, tdf, target, grid, rounds):
+    """The ascent written the slow way: every bias tried decodes every voxel again."""
+    from complete.calibrate import class_average
+
+    bias = np.zeros(12, np.float32)
+    best = class_average(decode(logits, tdf, bias), target)
+    for _ in range(rounds):
+        improved = False
+        for c in range(1, 12):
+            keep = bias[c]
+            for b in grid:
+                bias[c] = b
+                acc = class_average(decode(logits, tdf, bias), target)
+                if acc > best + 1e-9:
+                    best, keep, improved = acc, b, True
+            bias[c] = keep
+        if not improved:
+            break
+    return bias, best
+
+
+def test_the_fast_ascent_decodes_exactly_as_inference_does():
+    """Logits on a coarse lattice, so that biased logits tie often; TDFs on the surface, off it
+    and truncated: the fitted bias and accuracy are those of decoding every voxel for every bias."""
+    rng = np.random.default_rng(3)
+    n = 3000
+    target = rng.integers(0, 12, n)
+    logits = np.round(rng.normal(0, 1.0, (n, 12)) * 4) / 4
+    logits[np.arange(n), target] += 0.75
+    logits = logits.astype(np.float32)
+    tdf = rng.choice([0.5, 2.0, 3.0], n).astype(np.float32)
+    grid = tuple(np.round(np.linspace(-2.0, 2.0, 17), 3))
+    bias, _, after = fit_label_bias(logits, tdf, target, grid=grid, rounds=2)
+    ref_bias, ref_after = reference_fit(logits, tdf, target, grid, rounds=2)
+    np.testing.assert_array_equal(bias, ref_bias)
+    assert after == ref_after and np.any(bias != 0)
+
+
 def test_a_label_bias_in_the_json_changes_what_inference_decodes(random_weights, tmp_path):
     weights = tmp_path / "w"
     shutil.copytree(random_weights, weights)
