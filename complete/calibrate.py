@@ -61,13 +61,11 @@ def fit_label_bias(logits: np.ndarray, tdf: np.ndarray, target: np.ndarray, grid
     so their best class and value are found once per step, and each bias tried only compares
     that one class's logit with them: the labels are exactly :func:`decode`'s (the same float32
     sums; ties go to the lower class id, as ``argmax`` does), at a fraction of the cost."""
-    from .format import TRUNCATION
-    from .net import SURFACE_VOXELS
+    from .net import label_regions
 
     z = np.asarray(logits, np.float32)
     tdf = np.asarray(tdf, np.float32)
-    surface = tdf < SURFACE_VOXELS  # decoded as the best non-empty class
-    truncated = tdf >= TRUNCATION - 1e-3  # decoded as empty whatever the logits
+    surface, truncated = label_regions(tdf)
     rows = np.arange(len(z))
     bias = np.zeros(NUM_CLASSES, np.float32)
     before = best = class_average(decode(logits, tdf, bias), target)

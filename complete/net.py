@@ -466,13 +466,21 @@ def space_to_depth(x: torch.Tensor) -> torch.Tensor:
 SURFACE_VOXELS = 1.5
 
 
+def label_regions(tdf):
+    """The voxel sets of :func:`decode_labels`'s rule, from a TDF (a tensor or an array): where the
+    label is the best non-empty class (surface, TDF < 1.5 voxels) and where it is empty whatever
+    the logits (the TDF is truncated)."""
+    return tdf < SURFACE_VOXELS, tdf >= TRUNCATION - 1e-3
+
+
 def decode_labels(logits: torch.Tensor, tdf: torch.Tensor, dim: int = 1) -> torch.Tensor:
     """Class ids from semantic logits, consistent with the TDF: the most likely class, but a
     non-empty one on the surface (TDF < 1.5 voxels) and empty (0) where the TDF is truncated."""
+    surface, empty = label_regions(tdf)
     labels = logits.argmax(dim)
     solid = logits[(slice(None),) * dim + (slice(1, None),)].argmax(dim) + 1
-    labels = torch.where(tdf < SURFACE_VOXELS, solid, labels)
-    return torch.where(tdf < TRUNCATION - 1e-3, labels, torch.zeros_like(labels))
+    labels = torch.where(surface, solid, labels)
+    return torch.where(empty, torch.zeros_like(labels), labels)
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -234,13 +234,21 @@ def test_the_baselines_end_to_end(method, split, random_weights, tmp_path, monke
     assert f"| {method} |" in (pred / "eval.md").read_text()
 
 
+def _benchmark(name, monkeypatch):
+    """The script benchmarks/NAME.py as a module (registered while the test runs: dataclasses
+    look their module up)."""
+    spec = importlib.util.spec_from_file_location(name, REPO / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, name, module)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_the_seams_figure(split, random_weights, tmp_path, monkeypatch, offscreen):
     """benchmarks/figure_seams.py on a fixture scene, with the stub network (fast; the script was
     also run by hand with the random weights themselves)."""
     monkeypatch.setattr("complete.model.ScanComplete.complete_levels", _stub_complete_levels)
-    spec = importlib.util.spec_from_file_location("figure_seams", REPO / "benchmarks" / "figure_seams.py")
-    figure = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(figure)
+    figure = _benchmark("figure_seams", monkeypatch)
     out = tmp_path / "seams.png"
     assert figure.main(["--weights", str(random_weights), "--data", str(split.root), "--out", str(out)]) == 0
     from PIL import Image
@@ -257,10 +265,7 @@ def test_paper_tables_rows_have_the_headers_cells(monkeypatch):
     """benchmarks/paper_tables.py's L1 tables: a measured row, a row with the paper's figures
     beside it, and a variant not trained yet (whose note goes in its name: Markdown shows no cell
     past the header's last) all have the header's number of cells."""
-    spec = importlib.util.spec_from_file_location("paper_tables", REPO / "benchmarks" / "paper_tables.py")
-    tables = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "paper_tables", tables)  # its dataclasses look their module up
-    spec.loader.exec_module(tables)
+    tables = _benchmark("paper_tables", monkeypatch)
     measured = {"l1": {"prediction": {"entire": 0.3, "predicted_surface": 0.5, "target_surface": 0.6, "unknown": 0.4}}}
     paper = {"ours": {"entire": 0.182}}
     lines = tables.l1_table([("ours", measured, ""), ("1 level", None, "(`make ablations`)")], paper)
