@@ -156,9 +156,9 @@ def run_row(row: Row, weights: Path | None, data: Path, work: Path, fresh: bool)
 
 # -- tables --------------------------------------------------------------------------------------
 def _f(v, digits=3, percent=False) -> str:
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return "—"
-    return f"{100 * v:.1f}" if percent else f"{v:.{digits}f}"
+    from complete.evaluate import format_number
+
+    return format_number(v, digits, percent, missing="—")
 
 
 def l1_table(rows: list[tuple[str, dict | None, str]], paper: dict | None = None) -> list[str]:

@@ -871,10 +871,15 @@ def _jsonable(value):
     return value
 
 
-def _f(value, digits: int = 3, percent: bool = False) -> str:
+def format_number(value, digits: int = 3, percent: bool = False, missing: str = "-") -> str:
+    """A table cell: ``value`` to ``digits`` decimals, or as a percentage to one; ``missing``
+    for None or a non-finite value (a metric with no voxels to average)."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
+        return missing
     return f"{100 * value:.1f}" if percent else f"{value:.{digits}f}"
+
+
+_f = format_number
 
 
 REGION_TITLES = {"entire": "entire", "predicted_surface": "predicted surface", "target_surface": "target surface",
