@@ -469,8 +469,8 @@ SURFACE_VOXELS = 1.5
 def label_regions(tdf):
     """The voxel sets of :func:`decode_labels`'s rule, from a TDF (a tensor or an array): where the
     label is the best non-empty class (surface, TDF < 1.5 voxels) and where it is empty whatever
-    the logits (the TDF is truncated)."""
-    return tdf < SURFACE_VOXELS, tdf >= TRUNCATION - 1e-3
+    the logits (the TDF is truncated, or not a number)."""
+    return tdf < SURFACE_VOXELS, ~(tdf < TRUNCATION - 1e-3)
 
 
 def decode_labels(logits: torch.Tensor, tdf: torch.Tensor, dim: int = 1) -> torch.Tensor:

@@ -121,6 +121,24 @@ def test_earlier_groups_change_the_prediction():
     assert not torch.allclose(a.tdf[:, 1:], b.tdf[:, 1:])
 
 
+def test_decode_labels_follows_the_tdf():
+    """Surface gets the best non-empty class, a truncated (or NaN) TDF gets empty, and elsewhere
+    the most likely class; label_regions, which the calibration reads, names the same voxel sets."""
+    from complete.net import decode_labels, label_regions
+
+    tdf = torch.tensor([0.5, 1.0, 2.0, 2.0, 3.0, float("nan")])
+    logits = torch.full((6, 12), -1.0)
+    logits[:, 0] = 5.0  # empty is the most likely class everywhere
+    logits[:, 4] = 1.0  # floor the best non-empty one
+    logits[3, 7] = 6.0  # off the surface, sofa beats empty
+    assert decode_labels(logits, tdf).tolist() == [4, 4, 0, 7, 0, 0]
+    surface, empty = label_regions(tdf)
+    assert surface.tolist() == [True, True, False, False, False, False]
+    assert empty.tolist() == [False, False, False, False, True, True]
+    surface_np, empty_np = label_regions(tdf.numpy())
+    assert surface_np.tolist() == surface.tolist() and empty_np.tolist() == empty.tolist()
+
+
 @pytest.mark.parametrize("name", ["per-group", "shared", "non-autoregressive", "probabilistic"])
 def test_inference_group_pass_equals_the_training_pass(name):
     """The two code paths (all groups at once with a masked concatenation, and one group's pass
