@@ -39,69 +39,44 @@ bench: setup
 	$(BIN)/python benchmarks/bench_datagen.py
 	$(BIN)/python benchmarks/bench_completion.py
 
-# The training data of the shipped weights (issue 12): fixed seeds; the test split's seed (7) is
-# used by nothing else. Resumable: rerunning skips finished scenes.
+# The training data of the shipped weights: fixed seeds; the test split's seed (7) is used by
+# nothing else. Resumable: rerunning skips finished scenes.
 DATA ?= data
-TRAIN_SCENES ?= 300
 data: setup
-	$(BIN)/sc-datagen --out $(DATA)/train --scenes $(TRAIN_SCENES) --seed 0 --split train --workers 2
-	$(BIN)/sc-datagen --out $(DATA)/val --scenes 30 --seed 1 --split val --workers 2
-	$(BIN)/sc-datagen --out $(DATA)/test --scenes 30 --seed 7 --split test --workers 2
+	$(BIN)/sc-datagen --out-dir $(DATA)/train --scenes 300 --seed 0 --split train --workers 2
+	$(BIN)/sc-datagen --out-dir $(DATA)/val --scenes 30 --seed 1 --split val --workers 2
+	$(BIN)/sc-datagen --out-dir $(DATA)/test --scenes 30 --seed 7 --split test --workers 2
 
-# Train the cpu preset, coarsest level first (finer levels read the coarser levels' predictions).
-# Resumable: rerunning continues each level from its last checkpoint; a finished level is kept.
+# The shipped weights' recipe (complete/training/recipes.py), every level coarsest first, then the
+# label rule. Resumable: rerunning continues each level from its last checkpoint and keeps finished ones.
 RUN ?= runs/cpu
-STEPS2 ?= 2500
-STEPS1 ?= 1500
-STEPS0 ?= 1200
-# Level 0 trains on crops as tall as the tallest scene (4.7 cm: the data's 3 m crops stop below the
-# top of most grids); at 18.8 cm full-height crops did worse on whole val scenes (README model card).
-FLAGS0 ?= --full-height
-SELF_FEED ?= 0.5
 weights: setup
-	@for spec in 2:$(STEPS2) 1:$(STEPS1) 0:$(STEPS0); do lv=$${spec%%:*}; steps=$${spec##*:}; \
-	  if [ -f $(RUN)/level$$lv.safetensors ]; then echo "level $$lv: done ($(RUN)/level$$lv.safetensors)"; continue; fi; \
-	  resume=$$( [ -f $(RUN)/level$$lv/checkpoint.pt ] && echo --resume ); \
-	  flags=$$( [ $$lv = 0 ] && echo $(FLAGS0) ); \
-	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $(RUN) --steps $$steps --seed 0 --self-feed $(SELF_FEED) \
-	    $$flags $$resume || exit 1; \
-	done
-	@grep -q '"decode"' $(RUN)/level0.json || $(BIN)/sc-calibrate --weights $(RUN) --data $(DATA)/val --max-scenes 15
+	$(BIN)/sc-train --recipe cpu --data $(DATA) --out-dir $(RUN) --resume
 
-# The ablations of issue 13, each trained like the shipped level (same data, seed and steps) with one
-# thing changed; the shipped run is the "autoreg., deterministic, per-group, 3 levels" row. At level 1
-# (9.4 cm, reading the shipped level 2): non-autoregressive, probabilistic (32 bins), shared weights.
-# The hierarchy is ablated where it ends, at level 0: "1 level" is level 0 trained alone against the
-# shipped 3 levels. Resumable like weights.
-ABLATIONS ?= runs/ablation
 # The weights the ablations read as coarser levels, and the ones the tables measure: those that ship
 # (`make ship` copies a run there; SHIPPED=runs/cpu measures a run before it ships).
-SHIPPED ?= complete/models/cpu
+SHIPPED ?= complete/network/weights/cpu
+# The ablations of the paper's Table 1: recipes that each train one level like the shipped one with one
+# thing changed (complete/training/recipes.py). Resumable like weights.
+ABLATIONS ?= runs/ablation
 ablations: setup
-	@for spec in "1:non-autoregressive:--non-autoregressive" \
-	    "1:probabilistic:--tdf-head probabilistic --self-feed $(SELF_FEED)" \
-	    "1:shared:--shared-weights --self-feed $(SELF_FEED)" \
-	    "0:one-level:--no-hierarchy --self-feed $(SELF_FEED) $(FLAGS0)"; do \
-	  lv=$${spec%%:*}; rest=$${spec#*:}; name=$${rest%%:*}; flags=$${rest#*:}; out=$(ABLATIONS)/$$name; \
-	  steps=$$( [ $$lv = 0 ] && echo $(STEPS0) || echo $(STEPS1) ); \
-	  if [ -f $$out/level$$lv.safetensors ]; then echo "$$name: done ($$out/level$$lv.safetensors)"; continue; fi; \
-	  resume=$$( [ -f $$out/level$$lv/checkpoint.pt ] && echo --resume ); \
-	  $(BIN)/sc-train --data $(DATA) --level $$lv --preset cpu --out $$out --coarse $(SHIPPED) --steps $$steps --seed 0 \
-	    $$flags $$resume || exit 1; \
+	@for name in non-autoregressive probabilistic shared one-level; do \
+	  $(BIN)/sc-train --recipe ablation-$$name --data $(DATA) --out-dir $(ABLATIONS)/$$name --coarse $(SHIPPED) \
+	    --resume || exit 1; \
 	done
 
-# The paper's tables (issue 13): every method and ablation on the held-out test split, plots and
-# snapshots into benchmarks/results/ (predictions and reports cached in runs/paper/).
+# The paper's tables: every method and ablation on the held-out test split, plots and snapshots into
+# benchmarks/results/ (predictions and reports cached in runs/paper/), then the results pages in docs/.
 tables: setup
 	$(BIN)/pip install -q -e ".[bench]"
-	PYOPENGL_PLATFORM=egl $(BIN)/python benchmarks/paper_tables.py --data $(DATA)/test --weights $(SHIPPED) --ablations $(ABLATIONS)
+	PYOPENGL_PLATFORM=egl $(BIN)/python benchmarks/paper_tables.py --split-dir $(DATA)/test --weights $(SHIPPED) --ablations $(ABLATIONS)
 
 # Copy the trained run into the package: the weights that sc-reconstruct and Pipeline() use by default.
 ship:
 	@for lv in 0 1 2; do test -f $(RUN)/level$$lv.safetensors || { echo "$(RUN)/level$$lv.safetensors is missing: make weights first"; exit 2; }; done
-	mkdir -p complete/models/cpu
+	mkdir -p $(SHIPPED)
 	cp $(RUN)/level0.safetensors $(RUN)/level0.json $(RUN)/level1.safetensors $(RUN)/level1.json \
-	  $(RUN)/level2.safetensors $(RUN)/level2.json complete/models/cpu/
+	  $(RUN)/level2.safetensors $(RUN)/level2.json $(SHIPPED)/
 
 clean:
 	rm -rf $(VENV) *.egg-info demo.ply demo.ply.json demo.png

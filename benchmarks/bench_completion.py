@@ -33,8 +33,9 @@ OUT = Path(__file__).parent / "results" / "completion.json"
 def make_model(preset: str, numerics: str, seed: int = 0):
     import torch
 
-    from complete.model import ScanComplete
-    from complete.net import LevelNet, preset as level_preset
+    from complete.network.hierarchy import ScanComplete
+    from complete.network.level import LevelNet
+    from complete.network.level import preset as level_preset
 
     torch.manual_seed(seed)
     nets = []
@@ -67,10 +68,10 @@ def one(shape, preset: str, numerics: str, repeats: int, save_tdf: str | None) -
     for _ in range(repeats):
         t = time.perf_counter()
         out = model.complete_levels(scans)
-        runs.append((time.perf_counter() - t, [o[2] for o in out]))
+        runs.append((time.perf_counter() - t, [o.seconds for o in out]))
     best = min(runs, key=lambda r: r[0])
     if save_tdf:
-        np.save(save_tdf, out[0][0])
+        np.save(save_tdf, out[0].tdf)
     voxels = int(np.prod(shape))
     return {"shape": list(shape), "numerics": model.numerics.mode, "total_s": round(best[0], 3),
             "levels_s": [round(x, 3) for x in best[1]],  # finest first
@@ -80,7 +81,7 @@ def one(shape, preset: str, numerics: str, repeats: int, save_tdf: str | None) -
 
 
 def cpu_description() -> dict:
-    from complete.numerics import choose_numerics, cpu_flags
+    from complete.network.numerics import choose_numerics, cpu_flags
 
     flags = cpu_flags()
     model = ""

@@ -41,14 +41,14 @@ SURFACES = ("tdf", "signed")
 
 
 def mesh_samples(mesh, bounds, density):
-    from complete.evaluate import surface_samples
+    from complete.evaluation.scoring import surface_samples
 
     return surface_samples(mesh.vertices, mesh.faces, bounds, density, seed=0) if len(mesh.faces) else np.zeros((0, 3))
 
 
 def score(mesh, ref, ref_points, input_points, grid, bounds, density, threshold):
-    from complete.evaluate import surface_distance
-    from complete.metrics import MeshSums, distance_sums, observed_free_share
+    from complete.evaluation.metrics import MeshSums, distance_sums, observed_free_share
+    from reconstruct.distance import surface_distance
 
     points = mesh_samples(mesh, bounds, density)
     if len(points) == 0:
@@ -74,9 +74,10 @@ def main(argv=None) -> int:
     if args.oracle == (args.pred is not None):
         p.error("give exactly one of --oracle and --pred")
 
-    from complete.evaluate import (complete_mesh, grid_bounds, level_grid, read_scene_prediction, read_split,
-                                   scene_config, surface_samples)
-    from complete.format import key
+    from complete.data.format import key
+    from complete.data.splits import grid_bounds, level_grid, read_split
+    from complete.evaluation.predictions import read_scene_prediction
+    from complete.evaluation.scoring import complete_mesh, scene_config, surface_samples
     from complete.pipeline import PipelineConfig
     from complete.types import CompletionResult
     from viz.mesh import MeshConfig, extract_completion_mesh, extract_mesh

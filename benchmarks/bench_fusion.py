@@ -57,7 +57,7 @@ def cli_run(data: Path, voxel: float, max_depth: float, out: Path) -> dict:
     """``sc-reconstruct --rgbd DATA --out OUT --no-complete``, in this process (its imports are
     warm, like the bare loop's): survey, fusion of the finest level, the mesh from its blocks,
     writing the PLY and its JSON."""
-    from complete.cli import main
+    from complete.cli.reconstruct import main
 
     t = time.perf_counter()
     code = main(["--rgbd", str(data), "--out", str(out), "--no-complete", "--voxel-size", str(voxel),

@@ -27,7 +27,7 @@ OUT = Path(__file__).parent / "results" / "scale.json"
 def main() -> None:
     from bench_completion import cpu_description, make_model, make_scans
 
-    from complete.model import LevelRunner, memory_available
+    from complete.network.hierarchy import LevelRunner, memory_available
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="600x64x600", help="finest grid, voxels (x, y up, z)")
@@ -54,7 +54,7 @@ def main() -> None:
            "levels_s": [round(o[2], 1) for o in out], "total_s": round(total, 1),
            "s_per_mvoxel": round(total / (np.prod(shape) / 1e6), 2),
            "peak_rss_gb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20, 2),
-           "tdf_range": [float(out[0][0].min()), float(out[0][0].max())], "machine": cpu_description()}
+           "tdf_range": [float(out[0].tdf.min()), float(out[0].tdf.max())], "machine": cpu_description()}
     rows = json.loads(args.out.read_text()) if args.out.exists() else []
     rows.append(row)
     args.out.parent.mkdir(parents=True, exist_ok=True)

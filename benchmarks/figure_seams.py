@@ -125,9 +125,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "seams.png")
     args = p.parse_args(argv)
 
-    from complete.evaluate import (BLOCK_VOXELS, METHODS, MethodOptions, git_commit, grid_bounds, level_grid,
-                                   read_split)
-    from reconstruct.io import write_json
+    from complete.data.splits import grid_bounds, level_grid, read_split
+    from complete.evaluation.baselines import BLOCK_VOXELS
+    from complete.evaluation.methods import METHODS, MethodOptions
+    from complete.evaluation.predictions import git_commit
+    from reconstruct.runtime.outputs import write_json
     from viz.snapshot import GAP, side_by_side, write_png
 
     split = read_split(args.data)

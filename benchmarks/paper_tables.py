@@ -140,7 +140,10 @@ def resolve_weights(row: Row, shipped: Path, ablations: Path, work: Path) -> Pat
 
 def run_row(row: Row, weights: Path | None, data: Path, work: Path, fresh: bool) -> dict:
     """The sc-eval report of ``row``, predicting and scoring the test split when not done yet."""
-    from complete.evaluate import MethodOptions, evaluate, produce, report_paths, write_report
+    from complete.evaluation.methods import MethodOptions
+    from complete.evaluation.predictions import produce
+    from complete.evaluation.report import report_paths, write_report
+    from complete.evaluation.scoring import evaluate
 
     pred, prefix = work / row.id, work / f"{row.id}-report"
     report_json, _ = report_paths(prefix)
@@ -156,7 +159,7 @@ def run_row(row: Row, weights: Path | None, data: Path, work: Path, fresh: bool)
 
 # -- tables --------------------------------------------------------------------------------------
 def _f(v, digits=3, percent=False) -> str:
-    from complete.evaluate import format_number
+    from complete.evaluation.report import format_number
 
     return format_number(v, digits, percent, missing="—")
 
@@ -273,7 +276,8 @@ def plot_semantics(report: dict, path: Path) -> None:
 def snapshots(data: Path, work: Path, scenes: int, path: Path) -> list[str] | None:
     """Top views of the first ``scenes`` test scenes: input, Poisson, block-wise, ours, the complete
     mesh, and the semantic labels of ours and of the complete mesh. None without offscreen GL."""
-    from complete.evaluate import grid_bounds, read_split, scene_config
+    from complete.data.splits import grid_bounds, read_split
+    from complete.evaluation.scoring import scene_config
     from complete.synth.scene import generate_scene
     from viz.export import read_mesh
     from viz.mesh import Mesh
@@ -331,9 +335,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
 
-    from complete.evaluate import git_commit, read_split
-    from complete.shipped import shipped_weights
-    from reconstruct.io import write_json
+    from complete.data.splits import read_split
+    from complete.evaluation.predictions import git_commit
+    from complete.network.shipped import shipped_weights
+    from reconstruct.runtime.outputs import write_json
 
     shipped = args.weights or shipped_weights()
     if shipped is None:

@@ -37,13 +37,16 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "poisson-trim.json")
     args = p.parse_args(argv)
 
-    from complete.evaluate import (MESH_DENSITY, MESH_THRESHOLD, POISSON_SCALE, complete_mesh, completion_mesh,
-                                   distance_sums, git_commit, grid_bounds, level_grid, mesh_tdf, oriented_points,
-                                   poisson_depth, poisson_reconstruct, read_split, scene_config, surface_distance,
-                                   surface_samples)
-    from complete.format import key
-    from complete.metrics import MeshSums, input_tdf, l1_sums
+    from complete.data.format import key
+    from complete.data.splits import grid_bounds, level_grid, read_split
+    from complete.evaluation.baselines import (POISSON_SCALE, mesh_tdf, oriented_points, poisson_depth,
+                                               poisson_reconstruct)
+    from complete.evaluation.methods import completion_mesh
+    from complete.evaluation.metrics import MeshSums, distance_sums, input_tdf, l1_sums
+    from complete.evaluation.predictions import git_commit
+    from complete.evaluation.scoring import MESH_DENSITY, MESH_THRESHOLD, complete_mesh, scene_config, surface_samples
     from complete.pipeline import PipelineConfig
+    from reconstruct.distance import surface_distance
     from viz.mesh import extract_mesh
 
     split = read_split(args.data)

@@ -67,8 +67,9 @@ def lookup(grid, source, values, fill):
 
 
 def mesh_scores(mesh, ref_mesh, ref_points, input_points, grid, bounds) -> dict:
-    from complete.evaluate import surface_distance, surface_samples
-    from complete.metrics import MeshSums, distance_sums, mesh_area, observed_free_share
+    from complete.evaluation.metrics import MeshSums, distance_sums, mesh_area, observed_free_share
+    from complete.evaluation.scoring import surface_samples
+    from reconstruct.distance import surface_distance
 
     if len(mesh.faces) == 0:
         return {**MeshSums(THRESHOLD, ref_points=len(ref_points), empty=1).metrics(), "free_share": float("nan"),
@@ -85,7 +86,7 @@ def shard_arrays(grids) -> dict:
     """A fused hierarchy as the arrays of a shard's input (for the methods of complete.evaluate).
     The grids' own frame is kept: origin and voxel size only matter for meshes, which are made
     here from the returned TDF."""
-    from complete.format import key
+    from complete.data.format import key
 
     arrays = {}
     for lv, g in enumerate(grids.levels):
@@ -128,9 +129,10 @@ def main(argv=None) -> int:
         print(f"real_scan: {args.data} is missing (the shared HoloLens sequence); nothing to measure", file=sys.stderr)
         return 2
 
-    from complete.evaluate import METHODS, MethodOptions, completion_mesh, surface_samples
-    from complete.metrics import input_tdf
-    from complete.shipped import shipped_weights
+    from complete.evaluation.methods import METHODS, MethodOptions, completion_mesh
+    from complete.evaluation.metrics import input_tdf
+    from complete.evaluation.scoring import surface_samples
+    from complete.network.shipped import shipped_weights
     from reconstruct.readers import load_frames
 
     weights = args.weights or shipped_weights()

@@ -10,18 +10,18 @@ outputs (:mod:`complete.pipeline`; ``sc-reconstruct`` is :mod:`complete.cli`). T
 here, in the top layer, because it orchestrates ``reconstruct``, ``viz`` and this package; it is
 imported on first use too.
 """
-from .types import CompletionResult, Completer, LevelPrediction
+from complete.types import Completer, CompletionResult, LevelPrediction
 
 __all__ = ["CompletionResult", "Completer", "LevelPrediction", "Pipeline", "PipelineConfig", "ScanComplete"]
 
 
 def __getattr__(name):  # on first use: the network imports torch, the pipeline reconstruct's fusion
     if name == "ScanComplete":
-        from .model import ScanComplete
+        from complete.network.hierarchy import ScanComplete
 
         return ScanComplete
     if name in ("Pipeline", "PipelineConfig"):
-        from . import pipeline
+        from complete import pipeline
 
         return getattr(pipeline, name)
     raise AttributeError(f"module 'complete' has no attribute {name!r}")

@@ -14,7 +14,7 @@
    :attr:`PipelineResult.grids`;
 4. complete: the pluggable completion stage: the ``completer`` given to :class:`Pipeline`, else
    the ScanComplete network of ``PipelineConfig.weights``, else the weights that ship with the
-   package (:mod:`complete.shipped`), unless ``PipelineConfig.complete`` is False. The weights
+   package (:mod:`complete.network.shipped`), unless ``PipelineConfig.complete`` is False. The weights
    are loaded before any frame is read. Without shipped weights (an emptied folder), a default
    run logs one warning and reconstructs only;
 5. mesh: marching cubes, written back in the input's world frame: on the completed grid
@@ -39,12 +39,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from reconstruct.errors import CheckpointError, InputError
 from reconstruct.frame_warnings import FrameWarnings
 from reconstruct.fusion import FusionConfig, TSDFFusion
 from reconstruct.gravity import Alignment, estimate_alignment
-from reconstruct.io import make_output_folder, outputs_together, save_grid, write_json
+from reconstruct.grid_files import save_grid
 from reconstruct.resources import MemoryEstimate, check_memory, estimate_memory
+from reconstruct.runtime.errors import CheckpointError, InputError
+from reconstruct.runtime.outputs import make_output_folder, outputs_together, write_json
 from reconstruct.types import GridHierarchy, RGBDFrame
 
 if TYPE_CHECKING:  # viz imports scikit-image and trimesh: only for the annotation
@@ -88,7 +89,7 @@ class PipelineConfig:
     reconstructs only. A ``completer`` given to :class:`Pipeline` is used whatever this says."""
     weights: str | None = None
     """Folder of ScanComplete weights (``level0-2.safetensors`` + ``.json``, as ``sc-train``
-    writes); None: those that ship with the package (``complete.shipped.SHIPPED``). Missing,
+    writes); None: those that ship with the package (``complete.network.shipped.SHIPPED``). Missing,
     truncated or mismatched weights raise :class:`CheckpointError` before any frame is read."""
 
 
@@ -447,19 +448,19 @@ def _timed(timings: dict[str, float], stage: str):
 
 def load_completer(config: PipelineConfig):
     """The ScanComplete network that ``config`` asks for: None with ``complete=False``; the weights
-    in ``config.weights``, else the shipped ones (:func:`complete.shipped.shipped_weights`), on
+    in ``config.weights``, else the shipped ones (:func:`complete.network.shipped.shipped_weights`), on
     ``config.fusion.device``. While none ship, it logs :data:`NO_SHIPPED_WEIGHTS` once and returns
     None. Weights that are missing, truncated or of another format or architecture raise
     :class:`CheckpointError` in one line; so do weights without the finest level."""
     if not config.complete:
         return None
-    from .shipped import SHIPPED, shipped_weights
+    from complete.network.shipped import SHIPPED, shipped_weights
 
     path = config.weights if config.weights is not None else shipped_weights()
     if path is None:
         log.warning(NO_SHIPPED_WEIGHTS, SHIPPED)
         return None
-    from .model import ScanComplete  # torch: only once there are weights to load
+    from complete.network.hierarchy import ScanComplete
 
     model = ScanComplete.load(path, device=config.fusion.device)
     if model.first != 0:

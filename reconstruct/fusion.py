@@ -33,9 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import DependencyError, InputError
-from .frame_warnings import FrameWarnings, note
-from .types import TRUNCATION_VOXELS, BlockGrid, GridHierarchy, RGBDFrame, VoxelGrid
+from reconstruct.frame_warnings import FrameWarnings, note
+from reconstruct.runtime.errors import DependencyError, InputError
+from reconstruct.types import TRUNCATION_VOXELS, BlockGrid, GridHierarchy, RGBDFrame, VoxelGrid
 
 log = logging.getLogger(__name__)
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .fusion import SurfaceSamples
+from reconstruct.fusion import SurfaceSamples
+from reconstruct.runtime.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .frame_warnings import FrameWarnings, note
-from .fusion import FusionConfig
-from .types import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, Intrinsics, RGBDFrame, check_pose
+from reconstruct.frame_warnings import FrameWarnings, note
+from reconstruct.fusion import FusionConfig
+from reconstruct.runtime.errors import InputError
+from reconstruct.types import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, Intrinsics, RGBDFrame, check_pose
 
 log = logging.getLogger(__name__)
 

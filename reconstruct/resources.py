@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .fusion import FusionConfig, block_bytes, reserved_blocks
-from .memory import available_memory
+from reconstruct.fusion import FusionConfig, block_bytes, reserved_blocks
+from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.memory import available_memory
 
 log = logging.getLogger(__name__)
 

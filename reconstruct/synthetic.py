@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reconstruct.distance import closest_points, raycasting_scene
+from reconstruct.types import Intrinsics, RGBDFrame
 from semantics.labels import CLASS_ID
-
-from .types import Intrinsics, RGBDFrame
 
 
 @dataclass
@@ -62,13 +62,8 @@ class Scene:
                      list(self.colors), list(self.labels))
 
     def raycasting_scene(self):
-        import open3d as o3d
-        import open3d.core as o3c
-
         v, t, _, _ = self.arrays()
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3c.Tensor(v.astype(np.float32)), o3c.Tensor(t.astype(np.uint32)))
-        return scene
+        return raycasting_scene(v, t)
 
 
 def room(size=(4.0, 2.6, 3.6), wall=0.1) -> Scene:
@@ -138,7 +133,7 @@ class RenderBuffers:
 class SceneRaycaster:
     """Ray casting against a :class:`Scene` (Open3D's RaycastingScene): exact z-depth and shaded
     colour of a view (:meth:`cast`, :meth:`render`), and the distance from points to the nearest
-    triangle (:meth:`nearest_surface`, for training targets). ``threads`` = 0 uses every core.
+    triangle (:meth:`nearest_surface`, for training targets; :mod:`reconstruct.distance`). ``threads`` = 0 uses every core.
 
     Not :class:`viz.render.Renderer`, which draws meshes with OpenGL for figures."""
 
@@ -185,9 +180,7 @@ class SceneRaycaster:
 
     def nearest_surface(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unsigned distance (metres) and nearest triangle index of each of (N, 3) points."""
-        result = self.scene.compute_closest_points(self._o3c.Tensor(np.ascontiguousarray(points, np.float32)), nthreads=self.threads)
-        distance = np.linalg.norm(result["points"].numpy() - points, axis=1)
-        return distance, result["primitive_ids"].numpy().astype(np.int64)
+        return closest_points(self.scene, points, self.threads)
 
 
 def demo_intrinsics(width: int = 320, height: int = 240) -> Intrinsics:

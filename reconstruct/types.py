@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
+from reconstruct.runtime.errors import InputError
 
 #: ScanComplete truncates the (T)SDF at 3 voxels (Dai et al. 2018, Sec. 4).
 TRUNCATION_VOXELS = 3.0

@@ -1,5 +1,5 @@
 """Semantic label set, palettes, class weighting and metrics."""
-from .labels import CLASS_ID, CLASSES, NUM_CLASSES, STRUCTURAL
-from .palette import PALETTE, colorize
+from semantics.labels import CLASS_ID, CLASSES, NUM_CLASSES, STRUCTURAL
+from semantics.palette import PALETTE, colorize
 
 __all__ = ["CLASSES", "CLASS_ID", "NUM_CLASSES", "STRUCTURAL", "PALETTE", "colorize"]

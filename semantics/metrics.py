@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .labels import CLASSES, NUM_CLASSES
+from semantics.labels import CLASSES, NUM_CLASSES, SURFACE_VOXELS
 
 
 def confusion(pred: np.ndarray, target: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -50,9 +50,6 @@ def summary(conf: np.ndarray) -> dict:
 
 
 # -- the two voxel sets of Table 3 ------------------------------------------------------------------
-#: A voxel is surface where its TDF is below this many voxels: the official code's surface threshold,
-#: the same value as ``complete.net.SURFACE_VOXELS`` (semantics imports nothing of the other packages).
-SURFACE_VOXELS = 1.5
 #: The voxel sets that semantic labels are evaluated on (see :func:`semantic_confusions`).
 SEMANTIC_SETS = ("vis", "int")
 

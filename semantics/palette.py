@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .labels import CLASSES, NUM_CLASSES
+from semantics.labels import CLASSES, NUM_CLASSES
 
 #: (NUM_CLASSES, 3) uint8 RGB by class id (``semantics.CLASSES``).
 PALETTE = np.array([

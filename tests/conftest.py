@@ -14,19 +14,19 @@ SHARED_DATA = Path(os.environ.get("SC_SHARED_DATA", REPO.parent / "shared" / "da
 ARTIFACTS = Path(os.environ.get("SC_TEST_ARTIFACTS", REPO / "test-artifacts"))
 
 
-#: The folder the package's shipped weights live in (complete.shipped.SHIPPED), for tests of them.
-PACKAGE_WEIGHTS = Path(__import__("complete.shipped", fromlist=["SHIPPED"]).SHIPPED)
+#: The folder the package's shipped weights live in (complete.network.shipped.SHIPPED), for tests of them.
+PACKAGE_WEIGHTS = Path(__import__("complete.network.shipped", fromlist=["SHIPPED"]).SHIPPED)
 
 
 @pytest.fixture(autouse=True, scope="session")
 def no_shipped_weights(tmp_path_factory):
-    """Every test sees no shipped weights (complete.shipped.SHIPPED is a folder that does not exist),
+    """Every test sees no shipped weights (complete.network.shipped.SHIPPED is a folder that does not exist),
     so that what a test checks does not depend on the weights that ship: a default run warns and
     reconstructs only. Session-scoped, so that module-scoped fixtures that run the pipeline see it
     too. Tests of default completion point SHIPPED at weights of their own (monkeypatch); tests of
     the shipped weights themselves load :data:`PACKAGE_WEIGHTS`."""
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr("complete.shipped.SHIPPED", tmp_path_factory.getbasetemp() / "no-shipped-weights")
+        patch.setattr("complete.network.shipped.SHIPPED", tmp_path_factory.getbasetemp() / "no-shipped-weights")
         yield
 
 

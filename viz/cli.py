@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct.errors import InputError, run_command
-from reconstruct.io import check_new_outputs, sidecar
+from reconstruct.runtime.commands import run_command
+from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.outputs import sidecar
 
 log = logging.getLogger("sc-render")
 
@@ -31,7 +32,7 @@ UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .render import COLOR_MODES, VIEWS, RenderConfig
+    from viz.render import COLOR_MODES, VIEWS, RenderConfig
 
     p = argparse.ArgumentParser(
         prog="sc-render",
@@ -60,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def parse_size(text: str) -> tuple[int, int]:
     """'640x480' -> (640, 480); raises InputError otherwise."""
-    from .render import MAX_IMAGE_SIDE
+    from viz.render import MAX_IMAGE_SIDE
 
     parts = text.lower().split("x")
     if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
@@ -115,24 +116,18 @@ def mesh_frame(mesh_path: Path, up: str | None) -> tuple[np.ndarray, str]:
     return np.eye(4), "y-up"
 
 
-def check_output(out: Path, force: bool, option: str = "--out") -> None:
-    """An image output and its JSON: .png, in an existing folder, not there yet unless ``force``."""
-    if out.suffix.lower() != ".png":
-        raise InputError(f"{out}: {option} must be a .png file")
-    check_new_outputs(out, sidecar(out), force=force)
 
 
 def run(args) -> int:
-    from reconstruct.io import write_json
-
-    from .export import read_mesh
-    from .mesh import describe_mesh, mesh_stats
-    from .render import RenderConfig, render_mesh, require_offscreen
-    from .snapshot import with_legend, write_png
+    from reconstruct.runtime.outputs import write_json
+    from viz.export import read_mesh
+    from viz.mesh import describe_mesh, mesh_stats
+    from viz.render import RenderConfig, render_mesh, require_offscreen
+    from viz.snapshot import check_png_output, with_legend, write_png
 
     size = parse_size(args.size)
     config = RenderConfig(size=size, view=args.view, ceiling_cut=parse_ceiling_cut(args.ceiling_cut))
-    check_output(args.out, args.force)
+    check_png_output(args.out, args.force)
     mesh = read_mesh(args.mesh)
     if args.color == "semantic" and mesh.labels is None:
         raise InputError(f"{args.mesh}: has no per-vertex 'label' property to colour by; "

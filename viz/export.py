@@ -11,10 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct.errors import InputError
-from reconstruct.io import atomic_path
-
-from .mesh import Mesh
+from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.outputs import atomic_path
+from viz.mesh import Mesh
 
 MESH_FORMATS = {".ply": "ply", ".obj": "obj", ".glb": "glb"}
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reconstruct.errors import InputError
+from reconstruct.runtime.errors import InputError
 from reconstruct.types import TRUNCATION_VOXELS, BlockGrid, VoxelGrid
 from semantics.labels import CLASSES, NUM_CLASSES
 

@@ -24,9 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reconstruct.errors import DependencyError, InputError
-
-from .mesh import Mesh
+from reconstruct.runtime.errors import DependencyError, InputError
+from viz.mesh import Mesh
 
 log = logging.getLogger(__name__)
 
@@ -229,8 +228,7 @@ def face_corner_colors(mesh: Mesh, color: str, config: RenderConfig) -> np.ndarr
     m = len(mesh.faces)
     if color == "semantic":
         from semantics.palette import PALETTE
-
-        from .mesh import face_labels
+        from viz.mesh import face_labels
 
         if mesh.labels is None:
             raise InputError("the mesh has no per-vertex labels to colour by (a PLY 'label' property); "

@@ -6,10 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct.errors import InputError
-from reconstruct.io import atomic_path
-
-from .render import RenderConfig, Renderer
+from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.outputs import atomic_path, check_new_outputs, sidecar
+from viz.render import RenderConfig, Renderer
 
 TITLE_INPUT = "Fused input"
 TITLE_COMPLETED = "Completed geometry"
@@ -102,6 +101,13 @@ def with_legend(image: np.ndarray, background=(255, 255, 255)) -> np.ndarray:
     return np.concatenate([image, legend_image(image.shape[1], background)], axis=0)
 
 
+def check_png_output(out: Path, force: bool, option: str = "--out") -> None:
+    """An image output and its JSON: .png, in an existing folder, not there yet unless ``force``."""
+    if out.suffix.lower() != ".png":
+        raise InputError(f"{out}: {option} must be a .png file")
+    check_new_outputs(out, sidecar(out), force=force)
+
+
 def write_png(image: np.ndarray, path) -> Path:
     """Write an (H, W, 3) uint8 image as PNG under a temporary name, then rename."""
     from PIL import Image
@@ -124,7 +130,7 @@ def pipeline_snapshot(result, config: RenderConfig | None = None, renderer: Rend
     completed``) and the semantic labels, all seen by one camera framed on the union of both
     meshes. Without one (a run with completion off): the fused input alone.
     """
-    from .mesh import Mesh, extract_mesh
+    from viz.mesh import Mesh, extract_mesh
 
     config = config or RenderConfig()
     aligned_from_world = result.alignment.aligned_from_world

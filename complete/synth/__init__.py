@@ -3,6 +3,6 @@
 :mod:`.scene` and :mod:`.geometry` are pure numpy. Scanning and targets (:mod:`.scan`,
 :mod:`.pairs`) go through ``reconstruct/`` (Open3D), the same fusion code that real scans use.
 """
-from .scene import PRESETS, SceneConfig, SynthScene, generate_scene
+from complete.synth.scene import PRESETS, SceneConfig, SynthScene, generate_scene
 
 __all__ = ["PRESETS", "SceneConfig", "SynthScene", "generate_scene"]

@@ -34,12 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct.errors import InputError
-from reconstruct.io import write_json, write_npz
+from complete.data.format import FORMAT_VERSION, MANIFEST, pack_level
+from complete.synth.pairs import DataConfig, make_pair, sample_crops
+from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.outputs import write_json, write_npz
 from semantics.labels import CLASSES, NUM_CLASSES
-
-from ..format import FORMAT_VERSION, MANIFEST, pack_level
-from .pairs import DataConfig, make_pair, sample_crops
 
 log = logging.getLogger(__name__)
 

@@ -20,12 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from complete.data.format import holds_object, holds_surface, window
+from complete.synth.scan import ScanConfig, VirtualScan, scan_scene
+from complete.synth.scene import PRESETS, SceneConfig, SynthScene, generate_scene
 from reconstruct.fusion import FusionConfig, children_within_truncation
 from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy, RGBDFrame
-from semantics.labels import STRUCTURAL
-
-from .scan import ScanConfig, VirtualScan, scan_scene
-from .scene import SceneConfig, SynthScene, generate_scene
 
 
 @dataclass
@@ -55,6 +54,12 @@ class DataConfig:
     crops: CropConfig = field(default_factory=CropConfig)
     padding: float = 0.2
     """Metres of margin around the scene's geometry in the grids."""
+
+
+def data_config(preset: str) -> DataConfig:
+    """The data configuration whose scenes are drawn from the scene preset ``preset``
+    (:data:`complete.synth.scene.PRESETS`)."""
+    return DataConfig(scene=PRESETS[preset])
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,22 +176,6 @@ class Crops:
         return len(self.start)
 
 
-def window(array: np.ndarray, start, size, fill) -> np.ndarray:
-    """``array[start : start + size]`` on all three axes, ``fill`` where it leaves the array."""
-    out = np.full(tuple(size) + array.shape[3:], fill, array.dtype)
-    src = tuple(slice(max(0, s), min(n, s + c)) for s, c, n in zip(start, size, array.shape))
-    dst = tuple(slice(r.start - s, r.stop - s) for r, s in zip(src, start))
-    if all(r.stop > r.start for r in src):
-        out[dst] = array[src]
-    return out
-
-
-def has_objects(labels: np.ndarray, tdf: np.ndarray) -> bool:
-    """True if a crop's target holds surface of a non-structural class."""
-    surface = labels[tdf < 1.0]
-    return bool(np.any((surface != 0) & ~np.isin(surface, list(STRUCTURAL))))
-
-
 def sample_crops(pair: ScenePair, config: CropConfig, rng) -> list[Crops]:
     """Training crops of every level, finest first (see the module docstring for the rules)."""
     grids, targets = pair.grids.levels, pair.targets
@@ -210,9 +199,9 @@ def sample_crops(pair: ScenePair, config: CropConfig, rng) -> list[Crops]:
                     continue
                 tdf = window(target.tdf, start, size, np.float32(TRUNCATION_VOXELS))
                 labels = window(target.labels, start, size, np.uint8(0))
-                if not np.any(tdf < 1.0):
+                if not holds_surface(tdf):
                     continue  # nothing but empty space
-                keep = has_objects(labels, tdf) or rng.random() < config.keep_structural_only
+                keep = holds_object(labels, tdf) or rng.random() < config.keep_structural_only
                 if keep:
                     records.append((start, tdf, labels))
         out.append(_stack_crops(level, records, grid, pair, size))

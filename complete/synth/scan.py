@@ -33,10 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from complete.synth.scene import SynthScene
 from reconstruct.types import Intrinsics, RGBDFrame
 from semantics.labels import STRUCTURAL
-
-from .scene import SynthScene
 
 
 @dataclass

@@ -22,10 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reconstruct.errors import InputError
+from complete.synth.geometry import Part, box, merge, prism
+from reconstruct.runtime.errors import InputError
 from semantics.labels import CLASS_ID, NUM_CLASSES
-
-from .geometry import Part, box, merge, prism
 
 
 @dataclass

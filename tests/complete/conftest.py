@@ -43,7 +43,7 @@ def dataset(tmp_path_factory):
 def split(dataset):
     """The dataset fixture's two-scene train split (whole volumes, like a test split), read as
     ``sc-complete`` and ``sc-eval`` read one."""
-    from complete.evaluate import read_split
+    from complete.data.splits import read_split
 
     root, _ = dataset
     return read_split(root / "train")
@@ -54,8 +54,8 @@ def random_weights(tmp_path_factory):
     """A 3-level tiny-preset model with random weights (they complete nonsense, but all of it)."""
     import torch
 
-    from complete.net import LevelNet, preset
-    from complete.weights import save_level
+    from complete.network.checkpoints import save_level
+    from complete.network.level import LevelNet, preset
 
     folder = tmp_path_factory.mktemp("weights")
     torch.manual_seed(0)
@@ -69,6 +69,6 @@ def random_weights(tmp_path_factory):
 
 @pytest.fixture
 def shipped(random_weights, monkeypatch):
-    """The package's shipped weights are :func:`random_weights` (complete.shipped.SHIPPED points there)."""
-    monkeypatch.setattr("complete.shipped.SHIPPED", random_weights)
+    """The package's shipped weights are :func:`random_weights` (complete.network.shipped.SHIPPED points there)."""
+    monkeypatch.setattr("complete.network.shipped.SHIPPED", random_weights)
     return random_weights

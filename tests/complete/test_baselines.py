@@ -9,12 +9,15 @@ import sys
 import numpy as np
 import pytest
 
-from complete.eval_cli import complete_main, eval_main
-from complete.evaluate import (BLOCK_VOXELS, METHODS, MethodOptions, block_starts, complete_blockwise, level_grid,
-                               mesh_tdf, oriented_points, poisson_depth, poisson_reconstruct, poisson_tdf,
-                               surface_distance)
-from complete.format import key
-from complete.metrics import input_tdf
+from complete.cli.evaluate import main as eval_main
+from complete.cli.predict import main as predict_main
+from complete.data.format import key
+from complete.data.splits import level_grid
+from complete.evaluation.baselines import (BLOCK_VOXELS, block_starts, complete_blockwise, mesh_tdf, oriented_points,
+                                           poisson_depth, poisson_reconstruct, poisson_tdf)
+from complete.evaluation.methods import METHODS, MethodOptions
+from complete.evaluation.metrics import input_tdf
+from reconstruct.distance import surface_distance
 from tests.conftest import REPO
 
 #: Poisson's surface on the box's flat faces, voxels from the true surface (measured 0.05: Open3D's
@@ -148,7 +151,7 @@ def _random_shard(shape, levels=3, seed=0):
 
 @pytest.fixture(scope="module")
 def model(random_weights):
-    from complete.model import ScanComplete
+    from complete.network.hierarchy import ScanComplete
 
     return ScanComplete.load(random_weights, numerics="fp32")
 
@@ -177,11 +180,11 @@ def test_a_block_completes_without_the_scene_around_it(model):
     np.testing.assert_array_equal(labels2[first], labels[first])
     assert not np.array_equal(tdf2, tdf)  # the rest did change
     # ...whereas the whole-scene completion inside that block reads the scan around it
-    from complete.format import encode_scan
+    from complete.data.format import encode_scan
 
     def whole(a):
         return model.complete_levels([encode_scan(a[key(lv, "input_tsdf")], a[key(lv, "known")])
-                                      for lv in range(3)])[0][0]
+                                      for lv in range(3)])[0].tdf
     assert not np.allclose(whole(changed)[first], whole(arrays)[first])
 
 
@@ -201,28 +204,29 @@ def test_a_block_must_halve_into_cells_at_every_level(model):
 def _stub_complete_levels(self, scans, tiling=None, progress=None):
     """A stub network (declared as such; the real one is tested above on small volumes): each level's
     output is its input read as a TDF, so that tiled blocks must give back the input exactly."""
-    from complete.format import TRUNCATION
+    from complete.data.format import TRUNCATION
+    from complete.network.hierarchy import LevelResult
 
-    return [(input_tdf(scan[0] * TRUNCATION, scan[1] > 0.5), np.zeros(scan.shape[1:], np.uint8), 0.0)
+    return [LevelResult(input_tdf(scan[0] * TRUNCATION, scan[1] > 0.5), np.zeros(scan.shape[1:], np.uint8), 0.0)
             for scan in scans[: self.levels]]
 
 
 @pytest.mark.parametrize("method", ["poisson", "blockwise"])
 def test_the_baselines_end_to_end(method, split, random_weights, tmp_path, monkeypatch, capsys):
     if method == "blockwise":
-        monkeypatch.setattr("complete.model.ScanComplete.complete_levels", _stub_complete_levels)
+        monkeypatch.setattr("complete.network.hierarchy.ScanComplete.complete_levels", _stub_complete_levels)
     pred = tmp_path / method
-    argv = ["--data", str(split.root), "--out", str(pred), "--method", method]
+    argv = ["--split-dir", str(split.root), "--out-dir", str(pred), "--method", method]
     if method == "blockwise":
         argv += ["--weights", str(random_weights)]
-    assert complete_main(argv) == 0
+    assert predict_main(argv) == 0
     record = json.loads((pred / "prediction.json").read_text())
     assert record["method"] == method and len(record["scenes"]) == 2
     for scene in record["scenes"].values():
         assert scene["seconds"] > 0 and scene["mesh_faces"] > 0
         assert scene["depth"] == 7 if method == "poisson" else scene["blocks"] == 3 * 2 * 3  # 80 x 72-80 x 80
     capsys.readouterr()
-    assert eval_main(["--pred", str(pred), "--data", str(split.root)]) == 0
+    assert eval_main(["--pred", str(pred), "--split-dir", str(split.root)]) == 0
     assert capsys.readouterr().err.startswith(f"sc-eval: {method} on 2 scenes")
     report = json.loads((pred / "eval.json").read_text())
     l1 = report["l1"]
@@ -247,7 +251,7 @@ def _benchmark(name, monkeypatch):
 def test_the_seams_figure(split, random_weights, tmp_path, monkeypatch, offscreen):
     """benchmarks/figure_seams.py on a fixture scene, with the stub network (fast; the script was
     also run by hand with the random weights themselves)."""
-    monkeypatch.setattr("complete.model.ScanComplete.complete_levels", _stub_complete_levels)
+    monkeypatch.setattr("complete.network.hierarchy.ScanComplete.complete_levels", _stub_complete_levels)
     figure = _benchmark("figure_seams", monkeypatch)
     out = tmp_path / "seams.png"
     assert figure.main(["--weights", str(random_weights), "--data", str(split.root), "--out", str(out)]) == 0

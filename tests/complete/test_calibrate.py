@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from complete.calibrate import decode, fit_label_bias, main
-from complete.model import LevelRunner
-from complete.numerics import Numerics
-from complete.weights import load_level, set_decode
+from complete.cli.calibrate import main
+from complete.network.checkpoints import load_level, set_decode
+from complete.network.hierarchy import LevelRunner
+from complete.network.numerics import Numerics
+from complete.training.calibrate import decode, fit_label_bias
 
 
 def test_the_fitted_bias_undoes_a_known_skew():
@@ -31,7 +32,7 @@ def test_the_fitted_bias_undoes_a_known_skew():
 
 def reference_fit(logits, tdf, target, grid, rounds):
     """The ascent written the slow way: every bias tried decodes every voxel again."""
-    from complete.calibrate import class_average
+    from complete.training.calibrate import class_average
 
     bias = np.zeros(12, np.float32)
     best = class_average(decode(logits, tdf, bias), target)
@@ -90,7 +91,7 @@ def test_a_label_bias_in_the_json_changes_what_inference_decodes(random_weights,
 
 
 def test_a_bad_label_bias_fails_in_one_line(random_weights, tmp_path):
-    from reconstruct.errors import CheckpointError
+    from reconstruct.runtime.errors import CheckpointError
 
     weights = tmp_path / "w"
     shutil.copytree(random_weights, weights)
@@ -103,7 +104,7 @@ def test_sc_calibrate_writes_the_bias_fitted_on_a_validation_split(dataset, rand
     weights = tmp_path / "w"
     shutil.copytree(random_weights, weights)
     root, _ = dataset
-    assert main(["--weights", str(weights), "--data", str(root / "val")]) == 0
+    assert main(["--weights", str(weights), "--split-dir", str(root / "val")]) == 0
     doc = json.loads((weights / "level0.json").read_text())
     fit = doc["decode"]["fit"]
     assert len(doc["decode"]["label_bias"]) == 12 and fit["split"] == "val" and fit["voxels"] > 0
@@ -116,7 +117,7 @@ def test_sc_calibrate_refuses_the_test_split(dataset, random_weights, tmp_path, 
     shutil.copytree(random_weights, weights)
     before = (weights / "level0.json").read_text()
     root, _ = dataset
-    assert main(["--weights", str(weights), "--data", str(root / "test")]) == 2
+    assert main(["--weights", str(weights), "--split-dir", str(root / "test")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "test split" in err[0]
     assert (weights / "level0.json").read_text() == before

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from complete.cli import main
+from complete.cli.reconstruct import main
 from tests.reconstruct.layouts import write_scan
 
 # The issue gives the HoloLens room as about 9.3 x 2.7 x 10.2 m; a few noisy voxels at the scan's
@@ -162,8 +162,8 @@ def _damage(weights, damage: str, scratch) -> None:
     """Spoil a copy of a weights folder in one of the ways a user meets."""
     import shutil
 
-    from complete.net import LevelNet, preset
-    from complete.weights import save_level
+    from complete.network.checkpoints import save_level
+    from complete.network.level import LevelNet, preset
 
     if damage == "missing":
         shutil.rmtree(weights)
@@ -208,7 +208,7 @@ def test_damaged_shipped_weights_exit_2_before_fusion(random_weights, tmp_path, 
     weights = tmp_path / "models" / "cpu"
     shutil.copytree(random_weights, weights)
     _damage(weights, damage, tmp_path / "scratch")
-    monkeypatch.setattr("complete.shipped.SHIPPED", weights)
+    monkeypatch.setattr("complete.network.shipped.SHIPPED", weights)
     assert main(["--demo", "--out", str(out_dir / "bad.ply")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and str(weights) in err and list(out_dir.iterdir()) == []

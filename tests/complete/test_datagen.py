@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from complete.synth.cli import main
-from complete.format import FORMAT_VERSION, encode_grid, encode_scan, key
+from complete.cli.datagen import main
+from complete.data.format import FORMAT_VERSION, encode_grid, encode_scan, key
 from complete.synth.datagen import generate, read_meta, scene_seed, shard_name
-from reconstruct.errors import InputError
+from reconstruct.runtime.errors import InputError
 from semantics.labels import CLASSES
 from tests.complete.conftest import small_config
 
@@ -103,9 +103,9 @@ def test_resume_refuses_other_settings(train_split):
 def test_crop_dataset_reads_shards_lazily(train_split, monkeypatch):
     """Nothing is decoded up front; each shard is decoded once while its crops are read in shard
     order (with a cache of one shard), and every crop is the window of the stored volumes."""
-    import complete.data as data
-    from complete.data import CropDataset
-    from complete.format import FILL, encode_prediction, encode_scan, key, window
+    import complete.data.datasets as data
+    from complete.data.datasets import CropDataset
+    from complete.data.format import FILL, encode_prediction, encode_scan, key, window
 
     out, manifest = train_split
     decodes = []
@@ -138,7 +138,7 @@ def test_crop_dataset_reads_shards_lazily(train_split, monkeypatch):
 
 
 def test_scene_dataset_holds_whole_volumes(test_split, train_split):
-    from complete.data import SceneDataset
+    from complete.data.datasets import SceneDataset
 
     for out, manifest in (test_split, train_split):
         scene = SceneDataset(out)[0]
@@ -146,7 +146,7 @@ def test_scene_dataset_holds_whole_volumes(test_split, train_split):
 
 
 def test_random_crops_are_a_function_of_seed_and_index(train_split):
-    from complete.data import RandomCrops, SceneDataset
+    from complete.data.datasets import RandomCrops, SceneDataset
 
     ds = SceneDataset(train_split[0])
     scenes = [ds.volumes(i, 0) for i in range(len(ds))]
@@ -164,7 +164,7 @@ def test_random_crops_are_a_function_of_seed_and_index(train_split):
 
 
 def test_old_dataset_folders_are_refused(train_split, tmp_path):
-    from complete.data import CropDataset
+    from complete.data.datasets import CropDataset
 
     out = tmp_path / "old"
     shutil.copytree(train_split[0], out)
@@ -176,13 +176,16 @@ def test_old_dataset_folders_are_refused(train_split, tmp_path):
 
 
 def test_data_module_imports_without_open3d():
-    """Training from shards needs numpy and torch only: complete.data (and the format, the
-    network and the trainer) import with Open3D hidden."""
+    """Training from shards needs numpy and torch only: every module of the data, network and
+    training packages imports with Open3D hidden."""
     import subprocess
     import sys
 
     code = ("import sys; sys.modules['open3d'] = None\n"
-            "import complete.data, complete.format, complete.net, complete.model, complete.train\n"
+            "import pkgutil, importlib, complete.data, complete.network, complete.training\n"
+            "for pkg in (complete.data, complete.network, complete.training):\n"
+            "    for m in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + '.'):\n"
+            "        importlib.import_module(m.name)\n"
             "assert 'open3d' not in [m for m in sys.modules if sys.modules[m] is not None]\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
@@ -190,7 +193,7 @@ def test_data_module_imports_without_open3d():
 
 def test_cli_generates_and_reports(tmp_path, capsys):
     out = tmp_path / "data"
-    assert main(["--out", str(out), "--scenes", "1", "--seed", "9", "--split", "val", "--preset", "small"]) == 0
+    assert main(["--out-dir", str(out), "--scenes", "1", "--seed", "9", "--split", "val", "--preset", "small"]) == 0
     assert "1 val scenes" in capsys.readouterr().err
     assert json.loads((out / "manifest.json").read_text())["split"] == "val"
 
@@ -201,7 +204,7 @@ def test_cli_generates_and_reports(tmp_path, capsys):
     ([], "--scenes"),
 ])
 def test_cli_bad_input_exits_2(tmp_path, capsys, args, message):
-    assert main(["--out", str(tmp_path / "d")] + args) == 2
+    assert main(["--out-dir", str(tmp_path / "d")] + args) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
 
@@ -209,7 +212,7 @@ def test_cli_bad_input_exits_2(tmp_path, capsys, args, message):
 def test_cli_out_must_be_a_folder(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
-    assert main(["--out", str(f), "--scenes", "1"]) == 2
+    assert main(["--out-dir", str(f), "--scenes", "1"]) == 2
     assert "must be a folder" in capsys.readouterr().err
 
 

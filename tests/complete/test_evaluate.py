@@ -7,12 +7,15 @@ import shutil
 import numpy as np
 import pytest
 
-from complete.eval_cli import complete_main, eval_main
-from complete.evaluate import (METHODS, PREDICTION_FORMAT, Method, MethodOptions, Prediction, complete_mesh,
-                               completion_mesh, distance_sums, grid_bounds, level_grid, produce, scene_config,
-                               surface_distance)
-from complete.format import FORMAT_VERSION, key
-from complete.metrics import MeshSums, input_tdf, l1_sums, point_sums, sample_surface
+from complete.cli.evaluate import main as eval_main
+from complete.cli.predict import main as predict_main
+from complete.data.format import FORMAT_VERSION, key
+from complete.data.splits import grid_bounds, level_grid
+from complete.evaluation.methods import METHODS, Method, MethodOptions, Prediction, completion_mesh
+from complete.evaluation.metrics import MeshSums, distance_sums, input_tdf, l1_sums, point_sums, sample_surface
+from complete.evaluation.predictions import PREDICTION_FORMAT, produce
+from complete.evaluation.scoring import complete_mesh, scene_config
+from reconstruct.distance import surface_distance
 
 #: The input method's mesh is the fused surface: within a quarter voxel of the scene's own on average
 #: (sensor noise and fusion); a frame off by half a voxel would put it twice as far.
@@ -54,7 +57,7 @@ def _hand_split(root):
 
 
 def test_l1_pools_the_four_regions_over_scenes_by_summing(tmp_path):
-    from complete.evaluate import evaluate
+    from complete.evaluation.scoring import evaluate
 
     data, pred = _hand_split(tmp_path)
     report = evaluate(pred, data)
@@ -78,13 +81,6 @@ def test_l1_pools_the_four_regions_over_scenes_by_summing(tmp_path):
     assert report["semantics"]["vis"]["voxels"] == 1 and report["semantics"]["int"]["voxels"] == 2
     assert report["semantics"]["int"]["classes"]["wall"]["accuracy"] == pytest.approx(1.0)
     assert report["mesh"] is None
-
-
-def test_surface_threshold_is_one_value_across_packages():
-    from complete.net import SURFACE_VOXELS
-    from semantics.metrics import SURFACE_VOXELS as SEMANTIC_SURFACE
-
-    assert SURFACE_VOXELS == SEMANTIC_SURFACE == 1.5
 
 
 def square(z: float, size: float = 1.0):
@@ -143,7 +139,7 @@ def test_the_regenerated_scene_is_the_shards_complete_mesh(split):
 
 
 def test_another_seed_is_not_the_shards_scene(split):
-    from reconstruct.errors import InputError
+    from reconstruct.runtime.errors import InputError
 
     shard = split.shards[0]
     arrays = split.load(shard, levels=1)
@@ -160,7 +156,7 @@ def _run(main, argv, capsys):
 @pytest.fixture(scope="module")
 def input_prediction(split, tmp_path_factory):
     out = tmp_path_factory.mktemp("pred") / "input"
-    assert complete_main(["--data", str(split.root), "--out", str(out), "--method", "input"]) == 0
+    assert predict_main(["--split-dir", str(split.root), "--out-dir", str(out), "--method", "input"]) == 0
     return out
 
 
@@ -175,7 +171,7 @@ def test_the_input_method_end_to_end(split, input_prediction, tmp_path, capsys):
     with np.load(pred / names[0]) as p:
         assert p["tdf"].dtype == np.float16 and p["labels"].dtype == np.uint8 and not p["labels"].any()
 
-    code, err = _run(eval_main, ["--pred", pred, "--data", split.root, "--out", tmp_path / "r"], capsys)
+    code, err = _run(eval_main, ["--pred", pred, "--split-dir", split.root, "--report", tmp_path / "r"], capsys)
     assert code == 0 and len(err) == 1 and err[0].startswith("sc-eval: input on 2 scenes"), err
     report = json.loads((tmp_path / "r.json").read_text())
     assert {"method", "commit", "data", "data_seed", "split", "scenes", "l1", "semantics", "mesh",
@@ -218,10 +214,10 @@ def _oracle(options: MethodOptions):
 def test_a_registered_method_is_offered_and_scored(split, tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(METHODS, "oracle", Method("oracle", _oracle, "the target itself (test stub)"))
     pred = tmp_path / "oracle"
-    code, err = _run(complete_main, ["--data", split.root, "--out", pred, "--method", "oracle"], capsys)
+    code, err = _run(predict_main, ["--split-dir", split.root, "--out-dir", pred, "--method", "oracle"], capsys)
     assert code == 0, err
     assert json.loads((pred / "prediction.json").read_text())["scenes"]["scene-000000.npz"]["stub"] is True
-    assert eval_main(["--pred", str(pred), "--data", str(split.root)]) == 0
+    assert eval_main(["--pred", str(pred), "--split-dir", str(split.root)]) == 0
     report = json.loads((pred / "eval.json").read_text())
     assert all(v == pytest.approx(0.0) for v in report["l1"]["prediction"].values())
     for name in ("vis", "int"):
@@ -234,7 +230,7 @@ def test_a_registered_method_is_offered_and_scored(split, tmp_path, monkeypatch,
 
 
 def test_ours_completes_every_level_of_a_shard(split, random_weights):
-    from complete.format import FILL, window
+    from complete.data.format import FILL, window
 
     arrays = split.load(split.shards[0])
     crop = {}  # a 32 x 32 x 32 corner of the scene (and its coarser levels), to keep the test fast
@@ -256,7 +252,7 @@ def test_ours_completes_every_level_of_a_shard(split, random_weights):
 def test_a_coarser_level_is_served_and_scored_as_level_0(split, random_weights, tmp_path, capsys):
     """sc-complete --level 1 (the ablations' 9.4 cm): the split serves level 1 as level 0, the
     model runs from level 1, the predictions have level 1's shape and sc-eval scores them there."""
-    from complete.evaluate import read_split
+    from complete.data.splits import read_split
 
     coarse = read_split(split.root, level=1)
     arrays, full = coarse.load(coarse.shards[0]), split.load(split.shards[0])
@@ -268,13 +264,13 @@ def test_a_coarser_level_is_served_and_scored_as_level_0(split, random_weights, 
         for suffix in ("safetensors", "json"):
             shutil.copy(random_weights / f"level{lv}.{suffix}", weights)
     pred = tmp_path / "p"
-    assert complete_main(["--data", str(split.root), "--out", str(pred), "--weights", str(weights), "--level", "1",
+    assert predict_main(["--split-dir", str(split.root), "--out-dir", str(pred), "--weights", str(weights), "--level", "1",
                           "--no-mesh"]) == 0
     record = json.loads((pred / "prediction.json").read_text())
     assert record["level"] == 1
     with np.load(pred / split.shards[0]["file"]) as data:
         assert data["tdf"].shape == full[key(1, "known")].shape
-    assert eval_main(["--pred", str(pred), "--data", str(split.root)]) == 0
+    assert eval_main(["--pred", str(pred), "--split-dir", str(split.root)]) == 0
     report = json.loads((pred / "eval.json").read_text())
     sums = [0.0, 0]
     for shard in split.shards:
@@ -284,23 +280,23 @@ def test_a_coarser_level_is_served_and_scored_as_level_0(split, random_weights, 
         sums = [sums[0] + t, sums[1] + c]
     assert report["l1"]["input"]["entire"] == pytest.approx(sums[0] / sums[1], rel=1e-6)
     assert report["voxel_size_m"] == pytest.approx(float(full[key(1, "voxel_size")]))
-    assert complete_main(["--data", str(split.root), "--out", str(tmp_path / "q"), "--weights", str(weights)]) == 2
+    assert predict_main(["--split-dir", str(split.root), "--out-dir", str(tmp_path / "q"), "--weights", str(weights)]) == 2
     assert "evaluating level 0 needs its weights" in capsys.readouterr().err
 
 
 def test_ours_without_weights_asks_for_them(split, tmp_path, monkeypatch, capsys):
-    import complete.shipped
+    import complete.network.shipped
 
-    monkeypatch.setattr(complete.shipped, "SHIPPED", tmp_path / "none")
-    code, err = _run(complete_main, ["--data", split.root, "--out", tmp_path / "p"], capsys)
+    monkeypatch.setattr(complete.network.shipped, "SHIPPED", tmp_path / "none")
+    code, err = _run(predict_main, ["--split-dir", split.root, "--out-dir", tmp_path / "p"], capsys)
     assert code == 2 and len(err) == 1 and "--weights DIR" in err[0], err
     assert not (tmp_path / "p").exists()
 
 
 def test_the_shipped_weights_are_the_default(split, random_weights, tmp_path, monkeypatch):
-    import complete.shipped
+    import complete.network.shipped
 
-    monkeypatch.setattr(complete.shipped, "SHIPPED", random_weights)
+    monkeypatch.setattr(complete.network.shipped, "SHIPPED", random_weights)
     seen = []
     spy = Method("ours", lambda options: seen.append(options.weights) or _oracle(options), uses_weights=True)
     monkeypatch.setitem(METHODS, "ours", spy)
@@ -366,35 +362,35 @@ def test_sc_eval_bad_input_fails_in_one_line(case, split, input_prediction, tmp_
     breaks, match = EVAL_CASES[case]
     breaks(pred, data)
     before = sorted(p.name for p in pred.iterdir()) if pred.exists() else None
-    code, err = _run(eval_main, ["--pred", pred, "--data", data], capsys)
+    code, err = _run(eval_main, ["--pred", pred, "--split-dir", data], capsys)
     assert code == 2 and len(err) == 1 and match in err[0], err
     assert err[0].startswith("sc-eval: error: ")
     after = sorted(p.name for p in pred.iterdir()) if pred.exists() else None
     assert after == before  # no report, no temporary file
 
 
-COMPLETE_CASES = {
-    "data folder missing": (["--data", "{tmp}/nothing"], "no such folder"),
-    "a data folder of another format version": (["--data", "{old}"], "dataset format 1"),
+PREDICT_CASES = {
+    "data folder missing": (["--split-dir", "{tmp}/nothing"], "no such folder"),
+    "a data folder of another format version": (["--split-dir", "{old}"], "dataset format 1"),
     "weights that are not there": (["--weights", "{tmp}/no-weights"], "expected a folder of ScanComplete weights"),
-    "an output folder with files": (["--out", "{full}"], "already holds files; pass --force"),
+    "an output folder with files": (["--out-dir", "{full}"], "already holds files; pass --force"),
 }
 
 
-@pytest.mark.parametrize("case", COMPLETE_CASES)
-def test_sc_complete_bad_input_fails_in_one_line(case, split, tmp_path, capsys):
+@pytest.mark.parametrize("case", PREDICT_CASES)
+def test_sc_predict_bad_input_fails_in_one_line(case, split, tmp_path, capsys):
     old = tmp_path / "old"
     shutil.copytree(split.root, old)
     _write_manifest_version(old, 1)
     full = tmp_path / "full"
     full.mkdir()
     (full / "notes.txt").write_text("mine")
-    args = {"--data": str(split.root), "--out": str(tmp_path / "p"), "--weights": str(tmp_path / "w")}
-    extra, match = COMPLETE_CASES[case]
+    args = {"--split-dir": str(split.root), "--out-dir": str(tmp_path / "p"), "--weights": str(tmp_path / "w")}
+    extra, match = PREDICT_CASES[case]
     for flag, value in zip(extra[::2], extra[1::2]):
         args[flag] = value.format(tmp=tmp_path, old=old, full=full)
     (tmp_path / "w").mkdir()
-    code, err = _run(complete_main, [x for kv in args.items() for x in kv], capsys)
+    code, err = _run(predict_main, [x for kv in args.items() for x in kv], capsys)
     assert code == 2 and len(err) == 1 and match in err[0], err
     assert not (tmp_path / "p").exists() and sorted(p.name for p in full.iterdir()) == ["notes.txt"]
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from complete.metrics import input_tdf, mesh_metrics, region_masks, tdf_l1
+from complete.evaluation.metrics import input_tdf, mesh_metrics, region_masks, tdf_l1
 
 
 def test_l1_regions_are_the_right_voxel_sets():
@@ -63,7 +63,7 @@ def test_mesh_metrics_see_missing_surface_as_lost_completeness():
 
 
 def test_observed_free_share_counts_points_in_space_the_input_saw_free():
-    from complete.metrics import observed_free_share
+    from complete.evaluation.metrics import observed_free_share
     from reconstruct.types import VoxelGrid
 
     tsdf = np.full((4, 1, 1), 3.0, np.float32)

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 import torch
 
-from complete.groups import GROUPS, OFFSETS, merge_groups, split_groups
-from complete.model import LevelRunner, ScanComplete, Tiling
-from complete.net import LevelNet, preset
-from complete.numerics import Numerics, choose_numerics
-from complete.train import encode_targets, level_loss
-from semantics.weights import class_weights
+from complete.network.groups import GROUPS, OFFSETS, merge_groups, split_groups
+from complete.network.hierarchy import LevelRunner, ScanComplete, Tiling
+from complete.network.level import LevelNet, preset
+from complete.network.numerics import Numerics, choose_numerics
+from complete.training.loss import encode_targets, level_loss
+from semantics.class_weights import class_weights
 
 #: fp32 sums of a few hundred products in another order (tiles, oneDNN's blocking) differ by
 #: rounding only; the issue's bound for tiled against whole-scene inference.
@@ -124,7 +124,7 @@ def test_earlier_groups_change_the_prediction():
 def test_decode_labels_follows_the_tdf():
     """Surface gets the best non-empty class, a truncated (or NaN) TDF gets empty, and elsewhere
     the most likely class; label_regions, which the calibration reads, names the same voxel sets."""
-    from complete.net import decode_labels, label_regions
+    from complete.network.level import decode_labels, label_regions
 
     tdf = torch.tensor([0.5, 1.0, 2.0, 2.0, 3.0, float("nan")])
     logits = torch.full((6, 12), -1.0)
@@ -171,7 +171,7 @@ def test_own_predictions_are_what_inference_feeds_the_later_groups(name):
     rng = np.random.default_rng(4)
     coarse = (rng.uniform(0, 3, (4, 3, 5)).astype(np.float32), rng.integers(0, 12, (4, 3, 5)).astype(np.uint8))
     tdf, labels = LevelRunner(net, "cpu", Numerics("fp32"), max_memory=None).run(scan, coarse)
-    from complete.net import encode_prediction_t
+    from complete.network.level import encode_prediction_t
 
     coarse_t = encode_prediction_t(torch.from_numpy(coarse[0]), torch.from_numpy(coarse[1]))[None]
     own = net.own_predictions(torch.from_numpy(scan)[None], coarse_t)
@@ -189,7 +189,8 @@ def test_output_has_the_input_size(shape):
     for lv in range(3):
         scans.append(random_scan(s, lv))
         s = tuple(max(1, x // 2) for x in s)
-    for lv, (tdf, labels, _) in enumerate(model.complete_levels(scans)):
+    for lv, result in enumerate(model.complete_levels(scans)):
+        tdf, labels = result.tdf, result.labels
         assert tdf.shape == labels.shape == scans[lv].shape[1:]
         assert tdf.dtype == np.float32 and labels.dtype == np.uint8
         assert tdf.min() >= 0 and tdf.max() <= 3
@@ -210,9 +211,9 @@ def test_tiled_inference_equals_whole_scene_inference(max_memory):
     assert tilings[0].count == 8 and all(n > 1 for n in np.ceil(np.array(tilings[0].shape) / tilings[0].size))
     model.max_memory = max_memory  # 1 byte: no scene-sized map fits, every tile recomputes its features
     tiled = model.complete_levels(scans, tiling=tilings)
-    for (wt, wl, _), (tt, tl, _) in zip(whole, tiled):
-        assert np.abs(wt - tt).max() <= TILED_ATOL
-        assert np.mean(wl != tl) < 1e-3  # an argmax may flip where two classes tie to rounding
+    for w, t in zip(whole, tiled):
+        assert np.abs(w.tdf - t.tdf).max() <= TILED_ATOL
+        assert np.mean(w.labels != t.labels) < 1e-3  # an argmax may flip where two classes tie to rounding
 
 
 def test_tiles_are_chosen_from_the_memory_budget():
@@ -250,7 +251,7 @@ def test_training_loss_goes_down_on_a_tiny_batch():
 
 
 def test_numerics_follow_the_cpu_flags(monkeypatch):
-    import complete.numerics as numerics
+    import complete.network.numerics as numerics
 
     monkeypatch.setattr(numerics, "cpu_flags", lambda: frozenset({"avx512f", "amx_bf16"}))
     assert choose_numerics("cpu").mode == "bf16"

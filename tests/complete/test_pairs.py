@@ -4,7 +4,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from complete.synth.pairs import CropConfig, Targets, has_objects, sample_crops, voxel_centres, window
+from complete.data.format import holds_object, window
+from complete.synth.pairs import CropConfig, Targets, sample_crops, voxel_centres
 from reconstruct.types import TRUNCATION_VOXELS
 from semantics.labels import CLASS_ID, STRUCTURAL
 
@@ -131,7 +132,7 @@ def test_crops_have_the_paper_sizes_and_nest_in_the_coarser_targets(two_room_pai
 def test_structure_only_crops_are_mostly_dropped(two_room_pair):
     crops = sample_crops(two_room_pair, CropConfig(keep_structural_only=0.0), np.random.default_rng(0))
     for c in crops:
-        assert all(has_objects(l, t) for l, t in zip(c.target_labels, c.target_tdf))
+        assert all(holds_object(l, t) for l, t in zip(c.target_labels, c.target_tdf))
     # The same scene with every surface relabelled as wall: only the 10% lottery keeps crops.
     walls = [Targets(t.tdf, np.where(t.labels > 0, CLASS_ID["wall"], 0).astype(np.uint8)) for t in two_room_pair.targets]
     bare = dataclasses.replace(two_room_pair, targets=tuple(walls))
@@ -145,6 +146,6 @@ def test_has_objects():
     labels = np.zeros((4, 4, 4), np.uint8)
     tdf = np.full((4, 4, 4), 3.0, np.float32)
     labels[0, 0, 0], tdf[0, 0, 0] = CLASS_ID["wall"], 0.2
-    assert not has_objects(labels, tdf)
+    assert not holds_object(labels, tdf)
     labels[1, 1, 1], tdf[1, 1, 1] = CLASS_ID["chair"], 0.5
-    assert has_objects(labels, tdf)
+    assert holds_object(labels, tdf)

@@ -8,8 +8,8 @@ import pytest
 
 from complete.pipeline import Pipeline, PipelineConfig
 from complete.types import CompletionResult
-from reconstruct.errors import InputError
 from reconstruct.fusion import FusionConfig, TSDFFusion
+from reconstruct.runtime.errors import InputError
 from reconstruct.synthetic import demo_frames
 
 
@@ -252,9 +252,9 @@ def test_complete_false_reconstructs_only_and_a_given_completer_wins(shipped, ca
 def test_bad_explicit_weights_fail_in_one_line_before_any_frame_is_read(random_weights, tmp_path, damage):
     import shutil
 
-    from complete.net import LevelNet, preset
-    from complete.weights import save_level
-    from reconstruct.errors import CheckpointError
+    from complete.network.checkpoints import save_level
+    from complete.network.level import LevelNet, preset
+    from reconstruct.runtime.errors import CheckpointError
 
     weights = tmp_path / "w"
     if damage != "missing":
@@ -299,7 +299,7 @@ class ExactCompletion:
         self.raycaster = SceneRaycaster(scene)
 
     def complete(self, grids):
-        from complete.net import SURFACE_VOXELS
+        from semantics.labels import SURFACE_VOXELS
 
         grid = grids.finest
         centres = grid.voxel_to_world(np.indices(grid.shape).reshape(3, -1).T)

@@ -4,7 +4,7 @@ import pytest
 
 from complete.synth.geometry import Part, box, prism, signed_volume
 from complete.synth.scene import PRESETS, SceneConfig, generate_scene
-from reconstruct.errors import InputError
+from reconstruct.runtime.errors import InputError
 from semantics.labels import CLASS_ID, CLASSES, NUM_CLASSES
 
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from complete.metrics import input_tdf, tdf_l1
+from complete.evaluation.metrics import input_tdf, tdf_l1
 from tests.conftest import PACKAGE_WEIGHTS
 
 pytestmark = pytest.mark.skipif(not (PACKAGE_WEIGHTS / "level0.safetensors").is_file(),
@@ -14,13 +14,13 @@ pytestmark = pytest.mark.skipif(not (PACKAGE_WEIGHTS / "level0.safetensors").is_
 
 @pytest.fixture(scope="module")
 def model():
-    from complete.model import ScanComplete
+    from complete.network.hierarchy import ScanComplete
 
     return ScanComplete.load(PACKAGE_WEIGHTS)
 
 
 def test_the_shipped_weights_are_the_cpu_preset_of_every_level(model):
-    from complete.net import preset
+    from complete.network.level import preset
 
     assert model.levels == 3 and model.first == 0
     for lv, net in enumerate(model.nets):
@@ -48,9 +48,9 @@ def test_the_shipped_weights_complete_a_synthetic_scan(model, small_pair):
 def test_sc_reconstruct_completes_the_hololens_scan_by_default(hololens_dir, out_dir, monkeypatch):
     """The default run (no --weights) on every third frame of the HoloLens room: a PLY with label
     and observed, and more surface than the same run with --no-complete."""
-    from complete.cli import main
+    from complete.cli.reconstruct import main
 
-    monkeypatch.setattr("complete.shipped.SHIPPED", PACKAGE_WEIGHTS)
+    monkeypatch.setattr("complete.network.shipped.SHIPPED", PACKAGE_WEIGHTS)
     args = ["--rgbd", str(hololens_dir), "--stride", "3"]
     assert main(args + ["--out", str(out_dir / "completed.ply")]) == 0
     assert main(args + ["--out", str(out_dir / "fused.ply"), "--no-complete"]) == 0

@@ -4,17 +4,22 @@ import os
 import shutil
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from complete.format import key
-from complete.model import ScanComplete
-from complete.train import TrainConfig, build_parser, config_from_args, full_height_crop, main, read_log, train
-from complete.weights import load_checkpoint, load_level, save_level
-from reconstruct.errors import CheckpointError
+from complete.cli.train import build_parser, main, overrides_from_args
+from complete.data.format import key
+from complete.network.checkpoints import load_checkpoint, load_level, save_level
+from complete.network.hierarchy import ScanComplete
+from complete.training.config import TrainConfig
+from complete.training.loop import full_height_crop, read_log, recipe_configs, train
+from complete.training.recipes import get_recipe
+from reconstruct.runtime.errors import CheckpointError
+from tests.conftest import PACKAGE_WEIGHTS
 
 TINY = dict(preset="tiny", batch=2, val_every=3, val_crops=2, checkpoint_every=3, crop=(16, 16, 16))
 
@@ -92,7 +97,7 @@ def test_finer_level_trains_on_the_coarser_predictions(dataset, coarse_run, tmp_
 
 def test_the_coarse_cache_follows_the_coarse_weights(dataset, coarse_run, tmp_path):
     """Cached coarse predictions are reused only for the weights that made them."""
-    from complete.train import _coarse_cache, load_scenes
+    from complete.training.loop import _coarse_cache, load_scenes
 
     out = tmp_path / "cache"
     shutil.copytree(coarse_run[0], out, ignore=shutil.ignore_patterns("level2"))
@@ -117,7 +122,7 @@ def test_a_mismatched_checkpoint_fails_in_one_line(dataset, coarse_run, tmp_path
     with pytest.raises(CheckpointError, match="another architecture: .*shared"):
         load_checkpoint(out / "level2" / "checkpoint.pt",
                         tiny_config(dataset[0], out, group_weights="shared").level_config())
-    args = ["--data", str(dataset[0]), "--level", "2", "--preset", "cpu", "--out", str(out), "--resume", "--steps", "6"]
+    args = ["--data", str(dataset[0]), "--level", "2", "--preset", "cpu", "--out-dir", str(out), "--resume", "--steps", "6"]
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "checkpoint of another architecture" in err and "scan_width" in err
@@ -146,7 +151,7 @@ def test_bad_weights_fail_in_one_line(coarse_run, tmp_path, damage):
 
 
 def test_cli_refuses_to_overwrite_a_run_without_resume(dataset, coarse_run, capsys):
-    args = ["--data", str(dataset[0]), "--level", "2", "--preset", "tiny", "--out", str(coarse_run[0]), "--steps", "1"]
+    args = ["--data", str(dataset[0]), "--level", "2", "--preset", "tiny", "--out-dir", str(coarse_run[0]), "--steps", "1"]
     assert main(args) == 2
     assert "--resume" in capsys.readouterr().err
 
@@ -158,8 +163,8 @@ def test_two_process_ddp_training(dataset, tmp_path):
         pytest.skip(f"{torchrun} is absent")
     out = tmp_path / "ddp"
     cmd = [str(torchrun), "--nproc-per-node", "2", "--master-port", str(29500 + os.getpid() % 1000),
-           "-m", "complete.train", "--data", str(dataset[0]), "--level", "2", "--preset", "tiny",
-           "--out", str(out), "--steps", "2", "--batch", "1", "--crop", "16", "16", "16", "--val-crops", "1"]
+           "-m", "complete.cli.train", "--data", str(dataset[0]), "--level", "2", "--preset", "tiny",
+           "--out-dir", str(out), "--steps", "2", "--batch", "1", "--crop", "16", "16", "16", "--val-crops", "1"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=Path(__file__).parents[2])
     assert result.returncode == 0, result.stderr[-3000:]
@@ -170,7 +175,7 @@ def test_two_process_ddp_training(dataset, tmp_path):
 
 
 def test_resume_takes_settings_a_checkpoint_predates_as_their_defaults():
-    from complete.train import _settings_diff
+    from complete.training.loop import _settings_diff
 
     mine = {"seed": 0, "object_bias": 0.5, "batch": 4}
     assert _settings_diff({"seed": 0, "batch": 4}, mine) == []  # object_bias: the default, 0.5
@@ -182,8 +187,50 @@ def test_full_height_crops_span_the_tallest_scene():
     scenes = [{key(1, "known"): np.zeros((40, h, 30), bool)} for h in (36, 41, 18)]
     assert full_height_crop((32, 32, 32), scenes, 1) == (32, 42, 32)  # 41 rounded up to even
     assert full_height_crop((32, 64, 32), scenes[:1], 1) == (32, 36, 32)
-    args = build_parser().parse_args(["--data", "d", "--level", "0", "--out", "o", "--full-height"])
-    assert config_from_args(args).full_height and not TrainConfig(data="d", level=0, out="o").full_height
+
+
+def _cli_configs(*argv):
+    args = build_parser().parse_args(["--data", "d", "--out-dir", "o", *argv])
+    return recipe_configs(get_recipe(args.recipe), args.data, args.out_dir,
+                          None if args.level is None else [args.level], **overrides_from_args(args))
+
+
+def test_the_cpu_recipe_is_what_the_shipped_weights_were_trained_with():
+    """Every setting that decides what a level learns, as the shipped levels' JSON records it."""
+    from complete.training.config import RUN_ONLY
+
+    configs = _cli_configs()  # sc-train's defaults: the cpu recipe, every level
+    assert [c.level for c in configs] == [2, 1, 0]
+    for cfg in configs:
+        shipped = json.loads((PACKAGE_WEIGHTS / f"level{cfg.level}.json").read_text())["info"]["train"]
+        mine = asdict(cfg)
+        learned = [k for k in mine if k not in RUN_ONLY + ("data", "out")]
+        assert {k: mine[k] for k in learned} == {k: shipped.get(k, mine[k]) for k in learned}, cfg.level
+        assert mine["steps"] == shipped["steps"]
+    assert get_recipe("cpu").calibration_scenes == json.loads(
+        (PACKAGE_WEIGHTS / "level0.json").read_text())["decode"]["fit"]["scenes"]
+
+
+def test_a_setting_on_the_command_line_replaces_the_recipes():
+    (level0,) = _cli_configs("--level", "0")
+    assert level0.full_height and level0.self_feed == 0.5 and level0.steps == 1200 and level0.recipe == "cpu"
+    (level0,) = _cli_configs("--level", "0", "--no-full-height", "--steps", "7")
+    assert not level0.full_height and level0.steps == 7 and level0.self_feed == 0.5
+    assert not TrainConfig(data="d", level=0, out="o").full_height
+
+
+def test_an_ablation_recipe_trains_one_level_on_the_shipped_coarser_levels():
+    (cfg,) = _cli_configs("--recipe", "ablation-non-autoregressive")
+    assert cfg.level == 1 and not cfg.autoregressive and cfg.steps == 1500
+    from complete.network import shipped
+
+    assert Path(cfg.coarse) == shipped.SHIPPED  # the weights sc-reconstruct uses by default
+
+
+def test_a_recipe_without_the_level_asked_for_is_refused(capsys):
+    assert main(["--data", "d", "--out-dir", "o", "--recipe", "ablation-shared", "--level", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "trains levels [1], not level 0" in err
 
 
 def test_a_run_records_the_crop_it_trained_on(coarse_run):

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from complete.cli import main
+from complete.cli.reconstruct import main
 from tests.conftest import REPO
 from tests.reconstruct.layouts import write_scan
 

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from reconstruct.errors import InputError
 from reconstruct.fusion import FusionConfig, TSDFFusion
+from reconstruct.runtime.errors import InputError
 from reconstruct.types import TRUNCATION_VOXELS
 from tests.conftest import NEIGHBOURHOOD, ROOM_BOX, depth_margin
 

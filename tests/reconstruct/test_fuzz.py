@@ -15,18 +15,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from reconstruct.errors import InputError
-from reconstruct.readers import (
-    _load_intrinsics,
-    _load_matrix,
-    _read_tum_list,
-    image_size,
-    load_frames,
-    read_color,
-    read_depth_png,
-    read_pinhole_json,
-    read_trajectory_log,
-)
+from reconstruct.readers import (_load_intrinsics, _load_matrix, _read_tum_list, image_size, load_frames, read_color,
+                                 read_depth_png, read_pinhole_json, read_trajectory_log)
+from reconstruct.runtime.errors import InputError
 from reconstruct.types import check_pose
 
 #: Examples per property: the nine properties below take about 5 s together on a busy 2-core machine.

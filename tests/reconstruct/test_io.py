@@ -4,8 +4,9 @@ import os
 import numpy as np
 import pytest
 
-from reconstruct.errors import InputError
-from reconstruct.io import load_grid, save_grid, write_npz
+from reconstruct.grid_files import load_grid, save_grid
+from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.outputs import write_npz
 from reconstruct.types import VoxelGrid
 
 
@@ -35,7 +36,7 @@ def test_a_file_whose_arrays_disagree_is_an_input_error(tmp_path):
 
 
 def test_outputs_appear_together_or_not_at_all(tmp_path):
-    from reconstruct.io import make_output_folder, outputs_together, write_json
+    from reconstruct.runtime.outputs import make_output_folder, outputs_together, write_json
 
     with pytest.raises(RuntimeError, match="stopped"):
         with outputs_together():

@@ -4,8 +4,8 @@ import shutil
 import numpy as np
 import pytest
 
-from reconstruct.errors import InputError
-from reconstruct.readers import associate_tum, _read_tum_list, detect_format, load_frames, tum_pose
+from reconstruct.readers import _read_tum_list, associate_tum, detect_format, load_frames, tum_pose
+from reconstruct.runtime.errors import InputError
 from tests.reconstruct.layouts import DEPTH_STEP, WRITERS
 
 POSE_ATOL = 1e-6  # text round trip of poses

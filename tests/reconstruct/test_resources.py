@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from complete.cli import main
+from complete.cli.reconstruct import main
 from complete.pipeline import Pipeline, PipelineConfig
 from reconstruct import resources
-from reconstruct.errors import InputError
 from reconstruct.fusion import FusionConfig, TSDFFusion
 from reconstruct.resources import available_memory, estimate_memory, grid_shape
+from reconstruct.runtime.errors import InputError
 
 #: The estimated grid covers the exported one: the survey's 24 frames see nearly all of a room,
 #: and its padding and rounding are the export's. It may be larger by a few coarsest voxels a side.

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from reconstruct.errors import InputError
+from reconstruct.runtime.errors import InputError
 from reconstruct.types import Intrinsics, RGBDFrame, VoxelGrid
 
 ROUND_TRIP_ATOL = 1e-9  # metres: float64 arithmetic only

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
+from semantics.class_weights import class_weights
 from semantics.labels import CLASS_ID
 from semantics.metrics import SEMANTIC_SETS, confusion, semantic_confusions, semantic_masks, summary
-from semantics.weights import class_weights
 
 
 def test_confusion_accuracy_and_iou_by_hand():

@@ -131,7 +131,7 @@ def test_completed_needs_observed_flags(tmp_path, capsys):
                    "no per-vertex 'observed' property")
 
 
-@pytest.mark.parametrize("module", ["viz.cli", "complete.cli"])
+@pytest.mark.parametrize("module", ["viz.cli", "complete.cli.reconstruct"])
 def test_without_a_context_both_clis_exit_3_naming_the_packages(room_ply, tmp_path, module):
     import os
     import subprocess

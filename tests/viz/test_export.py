@@ -3,7 +3,7 @@ and colour; the numbers that go with a mesh."""
 import numpy as np
 import pytest
 
-from reconstruct.errors import InputError
+from reconstruct.runtime.errors import InputError
 from tests.viz.conftest import labelled_room
 from viz.export import read_mesh, write_mesh
 from viz.mesh import Mesh, describe_mesh, mesh_stats

@@ -368,7 +368,7 @@ def test_observed_surface_matches_a_per_voxel_reference():
 
 @pytest.mark.parametrize("field, value", [("color", "grey"), ("completion_surface", "iso")])
 def test_mesh_config_refuses_unknown_modes(field, value):
-    from reconstruct.errors import InputError
+    from reconstruct.runtime.errors import InputError
 
     with pytest.raises(InputError, match=field):
         MeshConfig(**{field: value})

@@ -143,7 +143,7 @@ def test_rendering_is_repeatable(renderer, room):
 
 
 def test_a_mesh_without_colours_renders_plain_and_without_labels_refuses_semantic(renderer, room):
-    from reconstruct.errors import InputError
+    from reconstruct.runtime.errors import InputError
 
     bare = Mesh(room.vertices, room.faces)
     config = RenderConfig(**GOLDEN)
@@ -174,7 +174,7 @@ def test_completed_mode_tints_exactly_the_completed_vertices(room):
 
 
 def test_completed_mode_renders_the_tint_and_needs_observed_flags(renderer, room):
-    from reconstruct.errors import InputError
+    from reconstruct.runtime.errors import InputError
 
     config = RenderConfig(**GOLDEN, view="top", **UNSHADED)
     bare = Mesh(room.vertices, room.faces, None, room.labels)
@@ -198,7 +198,7 @@ def test_an_empty_mesh_renders_the_background(renderer):
 @pytest.mark.parametrize("bad, match", [(dict(size=(0, 10)), "image size"), (dict(view="side"), "view"),
                                         (dict(ceiling_cut=-1.0), "ceiling_cut")])
 def test_render_config_is_validated(bad, match):
-    from reconstruct.errors import InputError
+    from reconstruct.runtime.errors import InputError
 
     with pytest.raises(InputError, match=match):
         RenderConfig(**bad)

@@ -49,7 +49,7 @@ def test_legend_shows_every_class_colour():
 def test_write_png_is_atomic_and_png_only(tmp_path):
     from PIL import Image
 
-    from reconstruct.errors import InputError
+    from reconstruct.runtime.errors import InputError
 
     image = np.zeros((4, 5, 3), np.uint8)
     image[1, 2] = (1, 2, 3)

@@ -1,7 +1,7 @@
 """The ScanComplete weights that ship inside the package.
 
-They live in ``complete/models/cpu/``: the ``cpu`` preset's ``level0.safetensors`` + ``level0.json``
-to ``level2.*``, in the format of :mod:`complete.weights`, installed with the package as package
+They live in ``complete/network/weights/cpu/``: the ``cpu`` recipe's ``level0.safetensors`` +
+``level0.json`` to ``level2.*``, in the format of :mod:`complete.network.checkpoints`, installed with the package as package
 data (``[options.package_data]`` in setup.cfg). The folder is data, not a Python package. This
 module imports neither numpy nor torch, so that a run can learn that no weights ship without
 importing torch.
@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 #: The folder of the shipped weights (it may be missing or empty: no weights ship with this installation).
-SHIPPED = Path(__file__).resolve().parent / "models" / "cpu"
+SHIPPED = Path(__file__).resolve().parent / "weights" / "cpu"
 
 
 def shipped_weights() -> Path | None:

@@ -44,10 +44,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from semantics.labels import NUM_CLASSES
-
-from .format import PREDICTION_CHANNELS, SCAN_CHANNELS, TRUNCATION
-from .groups import GROUPS, merge_groups, split_groups
+from complete.data.format import PREDICTION_CHANNELS, SCAN_CHANNELS, TRUNCATION
+from complete.network.groups import GROUPS, merge_groups, split_groups
+from semantics.labels import NUM_CLASSES, SURFACE_VOXELS
 
 #: Version of the network's parameter layout; weights of another version are refused.
 ARCH_VERSION = 1
@@ -460,10 +459,6 @@ class LevelNet(nn.Module):
 def space_to_depth(x: torch.Tensor) -> torch.Tensor:
     """(B, C, X, Y, Z), X, Y, Z even -> (B, 8 * C, X/2, Y/2, Z/2): each cell's 8 voxel groups as channels."""
     return split_groups(x).flatten(1, 2)
-
-
-#: A voxel is surface where its TDF is below this, voxels (the official code's threshold).
-SURFACE_VOXELS = 1.5
 
 
 def label_regions(tdf):

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .format import TRUNCATION
-from .net import SURFACE_VOXELS
+from complete.data.format import TRUNCATION
+from semantics.labels import SURFACE_VOXELS
 
 REGIONS = ("entire", "predicted_surface", "target_surface", "unknown")
 
@@ -35,8 +35,7 @@ def region_masks(pred: np.ndarray, target: np.ndarray, known: np.ndarray) -> dic
 
 def tdf_l1(pred: np.ndarray, target: np.ndarray, known: np.ndarray) -> dict[str, float]:
     """Mean |pred - target| (voxels, both clipped to [0, 3]) per region; NaN for an empty region."""
-    return {name: total / count if count else float("nan")
-            for name, (total, count) in l1_sums(pred, target, known).items()}
+    return l1_means(l1_sums(pred, target, known))
 
 
 def l1_sums(pred: np.ndarray, target: np.ndarray, known: np.ndarray) -> dict[str, tuple[float, int]]:
@@ -45,6 +44,36 @@ def l1_sums(pred: np.ndarray, target: np.ndarray, known: np.ndarray) -> dict[str
     t = np.clip(target.astype(np.float32), 0, TRUNCATION)
     err = np.abs(p - t)
     return {name: (float(err[m].sum(dtype=np.float64)), int(m.sum())) for name, m in region_masks(p, t, known).items()}
+
+
+def l1_means(sums: dict[str, tuple[float, int]]) -> dict[str, float]:
+    """Per region, the mean of (sum, count) sums; NaN for a region without voxels."""
+    return {name: (total / count if count else float("nan")) for name, (total, count) in sums.items()}
+
+
+class L1Pool:
+    """TDF L1 pooled over several volumes, the only way the toolkit pools it: per region, the sums
+    of |pred - target| and the voxel counts are added up, then divided (so a large scene weighs
+    more than a small one)."""
+
+    def __init__(self):
+        self.sums: dict[str, tuple[float, int]] = {name: (0.0, 0) for name in REGIONS}
+
+    def add(self, pred: np.ndarray, target: np.ndarray, known: np.ndarray) -> dict[str, tuple[float, int]]:
+        """Pool one volume; returns its own sums (:func:`l1_sums`)."""
+        sums = l1_sums(pred, target, known)
+        for name, (total, count) in sums.items():
+            t, c = self.sums[name]
+            self.sums[name] = (t + total, c + count)
+        return sums
+
+    def means(self) -> dict[str, float]:
+        """Per region, the pooled mean (NaN where no volume had voxels)."""
+        return l1_means(self.sums)
+
+    def counts(self) -> dict[str, int]:
+        """Per region, the voxels pooled."""
+        return {name: count for name, (_, count) in self.sums.items()}
 
 
 # -- meshes ----------------------------------------------------------------------------------------

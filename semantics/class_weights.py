@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .labels import CLASS_ID, NUM_CLASSES, STRUCTURAL
+from semantics.labels import CLASS_ID, NUM_CLASSES, STRUCTURAL
 
 
 def class_weights(structural: float = 1.0, objects: float = 10.0, empty: float = 1.0) -> np.ndarray:

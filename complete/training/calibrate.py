@@ -1,29 +1,27 @@
-"""The label decision rule, chosen on the validation split: ``sc-calibrate``.
+"""The label decision rule, chosen on the validation split (``sc-calibrate``).
 
 The semantic head is trained with a class-weighted cross entropy (structural classes to objects
-1 : 10, as the paper), so its argmax is biased: on the level-2 validation crops, walls were
-labelled furniture 41% of the time. A per-class bias added to the logits before the argmax
-(:attr:`complete.net.LevelNet.label_bias`) moves the decision boundaries without touching the
+1 : 10, as the paper), so its argmax is biased towards objects. A per-class bias added to the
+logits before the argmax (:attr:`complete.network.level.LevelNet.label_bias`) moves the decision boundaries without touching the
 weights. :func:`fit_label_bias` chooses it by coordinate ascent on the class-average accuracy of
 the voxels visible in the input (target surface the input observed, the paper's Table 3 "vis"
 set, :func:`semantics.metrics.semantic_masks`) of a **validation** split; ``sc-calibrate``
 refuses a split whose manifest calls it ``test``, so the test split stays unseen.
 
-    sc-calibrate --weights RUN --data data/val
+    sc-calibrate --weights RUN --split-dir data/val
 
-writes the bias, and the validation figures before and after, into ``RUN/level0.json``
+(:mod:`complete.cli.calibrate`) writes the bias, and the validation figures before and after, into ``RUN/level0.json``
 (``decode``; the safetensors are unchanged). Inference then decodes with it.
 """
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from reconstruct.errors import InputError, run_command
+from reconstruct.runtime.errors import InputError
 from semantics.labels import NUM_CLASSES
 from semantics.metrics import confusion, summary
 
@@ -41,7 +39,7 @@ def decode(logits: np.ndarray, tdf: np.ndarray, bias: np.ndarray) -> np.ndarray:
     ``bias`` at (N,) TDFs."""
     import torch
 
-    from .net import decode_labels
+    from complete.network.level import decode_labels
 
     z = torch.from_numpy(logits.astype(np.float32) + np.asarray(bias, np.float32))
     return decode_labels(z, torch.from_numpy(np.asarray(tdf, np.float32))).numpy()
@@ -61,7 +59,7 @@ def fit_label_bias(logits: np.ndarray, tdf: np.ndarray, target: np.ndarray, grid
     so their best class and value are found once per step, and each bias tried only compares
     that one class's logit with them: the labels are exactly :func:`decode`'s (the same float32
     sums; ties go to the lower class id, as ``argmax`` does), at a fraction of the cost."""
-    from .net import label_regions
+    from complete.network.level import label_regions
 
     z = np.asarray(logits, np.float32)
     tdf = np.asarray(tdf, np.float32)
@@ -97,9 +95,8 @@ def collect(model, split, shards: list[dict], seed: int = 0, progress: bool | No
     :data:`MAX_VOXELS_PER_SCENE` a scene)."""
     from tqdm import tqdm
 
+    from complete.data.format import encode_scan, key
     from semantics.metrics import semantic_masks
-
-    from .format import encode_scan, key
 
     rng = np.random.default_rng(seed)
     parts = ([], [], [])
@@ -107,7 +104,8 @@ def collect(model, split, shards: list[dict], seed: int = 0, progress: bool | No
     for shard in tqdm(shards, desc="sc-calibrate", file=sys.stderr, disable=not show):
         arrays = split.load(shard)
         scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
-        tdf, labels, _, logits = model.complete_levels(scans, logits=True)[0]
+        finest = model.complete_levels(scans, logits=True)[0]
+        tdf, logits = finest.tdf, finest.logits
         target_tdf = arrays[key(0, "target_tdf")].astype(np.float32)
         masks = semantic_masks(tdf, target_tdf, arrays[key(0, "known")])
         idx = np.flatnonzero(masks["vis"])
@@ -121,9 +119,9 @@ def collect(model, split, shards: list[dict], seed: int = 0, progress: bool | No
 
 def calibrate(weights, data, max_scenes: int | None = None, progress: bool | None = None) -> dict:
     """Fit the finest level's label bias on the split ``data`` and write it into ``weights``."""
-    from .evaluate import read_split
-    from .model import ScanComplete
-    from .weights import set_decode
+    from complete.data.splits import read_split
+    from complete.network.checkpoints import set_decode
+    from complete.network.hierarchy import ScanComplete
 
     split = read_split(data)
     if split.manifest.get("split") == "test":
@@ -145,29 +143,3 @@ def calibrate(weights, data, max_scenes: int | None = None, progress: bool | Non
     log.info("label bias on %d visible voxels of %s: class-average accuracy %.1f%% -> %.1f%%", len(target), data,
              100 * before, 100 * after)
     return record
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sc-calibrate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--weights", required=True, type=Path, metavar="RUN", help="a folder of level0-2 weights")
-    p.add_argument("--data", required=True, type=Path, metavar="VALDIR", help="a validation split (sc-datagen)")
-    p.add_argument("--max-scenes", type=int, metavar="N")
-    p.add_argument("-v", "--verbose", action="count", default=0)
-    return p
-
-
-def run(args) -> int:
-    record = calibrate(args.weights, args.data, args.max_scenes)
-    fit = record["fit"]
-    print(f"sc-calibrate: class-average accuracy on {fit['voxels']} visible voxels of {fit['scenes']} {fit['split']} "
-          f"scenes {100 * fit['class_avg_accuracy_before']:.1f}% -> {100 * fit['class_avg_accuracy_after']:.1f}%; "
-          f"bias written to {Path(args.weights) / 'level0.json'}", file=sys.stderr)
-    return 0
-
-
-def main(argv=None) -> int:
-    return run_command("sc-calibrate", build_parser(), run, argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

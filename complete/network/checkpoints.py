@@ -18,11 +18,10 @@ from pathlib import Path
 
 import torch
 
-from reconstruct.errors import CheckpointError
-from reconstruct.io import atomic_path
+from complete.network.level import ARCH_VERSION, LevelConfig, LevelNet
+from reconstruct.runtime.errors import CheckpointError
+from reconstruct.runtime.outputs import atomic_path
 from semantics.labels import NUM_CLASSES
-
-from .net import ARCH_VERSION, LevelConfig, LevelNet
 
 WEIGHTS_FORMAT = "scancomplete-level-weights"
 WEIGHTS_VERSION = 1

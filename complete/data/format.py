@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from reconstruct.types import TRUNCATION_VOXELS
-from semantics.labels import NUM_CLASSES
+from semantics.labels import NUM_CLASSES, STRUCTURAL
 
 #: Version of the shard layout above; folders of another version are refused with a clear message.
 FORMAT_VERSION = 2
@@ -89,6 +89,22 @@ def window(array: np.ndarray, start, size, fill) -> np.ndarray:
     if all(r.stop > r.start for r in src):
         out[dst] = array[src]
     return out
+
+
+#: A crop's surface, when crops are chosen: the voxels whose target TDF is below this, voxels.
+CROP_SURFACE_VOXELS = 1.0
+
+
+def holds_surface(tdf: np.ndarray) -> bool:
+    """True if a crop's target TDF has any surface (:data:`CROP_SURFACE_VOXELS`)."""
+    return bool(np.any(tdf < CROP_SURFACE_VOXELS))
+
+
+def holds_object(labels: np.ndarray, tdf: np.ndarray) -> bool:
+    """True if a crop's target holds surface of a non-structural class: the crops that the data
+    generator keeps and that training redraws for (Dai et al. 2018, Sec. 4)."""
+    surface = labels[tdf < CROP_SURFACE_VOXELS]
+    return bool(np.any((surface != 0) & ~np.isin(surface, list(STRUCTURAL))))
 
 
 #: What lies outside a volume: unknown input, empty target.

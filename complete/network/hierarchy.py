@@ -26,16 +26,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from reconstruct.errors import CheckpointError
+from complete.data.format import PREDICTION_CHANNELS, TRUNCATION, encode_grid
+from complete.network.checkpoints import load_level, model_levels
+from complete.network.groups import GROUPS, cells, merge_groups
+from complete.network.level import LevelNet, decode_labels, encode_prediction_t
+from complete.network.numerics import Numerics, choose_numerics
+from complete.types import CompletionResult, LevelPrediction
+from reconstruct.runtime.errors import CheckpointError
 from reconstruct.types import GridHierarchy
 from semantics.labels import NUM_CLASSES
-
-from .format import PREDICTION_CHANNELS, TRUNCATION, encode_grid
-from .groups import GROUPS, cells, merge_groups
-from .net import LevelNet, decode_labels, encode_prediction_t
-from .numerics import Numerics, choose_numerics
-from .types import CompletionResult, LevelPrediction
-from .weights import load_level, model_levels
 
 log = logging.getLogger(__name__)
 
@@ -225,10 +224,20 @@ def memory_available() -> int:
     where the system says nothing, the free physical pages)."""
     import os
 
-    from reconstruct.memory import available_memory
+    from reconstruct.runtime.memory import available_memory
 
     room = available_memory()
     return room[0] if room is not None else os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
+@dataclass(frozen=True, eq=False)
+class LevelResult:
+    """One hierarchy level's prediction on that level's encoded scan (:meth:`ScanComplete.complete_levels`)."""
+
+    tdf: np.ndarray  #: (X, Y, Z) float32 truncated unsigned distance, voxels, in [0, 3]
+    labels: np.ndarray  #: (X, Y, Z) uint8 class ids (``semantics.CLASSES``); 0 = empty
+    seconds: float  #: time this level took
+    logits: np.ndarray | None = None  #: (12, X, Y, Z) float16 semantic logits, when asked for (finest level)
 
 
 class ScanComplete:
@@ -281,24 +290,24 @@ class ScanComplete:
         return len(self.nets)
 
     def complete_levels(self, scans: list[np.ndarray], tiling: list[Tiling] | None = None, progress=None,
-                        logits: bool = False):
+                        logits: bool = False) -> list[LevelResult]:
         """Encoded scans of the model's levels (finest first, (2, X, Y, Z) each, the next coarser
-        of shape ``shape // 2``) -> per level (tdf, labels, seconds), finest first; with
-        ``logits``, the finest level's tuple also holds its semantic logits (12, X, Y, Z) float16."""
+        of shape ``shape // 2``) -> each level's :class:`LevelResult`, finest first; with
+        ``logits``, the finest level's holds its semantic logits too."""
         if len(scans) < self.levels:
             raise ValueError(f"the model has {self.levels} levels but only {len(scans)} grids were given")
-        out = [None] * self.levels
+        out: list[LevelResult | None] = [None] * self.levels
         coarse = None
         for lv in reversed(range(self.levels)):
             t = time.perf_counter()
             runner = LevelRunner(self.nets[lv], self.device, self.numerics, self.max_memory)
             tiles = tiling[lv] if tiling is not None else None
+            raw = None
             if logits and lv == 0:
                 tdf, labels, raw = runner.run(scans[lv], coarse, tiles, logits=True)
-                out[lv] = (tdf, labels, time.perf_counter() - t, raw)
             else:
                 tdf, labels = runner.run(scans[lv], coarse, tiles)
-                out[lv] = (tdf, labels, time.perf_counter() - t)
+            out[lv] = LevelResult(tdf, labels, time.perf_counter() - t, raw)
             if progress is not None:
                 progress(lv)
             coarse = tdf, labels
@@ -311,8 +320,7 @@ class ScanComplete:
             raise ValueError(f"the model's levels {self.first}..{self.first + self.levels - 1} need "
                              f"{self.first + self.levels} grids; got {len(grids.levels)}")
         results = self.complete_levels([encode_grid(g) for g in grid_levels])
-        levels = tuple(LevelPrediction(tdf, labels, grid, seconds)
-                       for (tdf, labels, seconds), grid in zip(results, grid_levels))
+        levels = tuple(LevelPrediction(r.tdf, r.labels, grid, r.seconds) for r, grid in zip(results, grid_levels))
         finest = levels[0]
         return CompletionResult(finest.tdf, finest.labels, finest.grid, levels=levels)
 

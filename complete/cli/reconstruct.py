@@ -20,9 +20,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from reconstruct.errors import InputError, run_command
-from reconstruct.io import check_new_outputs, sidecar
 from reconstruct.resources import check_output_space, output_bytes
+from reconstruct.runtime.commands import run_command
+from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.outputs import check_new_outputs, sidecar
 
 log = logging.getLogger("sc-reconstruct")
 
@@ -80,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from .pipeline import Pipeline, load_completer
+    from complete.pipeline import Pipeline, load_completer
 
     _check_args(args)
     config = pipeline_config(args)
@@ -133,9 +134,9 @@ def _check_outputs(args) -> None:
     mesh_format(args.out)
     check_new_outputs(args.out, sidecar(args.out), force=args.force)
     if args.snapshot is not None:
-        from viz.cli import check_output
+        from viz.snapshot import check_png_output
 
-        check_output(args.snapshot, args.force, "--snapshot")
+        check_png_output(args.snapshot, args.force, "--snapshot")
     if args.save_grids is not None and args.save_grids.exists() and not args.save_grids.is_dir():
         raise InputError(f"{args.save_grids}: --save-grids must be a folder, and this is a file")
     check_output_space({path: 0 for path in _outputs(args)})  # writable, with MIN_FREE_BYTES free
@@ -156,10 +157,9 @@ def _check_space(args, config, survey) -> None:
 def pipeline_config(args):
     """The :class:`PipelineConfig` that the arguments ask for (grids fused for completion and
     ``--save-grids``; ``run`` turns them off when no weights ship)."""
+    from complete.pipeline import PipelineConfig
     from reconstruct.fusion import FusionConfig
     from viz.mesh import MeshConfig
-
-    from .pipeline import PipelineConfig
 
     max_depth = args.max_depth if args.max_depth is not None else FusionConfig.max_depth
     fusion = FusionConfig(voxel_size=args.voxel_size, max_depth=max_depth, device=args.device)

@@ -20,7 +20,6 @@ Every sample is a dict of tensors for a crop (or volume) of X x Y x Z voxels:
 """
 from __future__ import annotations
 
-import json
 from collections import OrderedDict
 from pathlib import Path
 
@@ -28,34 +27,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from reconstruct.errors import InputError
-
-from .format import (FILL, FORMAT_VERSION, MANIFEST, TRUNCATION, VOLUME_KEYS, encode_prediction, encode_scan,
-                     key, window)
-
-
-def read_manifest(root) -> dict:
-    """The manifest of a dataset folder, checked for its format version."""
-    path = Path(root) / MANIFEST
-    if not path.exists():
-        raise InputError(f"{root}: no manifest.json; expected a folder written by sc-datagen")
-    try:
-        manifest = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise InputError(f"{path}: not a readable manifest ({err})") from None
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise InputError(f"{path}: dataset format {manifest.get('format_version')!r}, this code reads "
-                         f"format {FORMAT_VERSION}; regenerate it with this version's sc-datagen")
-    return manifest
-
-
-def load_shard(path, keys) -> dict:
-    """The members ``keys`` of one shard (those present), decoded."""
-    try:
-        with np.load(path) as data:
-            return {k: data[k] for k in keys if k in data.files}
-    except (OSError, ValueError, EOFError) as err:
-        raise InputError(f"{path}: unreadable shard ({err}); delete it and rerun sc-datagen to regenerate it") from None
+from complete.data.format import (FILL, TRUNCATION, VOLUME_KEYS, encode_prediction, encode_scan, holds_object,
+                                  holds_surface, key, window)
+from complete.data.splits import load_shard, read_manifest
+from reconstruct.runtime.errors import InputError
 
 
 def level_keys(level: int, levels: int) -> tuple[str, ...]:
@@ -206,8 +181,6 @@ class RandomCrops(Dataset):
     def __init__(self, scenes: list[dict], level: int, size, length: int, seed: int = 0,
                  coarse: list | None = None, jitter_m: float = 0.1875, object_bias: float = 0.5,
                  coarsest: bool = False):
-        from semantics.labels import STRUCTURAL
-
         if not scenes:
             raise InputError("RandomCrops needs at least one scene")
         self.scenes, self.level, self.size = scenes, level, tuple(int(s) for s in size)
@@ -218,7 +191,6 @@ class RandomCrops(Dataset):
         self.step = 1 if coarsest else 2
         self.max_jitter = int(round(jitter_m / vs)) // self.step * self.step
         self.object_bias = object_bias
-        self._structural = np.array(sorted(STRUCTURAL) + [0])
 
     def __len__(self) -> int:
         return self.length
@@ -243,14 +215,13 @@ class RandomCrops(Dataset):
             scene = self.scenes[s]
             start = self._draw(rng, scene)
             tdf = window(scene[key(self.level, "target_tdf")], start, self.size, FILL["target_tdf"])
-            surface = tdf < 1.0
-            if not surface.any():
+            if not holds_surface(tdf):
                 continue
             best = best or (s, start)
             if not want_object:
                 return s, start
             labels = window(scene[key(self.level, "target_labels")], start, self.size, FILL["target_labels"])
-            if not np.isin(labels[surface], self._structural).all():
+            if holds_object(labels, tdf):
                 return s, start
         return best if best is not None else (s, start)
 

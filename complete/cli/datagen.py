@@ -1,0 +1,75 @@
+"""``sc-datagen``: procedural training data for ScanComplete, or a preview of one scene.
+
+    sc-datagen --out-dir DIR --scenes N --seed S --split train|val|test [--workers K] [--preset NAME]
+    sc-datagen --preview SEED --out preview.png
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+from reconstruct.runtime.commands import run_command
+from reconstruct.runtime.errors import InputError
+
+log = logging.getLogger("sc-datagen")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from complete.synth.datagen import SPLITS
+    from complete.synth.scene import PRESETS
+
+    p = argparse.ArgumentParser(
+        prog="sc-datagen",
+        description="Generate ScanComplete training data: procedural apartments, scanned virtually and fused "
+                    "with the reconstruct/ TSDF fusion, with complete TDF and semantic targets. Resumes: "
+                    "scenes already in --out-dir are skipped.")
+    p.add_argument("--out-dir", type=Path, metavar="DIR", help="the split's folder to write (shards + manifest.json)")
+    p.add_argument("--out", type=Path, metavar="PNG", help="with --preview: the PNG to write")
+    p.add_argument("--scenes", type=int, default=None, metavar="N", help="number of scenes in the split")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="base seed of the split (default 0)")
+    p.add_argument("--split", default="train", choices=SPLITS,
+                   help="train/val: crops; test: whole-scene volumes (default train)")
+    p.add_argument("--workers", type=int, default=1, metavar="K", help="local worker processes (default 1)")
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS),
+                   help="scene distribution: default (1-8 rooms, 3x3 m to ~15x15 m), two-room, small, large")
+    p.add_argument("--preview", type=int, default=None, metavar="SEED",
+                   help="render the scene of this seed and its partial scan side by side into --out (a PNG)")
+    p.add_argument("--force", action="store_true", help="with --preview: overwrite an existing PNG")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    return p
+
+
+def run(args) -> int:
+    if args.preview is not None:
+        from complete.synth.preview import preview
+
+        if args.out is None or args.out_dir is not None:
+            raise InputError("--preview SEED writes one image: give --out FILE.png (and no --out-dir)")
+        t = time.perf_counter()
+        path = preview(args.preview, args.out, args.preset, args.force)
+        print(f"sc-datagen: preview of scene {args.preview} -> {path} ({time.perf_counter() - t:.1f} s)", file=sys.stderr)
+        return 0
+    if args.out_dir is None or args.out is not None:
+        raise InputError("sc-datagen writes a split into --out-dir DIR (--out FILE is for --preview)")
+    if args.scenes is None:
+        raise InputError("--scenes N is required (or --preview SEED)")
+    from complete.synth.datagen import generate
+    from complete.synth.pairs import data_config
+
+    t = time.perf_counter()
+    manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, data_config(args.preset))
+    counts = manifest["counts"]
+    print(f"sc-datagen: {counts['scenes']} {args.split} scenes, {counts['frames']} frames, crops per level "
+          f"{counts['crops']} in {time.perf_counter() - t:.1f} s -> {args.out_dir}", file=sys.stderr)
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_command("sc-datagen", build_parser(), run, argv, interrupted="interrupted; finished scenes are kept, run the same command to resume")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""One split of a dataset: an ``sc-datagen`` folder (``manifest.json`` and one shard per scene),
+read and checked. numpy only."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from complete.data.format import FORMAT_VERSION, MANIFEST, VOLUME_KEYS, key
+from reconstruct.runtime.errors import InputError
+from reconstruct.types import VoxelGrid
+
+
+def read_manifest(root) -> dict:
+    """The manifest of a dataset folder, checked for its format version."""
+    path = Path(root) / MANIFEST
+    if not path.exists():
+        raise InputError(f"{root}: no manifest.json; expected a folder written by sc-datagen")
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"{path}: not a readable manifest ({err})") from None
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise InputError(f"{path}: dataset format {manifest.get('format_version')!r}, this code reads "
+                         f"format {FORMAT_VERSION}; regenerate it with this version's sc-datagen")
+    return manifest
+
+
+def load_shard(path, keys) -> dict:
+    """The members ``keys`` of one shard (those present), decoded."""
+    try:
+        with np.load(path) as data:
+            return {k: data[k] for k in keys if k in data.files}
+    except (OSError, ValueError, EOFError) as err:
+        raise InputError(f"{path}: unreadable shard ({err}); delete it and rerun sc-datagen to regenerate it") from None
+
+
+@dataclass(frozen=True)
+class Split:
+    """A dataset folder's manifest and its shards, checked to be there."""
+
+    root: Path
+    manifest: dict
+    #: The hierarchy level that is evaluated, seen as level 0: :meth:`load` serves the shard's level
+    #: ``level + l`` as level ``l``, so every method and metric runs unchanged on a coarser level
+    #: (the ablations at 9.4 cm, ``sc-complete --level 1``).
+    level: int = 0
+
+    @property
+    def shards(self) -> list[dict]:
+        """Per scene, the manifest's record (``file``, ``seed``, ...)."""
+        return self.manifest["shards"]
+
+    @property
+    def levels(self) -> int:
+        """Levels from :attr:`level` up to the coarsest."""
+        return len(self.manifest["counts"]["crops"]) - self.level
+
+    def load(self, shard: dict, levels: int | None = None) -> dict:
+        """The shard's volumes, origins and voxel sizes of its first ``levels`` levels (all), from
+        :attr:`level` on, keyed as levels 0, 1, ..."""
+        names = list(VOLUME_KEYS) + ["origin", "voxel_size"]
+        wanted = {key(lv + self.level, n): key(lv, n) for lv in range(self.levels if levels is None else levels)
+                  for n in names}
+        path = self.root / shard["file"]
+        arrays = load_shard(path, list(wanted))
+        missing = sorted(set(wanted) - set(arrays))
+        if missing:
+            raise InputError(f"{path}: lacks {', '.join(missing)}; expected a format {FORMAT_VERSION} shard")
+        return {wanted[k]: v for k, v in arrays.items()}
+
+
+def read_split(root, level: int = 0) -> Split:
+    """The sc-datagen folder ``root``: its manifest (format checked) and every shard it lists,
+    evaluated at hierarchy ``level`` (see :attr:`Split.level`)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: no such folder (expected a dataset folder written by sc-datagen)")
+    manifest = read_manifest(root)
+    if not manifest.get("shards"):
+        raise InputError(f"{root / 'manifest.json'}: lists no scenes")
+    for shard in manifest["shards"]:
+        if not (root / shard["file"]).is_file():
+            raise InputError(f"{root / shard['file']}: listed in manifest.json but missing")
+    levels = len(manifest["counts"]["crops"])
+    if not 0 <= level < levels:
+        raise InputError(f"{root}: holds levels 0..{levels - 1}; cannot evaluate level {level}")
+    return Split(root, manifest, level)
+
+
+def level_grid(arrays: dict, level: int = 0) -> VoxelGrid:
+    """A shard's input scan at ``level`` as a :class:`VoxelGrid` (scene frame: y up, axes the
+    identity; no colour or weight)."""
+    return VoxelGrid(arrays[key(level, "input_tsdf")].astype(np.float32), arrays[key(level, "known")].astype(bool),
+                     float(arrays[key(level, "voxel_size")]), np.asarray(arrays[key(level, "origin")], np.float64))
+
+
+def grid_bounds(arrays: dict, level: int = 0) -> np.ndarray:
+    """(2, 3) min and max corner, metres, of the space the level's voxels cover."""
+    vs = float(arrays[key(level, "voxel_size")])
+    origin = np.asarray(arrays[key(level, "origin")], np.float64)
+    shape = np.array(arrays[key(level, "known")].shape)
+    return np.stack([origin - vs / 2, origin + (shape - 0.5) * vs])

@@ -1,0 +1,122 @@
+"""Named training recipes: every setting that a set of weights was trained with, level by level.
+
+``sc-train --recipe cpu --data DATA --out-dir RUN`` trains the recipe's levels coarsest first and
+fits its label rule, and so reproduces the weights that ship with the package (from the same data:
+``make data``). A recipe is recorded in the run it produced (``RUN/recipe.json``, and ``recipe`` in
+each level's settings).
+
+The ablations of the paper's Table 1 are recipes too: each trains one level like the ``cpu``
+recipe with one thing changed, conditioned on the shipped coarser levels.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from reconstruct.runtime.errors import InputError
+
+
+@dataclass(frozen=True)
+class LevelRecipe:
+    """How one hierarchy level is trained (the fields of :class:`~complete.training.config.TrainConfig`
+    that a recipe sets)."""
+
+    steps: int
+    """Optimisation steps."""
+    self_feed: float = 0.0
+    """Share of each batch fed its own autoregressive predictions as the earlier voxel groups."""
+    full_height: bool = False
+    """Crops as tall as the tallest training scene, not the data's 3 m crops."""
+    autoregressive: bool = True
+    """Predict the voxel groups in turn (False: all in one pass)."""
+    tdf_head: str = ""
+    """'deterministic' or 'probabilistic'; empty: the architecture preset's."""
+    group_weights: str = "per-group"
+    """'per-group' or 'shared' trunk weights across the voxel groups."""
+    hierarchy: bool = True
+    """Condition on the coarser levels' predictions."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A named recipe: the architecture, the shared optimisation settings and each level's."""
+
+    name: str
+    description: str
+    levels: dict[int, LevelRecipe]
+    """The levels trained, by level; trained coarsest first."""
+    preset: str = "cpu"
+    """Architecture preset (:func:`complete.network.level.preset`)."""
+    batch: int = 4
+    """Crops per step and process."""
+    lr: float = 1e-3
+    """Adam's learning rate at the first step."""
+    lr_final: float = 1e-4
+    """The learning rate at the last step."""
+    seed: int = 0
+    """Seed of the initialisation and the crops."""
+    calibration_scenes: int | None = 15
+    """After level 0: fit the label rule (``sc-calibrate``) on this many scenes of the validation
+    split; None: no label rule."""
+    data: str = ""
+    """The data the recipe was made for: the ``sc-datagen`` commands (``make data``)."""
+    coarse_from: str = "run"
+    """Where the coarser levels' weights come from: 'run' (the levels trained before, in the run
+    folder) or 'shipped' (the weights that ship with the package: the ablations)."""
+
+    def order(self) -> list[int]:
+        """The levels in training order: coarsest first."""
+        return sorted(self.levels, reverse=True)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["levels"] = {str(k): v for k, v in d["levels"].items()}
+        return d
+
+
+_CPU_DATA = ("sc-datagen --out-dir DATA/train --scenes 300 --seed 0 --split train; "
+             "sc-datagen --out-dir DATA/val --scenes 30 --seed 1 --split val")
+
+#: The shipped weights' recipe: sized for a 2-core CPU (about 1 h 50 min for all three levels on
+#: an AVX2 machine without AVX-512).
+CPU = Recipe(
+    name="cpu",
+    description="the shipped weights: cpu architecture, 3 levels, self-feeding half of each batch, "
+                "full-height crops at 4.7 cm, label rule fitted on 15 val scenes",
+    levels={2: LevelRecipe(steps=2500, self_feed=0.5),
+            1: LevelRecipe(steps=1500, self_feed=0.5),
+            0: LevelRecipe(steps=1200, self_feed=0.5, full_height=True)},
+    data=_CPU_DATA,
+)
+
+
+def _ablation(name: str, level: int, description: str, **changes) -> Recipe:
+    base = CPU.levels[level]
+    fields = asdict(base) | changes
+    return Recipe(name=f"ablation-{name}", description=description, levels={level: LevelRecipe(**fields)},
+                  calibration_scenes=None, data=_CPU_DATA, coarse_from="shipped")
+
+
+#: Every named recipe.
+RECIPES: dict[str, Recipe] = {r.name: r for r in (
+    CPU,
+    _ablation("non-autoregressive", 1, "level 1 of cpu, all voxel groups in one pass", autoregressive=False,
+              self_feed=0.0),
+    _ablation("probabilistic", 1, "level 1 of cpu, the TDF as 32 bins", tdf_head="probabilistic"),
+    _ablation("shared", 1, "level 1 of cpu, one trunk for all voxel groups", group_weights="shared"),
+    _ablation("one-level", 0, "level 0 of cpu alone, not conditioned on coarser levels", hierarchy=False),
+)}
+
+
+def get_recipe(name: str) -> Recipe:
+    """The recipe called ``name``."""
+    if name not in RECIPES:
+        raise InputError(f"unknown recipe {name!r}; expected one of {', '.join(RECIPES)}")
+    return RECIPES[name]
+
+
+def level_settings(recipe: Recipe, level: int) -> dict:
+    """The :class:`~complete.training.config.TrainConfig` fields that ``recipe`` sets for ``level``."""
+    if level not in recipe.levels:
+        raise InputError(f"recipe {recipe.name!r} trains levels {recipe.order()}, not level {level}")
+    return dict(asdict(recipe.levels[level]), preset=recipe.preset, batch=recipe.batch, lr=recipe.lr,
+                lr_final=recipe.lr_final, seed=recipe.seed, recipe=recipe.name)

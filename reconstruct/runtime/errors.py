@@ -1,0 +1,38 @@
+"""The toolkit's error hierarchy.
+
+Library code raises these and logs; only the CLI turns them into messages and
+exit codes (2 for :class:`InputError` and :class:`CheckpointError`).
+
+Which error to raise:
+
+* :class:`InputError` for every mistake that comes from outside the code: a file, a command-line
+  argument, a configuration value or a combination of them (configuration dataclasses check their
+  fields in ``__post_init__``), an argument that a caller passes to a public function, and asking
+  a result for what its configuration did not make. Loaders validate what they read, and turn the
+  ``ValueError`` of a type they build into an InputError that names the file.
+* ``ValueError`` only for programming errors: an internal type built inconsistently (a
+  :class:`~reconstruct.types.VoxelGrid` whose arrays disagree in shape, a mesh whose faces are not
+  triangles), which no input can cause once the loaders have checked it.
+"""
+from __future__ import annotations
+
+
+class ScanCompleteError(Exception):
+    """Base class of every error the toolkit raises on purpose."""
+
+
+class InputError(ScanCompleteError):
+    """The user's input is malformed: says what was expected, what arrived and where."""
+
+
+class DependencyError(ScanCompleteError):
+    """An optional system library or package is missing; names what to install."""
+
+
+class CheckpointError(ScanCompleteError):
+    """A model checkpoint is missing, of the wrong format version or the wrong config."""
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: raised in the main thread, like ``KeyboardInterrupt`` for Ctrl-C, so that
+    every ``finally`` runs (temporary files are removed) before the command exits with 143."""
