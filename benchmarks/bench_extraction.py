@@ -1,7 +1,7 @@
 """Which surface of a completion to mesh (issue 12, items 4 and 5): how far the surfaces land from
 the complete mesh, and how well the output respects what the sensor saw.
 
-For each scene of a dataset split, a completion (the network's, from an ``sc-complete`` prediction
+For each scene of a dataset split, a completion (the network's, from an ``sc-predict`` prediction
 folder, or with ``--oracle`` the target itself: a perfect completion, which isolates what the
 extraction alone costs) is meshed two ways:
 
@@ -10,17 +10,17 @@ extraction alone costs) is meshed two ways:
   input saw the surface, the TDF signed by free space elsewhere);
 
 beside the fused input's own mesh. Each mesh is scored against the complete mesh (the procedural
-scene, :func:`complete.evaluate.complete_mesh`) inside the level-0 grid: accuracy, completeness,
-Chamfer and F-score at 5 cm (:mod:`complete.metrics`), and against the input:
+scene, :func:`complete.evaluation.scoring.complete_mesh`) inside the level-0 grid: accuracy, completeness,
+Chamfer and F-score at 5 cm (:mod:`complete.evaluation.metrics`), and against the input:
 
 * **in observed free space**: the share of the mesh's area (area-weighted samples) whose nearest
-  level-0 voxel the input observed as free (:func:`complete.metrics.observed_free_share`: at least
+  level-0 voxel the input observed as free (:func:`complete.evaluation.metrics.observed_free_share`: at least
   1.5 voxels in front of a surface it saw);
 * **observed surface dropped**: the share of the fused mesh's samples farther than one voxel from
   the output mesh.
 
-    .venv/bin/python benchmarks/bench_extraction.py --data data/val --oracle [--scenes 5]
-    .venv/bin/python benchmarks/bench_extraction.py --data data/val --pred runs/pred-val [--scenes 5]
+    .venv/bin/python benchmarks/bench_extraction.py --split-dir data/val --oracle [--scenes 5]
+    .venv/bin/python benchmarks/bench_extraction.py --split-dir data/val --pred runs/pred-val [--scenes 5]
 
 Writes benchmarks/results/extraction-{oracle,PRED-NAME}.json and prints a Markdown table.
 """
@@ -64,8 +64,8 @@ def score(mesh, ref, ref_points, input_points, grid, bounds, density, threshold)
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, default=ROOT / "data" / "val")
-    p.add_argument("--pred", type=Path, help="an sc-complete prediction folder of --data")
+    p.add_argument("--split-dir", type=Path, default=ROOT / "data" / "val")
+    p.add_argument("--pred", type=Path, help="an sc-predict prediction folder of --split-dir")
     p.add_argument("--oracle", action="store_true", help="mesh the target TDF (a perfect completion)")
     p.add_argument("--scenes", type=int, default=5)
     p.add_argument("--density", type=float, default=1000.0, help="samples per m^2")
@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     from complete.types import CompletionResult
     from viz.mesh import MeshConfig, extract_completion_mesh, extract_mesh
 
-    split = read_split(args.data)
+    split = read_split(args.split_dir)
     config = scene_config(split.manifest)
     base = PipelineConfig().mesh
     totals: dict = {}
@@ -124,9 +124,9 @@ def main(argv=None) -> int:
     source = "oracle" if args.oracle else args.pred.name
     out = ROOT / "benchmarks" / "results" / f"extraction-{source}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"data": str(args.data), "seed": split.manifest.get("seed"), "source": source,
+    out.write_text(json.dumps({"data": str(args.split_dir), "seed": split.manifest.get("seed"), "source": source,
                                "scenes": len(rows), "pooled": table, "per_scene": rows}, indent=2, default=float))
-    print(f"| mesh ({source}, {len(rows)} scenes of {args.data}) | accuracy cm | completeness cm | Chamfer cm | "
+    print(f"| mesh ({source}, {len(rows)} scenes of {args.split_dir}) | accuracy cm | completeness cm | Chamfer cm | "
           f"F@{args.threshold * 100:.0f}cm | in observed free space | observed surface dropped |")
     print("|---|---|---|---|---|---|---|")
     for name, m in table.items():

@@ -13,7 +13,7 @@ Compares, in one run and interleaved (this machine's timings drift between runs)
 Then peak RSS of the whole pipeline in fresh processes over the sequence once and three times
 (the same room, three times the frames): it must not grow with the number of frames.
 
-Usage: python benchmarks/bench_fusion.py [--data DIR] [--repeats N] [--out benchmarks/results]
+Usage: python benchmarks/bench_fusion.py [--rgbd DIR] [--repeats N] [--out-dir benchmarks/results]
 """
 from __future__ import annotations
 
@@ -127,37 +127,37 @@ print(int([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].spl
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--rgbd", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--voxels", type=float, nargs="+", default=[0.047, 0.02])
     parser.add_argument("--max-depth", type=float, default=4.0)
-    parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
+    parser.add_argument("--out-dir", type=Path, default=REPO / "benchmarks" / "results")
     args = parser.parse_args(argv)
-    if not args.data.is_dir():
-        print(f"bench_fusion: {args.data} is absent; pass --data", file=sys.stderr)
+    if not args.rgbd.is_dir():
+        print(f"bench_fusion: {args.rgbd} is absent; pass --rgbd", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
     import open3d  # noqa: F401  (import cost is outside every timed region)
     import skimage.measure  # noqa: F401
     import trimesh  # noqa: F401
 
-    report = {"data": str(args.data), "max_depth": args.max_depth, "runs": {}}
+    report = {"data": str(args.rgbd), "max_depth": args.max_depth, "runs": {}}
     for voxel in args.voxels:
         bare, bare8, pipe, pipe_grids = [], [], [], []
-        bare_loop(args.data, voxel, args.max_depth)  # warm the page cache and Open3D
-        cli_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply")  # and the pipeline's imports
+        bare_loop(args.rgbd, voxel, args.max_depth)  # warm the page cache and Open3D
+        cli_run(args.rgbd, voxel, args.max_depth, args.out_dir / "bench_mesh.ply")  # and the pipeline's imports
         for _ in range(args.repeats):
-            bare.append(bare_loop(args.data, voxel, args.max_depth))
+            bare.append(bare_loop(args.rgbd, voxel, args.max_depth))
             # The same loop with the pipeline's level-0 block size: the like-for-like baseline.
-            bare8.append(bare_loop(args.data, voxel, args.max_depth, block_resolution=8))
-            pipe.append(cli_run(args.data, voxel, args.max_depth, args.out / "bench_mesh.ply"))
-            pipe_grids.append(pipeline_grids_run(args.data, voxel, args.max_depth))
+            bare8.append(bare_loop(args.rgbd, voxel, args.max_depth, block_resolution=8))
+            pipe.append(cli_run(args.rgbd, voxel, args.max_depth, args.out_dir / "bench_mesh.ply"))
+            pipe_grids.append(pipeline_grids_run(args.rgbd, voxel, args.max_depth))
         n = pipe[0]["frames"]
         bare_s, bare8_s = statistics.median(bare), statistics.median(bare8)
         pipe_s = statistics.median(p["total"] for p in pipe)
         grids_s = statistics.median(p["total"] for p in pipe_grids)
         stages = {k: statistics.median(p["stages"][k] for p in pipe) for k in pipe[0]["stages"]}
-        costs = stage_costs(args.data, voxel, args.max_depth)
+        costs = stage_costs(args.rgbd, voxel, args.max_depth)
         report["runs"][f"{voxel * 100:.1f}cm"] = {
             "frames": n, "grid": pipe_grids[0]["grid"], "vertices": pipe[0]["vertices"],
             "bare_s": bare, "bare_8_s": bare8, "pipeline_s": [p["total"] for p in pipe],
@@ -175,10 +175,10 @@ def main(argv=None) -> int:
               f"{grids_s:.2f} s; carving {costs['carving']:.2f} s + export {costs['dense_export']:.2f} s vs "
               f"integration {costs['integrate_no_carving']:.2f} s", file=sys.stderr)
     for leftover in ("bench_mesh.ply", "bench_mesh.ply.json"):
-        (args.out / leftover).unlink(missing_ok=True)
-    report["peak_rss_mb"] = {f"x{r}": peak_rss_mb(args.data, r) for r in (1, 3)}
+        (args.out_dir / leftover).unlink(missing_ok=True)
+    report["peak_rss_mb"] = {f"x{r}": peak_rss_mb(args.rgbd, r) for r in (1, 3)}
     print(f"peak RSS: {report['peak_rss_mb']}", file=sys.stderr)
-    (args.out / "fusion.json").write_text(json.dumps(report, indent=2) + "\n")
+    (args.out_dir / "fusion.json").write_text(json.dumps(report, indent=2) + "\n")
     print(markdown(report))
     return 0
 

@@ -1,7 +1,7 @@
 """The seams of block-wise completion (issue 13, item 2): one scene completed by ScanComplete with
 its whole spatial context ("ours") beside the same network on independent blocks of
-:data:`complete.evaluate.BLOCK_VOXELS` voxels with none (the "3D-EPN (block-wise)" baseline,
-:func:`complete.evaluate.complete_blockwise`), with the block grid overlaid.
+:data:`complete.evaluation.baselines.BLOCK_VOXELS` voxels with none (the "3D-EPN (block-wise)" baseline,
+:func:`complete.evaluation.baselines.complete_blockwise`), with the block grid overlaid.
 
 Top row, drawn from the volumes (no OpenGL): a horizontal slice of the level-0 grid at
 ``--height`` metres, seen from above (x to the right, z down), for the input (|TSDF| where
@@ -11,10 +11,10 @@ voxel) tinted blue. Block faces in red. Block-wise output changes across a block
 network lacked the other side's context: the seams.
 
 Bottom row, when an offscreen OpenGL context exists (``PYOPENGL_PLATFORM=egl``; ``--no-render``
-skips it): both completions meshed as ``sc-complete`` meshes them, rendered from above by one
+skips it): both completions meshed as ``sc-predict`` meshes them, rendered from above by one
 camera with :mod:`viz.render` (ceiling cut at 2 m), the block faces projected at the cut height.
 
-    PYOPENGL_PLATFORM=egl .venv/bin/python benchmarks/figure_seams.py --weights runs/cpu --data data/val
+    PYOPENGL_PLATFORM=egl .venv/bin/python benchmarks/figure_seams.py --weights runs/cpu --split-dir data/val
 
 Writes benchmarks/results/seams.png and seams.json (weights, commit, scene, seconds of each).
 """
@@ -117,7 +117,7 @@ def render_row(meshes: dict, bounds: np.ndarray, block, origin, voxel_size, size
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--weights", type=Path, required=True, help="ScanComplete weights (level0-2 .safetensors + .json)")
-    p.add_argument("--data", type=Path, default=ROOT / "data" / "val", help="an sc-datagen split (val)")
+    p.add_argument("--split-dir", type=Path, default=ROOT / "data" / "val", help="an sc-datagen split (val)")
     p.add_argument("--scene", type=int, default=0, help="index of the scene in the split's manifest")
     p.add_argument("--height", type=float, default=1.0, help="height of the slice, metres (scene frame, y up)")
     p.add_argument("--render", action=argparse.BooleanOptionalAction, default=True,
@@ -132,9 +132,9 @@ def main(argv=None) -> int:
     from reconstruct.runtime.outputs import write_json
     from viz.snapshot import GAP, side_by_side, write_png
 
-    split = read_split(args.data)
+    split = read_split(args.split_dir)
     if not 0 <= args.scene < len(split.shards):
-        p.error(f"--scene must be in [0, {len(split.shards) - 1}] for {args.data}")
+        p.error(f"--scene must be in [0, {len(split.shards) - 1}] for {args.split_dir}")
     if args.render:
         from viz.render import offscreen_error
 
@@ -178,7 +178,7 @@ def main(argv=None) -> int:
     x = np.arange(grid.shape[0]) % block[0]
     z = np.arange(grid.shape[2]) % block[2]
     to_face = np.minimum.outer(np.minimum(x, block[0] - 1 - x), np.minimum(z, block[2] - 1 - z))
-    record = {"weights": str(args.weights), "commit": git_commit(), "data": str(args.data),
+    record = {"weights": str(args.weights), "commit": git_commit(), "data": str(args.split_dir),
               "data_seed": split.manifest.get("seed"), "split": split.manifest.get("split"),
               "scene": shard["file"], "shape": list(grid.shape), "block_voxels": list(block),
               "slice_height_m": float(grid.origin[1] + j * grid.voxel_size), "seconds": seconds,

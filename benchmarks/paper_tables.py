@@ -1,13 +1,13 @@
 """The paper's tables on our data (issue 13, item 4): one command, Markdown tables shaped like
 Dai et al. 2018's Tables 1, 2 and 3 and its timing table, plots, and snapshots of two test scenes.
 
-Every row is an ``sc-complete`` prediction of the held-out test split scored by ``sc-eval``
-(:mod:`complete.evaluate`), made here when its report is missing (``--fresh`` remakes them):
+Every row is an ``sc-predict`` prediction of the held-out test split scored by ``sc-eval``
+(:mod:`complete.evaluation`), made here when its report is missing (``--fresh`` remakes them):
 
 * **Table 2, methods** (4.7 cm): no completion, Poisson, 3D-EPN (block-wise), ScanComplete with
   3 levels, all with the shipped ``cpu`` weights (``--weights``).
 * **Table 1, variants** (from ``make ablations``, ``--ablations``): the hierarchy at 4.7 cm (1 level
-  against 3 levels), and at 9.4 cm (``sc-complete --level 1``: the 9.4 cm level read as the finest)
+  against 3 levels), and at 9.4 cm (``sc-predict --level 1``: the 9.4 cm level read as the finest)
   non-autoregressive against autoregressive, probabilistic (32 bins) against deterministic, and
   shared against per-group weights. The shipped level is the autoregressive, deterministic,
   per-group row. A variant whose weights are missing is listed as not run, with the command that
@@ -21,7 +21,7 @@ Every row is an ``sc-complete`` prediction of the held-out test split scored by 
 The paper's figures (SUNCG, GTX 1080) stand beside ours where the paper gives them; ours are
 measured on procedural scenes (``sc-datagen``), not SUNCG, so they compare orderings, not values.
 
-    PYOPENGL_PLATFORM=egl .venv/bin/python benchmarks/paper_tables.py --data data/test \\
+    PYOPENGL_PLATFORM=egl .venv/bin/python benchmarks/paper_tables.py --split-dir data/test \\
         --weights runs/cpu --ablations runs/ablation
 
 Writes benchmarks/results/paper_tables.md and .json (commit, data seeds, presets, weight digests),
@@ -65,7 +65,7 @@ class Row:
 
     id: str  #: its folder under --work
     name: str  #: its name in the tables
-    method: str  #: a method of complete.evaluate.METHODS
+    method: str  #: a method of complete.evaluation.methods.METHODS
     weights: str | None = None  #: None, "shipped", or an ablation's folder name under --ablations
     level: int = 0  #: the hierarchy level predicted and scored (0 = 4.7 cm, 1 = 9.4 cm)
     trains: str = ""  #: the command that trains its weights, when they are an ablation's
@@ -296,7 +296,7 @@ def snapshots(data: Path, work: Path, scenes: int, path: Path) -> list[str] | No
         for shard in split.shards[:scenes]:
             arrays = split.load(shard, levels=1)
             bounds = grid_bounds(arrays)
-            # sc-eval has checked that the seed's scene is the shard's (complete.evaluate.complete_mesh)
+            # sc-eval has checked that the seed's scene is the shard's (complete.evaluation.scoring.complete_mesh)
             scene = generate_scene(int(shard["seed"]), scene_config(split.manifest))
             labels = np.zeros(len(scene.vertices), np.uint8)
             labels[scene.triangles.reshape(-1)] = np.repeat(scene.labels, 3)
@@ -325,11 +325,11 @@ def snapshots(data: Path, work: Path, scenes: int, path: Path) -> list[str] | No
 # -- main ------------------------------------------------------------------------------------------
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, default=ROOT / "data" / "test", help="the held-out test split")
-    p.add_argument("--weights", type=Path, default=None, help="the shipped weights (default: complete/models/cpu)")
+    p.add_argument("--split-dir", type=Path, default=ROOT / "data" / "test", help="the held-out test split")
+    p.add_argument("--weights", type=Path, default=None, help="the shipped weights (default: complete/network/weights/cpu)")
     p.add_argument("--ablations", type=Path, default=ROOT / "runs" / "ablation", help="make ablations' output")
     p.add_argument("--work", type=Path, default=ROOT / "runs" / "paper", help="predictions and sc-eval reports")
-    p.add_argument("--out", type=Path, default=RESULTS, help="where the tables and figures go")
+    p.add_argument("--out-dir", type=Path, default=RESULTS, help="where the tables and figures go")
     p.add_argument("--scenes", type=int, default=2, help="test scenes in the snapshot figure (the first ones)")
     p.add_argument("--fresh", action="store_true", help="remake every prediction and report")
     args = p.parse_args(argv)
@@ -343,11 +343,11 @@ def main(argv=None) -> int:
     shipped = args.weights or shipped_weights()
     if shipped is None:
         p.error("no shipped weights in this installation; pass --weights DIR")
-    split = read_split(args.data)
+    split = read_split(args.split_dir)
     if split.manifest.get("split") != "test":
-        log.warning("%s is a %s split, not the held-out test split", args.data, split.manifest.get("split"))
+        log.warning("%s is a %s split, not the held-out test split", args.split_dir, split.manifest.get("split"))
     args.work.mkdir(parents=True, exist_ok=True)
-    args.out.mkdir(parents=True, exist_ok=True)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
     reports, record_rows = {}, {}
     # the shipped weights' rows first: an interrupted run (the rows are cached) has the bars' figures
     all_rows = sorted(list(METHODS_ROWS) + [r for _, pair in VARIANT_GROUPS for r in pair],
@@ -362,7 +362,7 @@ def main(argv=None) -> int:
             log.warning("%s: no weights in %s (train them with `%s`)", row.name, args.ablations / str(row.weights),
                         row.trains)
             continue
-        reports[row.id] = run_row(row, weights, args.data, args.work, args.fresh)
+        reports[row.id] = run_row(row, weights, args.split_dir, args.work, args.fresh)
         record_rows[row.id] = {"name": row.name, "run": True, "method": row.method, "level": row.level,
                                "weights": str(weights) if weights else None,
                                "digests": weight_digests(weights) if weights else None,
@@ -372,7 +372,7 @@ def main(argv=None) -> int:
     ours = reports["ours"]
     commit = git_commit()
     md = ["# The paper's tables, measured on procedural scenes", "",
-          f"Commit `{commit}`; test split `{args.data}` (seed {split.manifest.get('seed')}, "
+          f"Commit `{commit}`; test split `{args.split_dir}` (seed {split.manifest.get('seed')}, "
           f"{len(split.shards)} scenes, never used for training or choices); weights `{shipped}` "
           f"(preset {next(iter(level_info(shipped).values()), {}).get('preset')}). Written by "
           "`benchmarks/paper_tables.py`. TDF L1 in voxels (truncated at 3; surface: below 1.5 voxels). "
@@ -387,20 +387,20 @@ def main(argv=None) -> int:
     md += ["## Table 3 shape: semantics (4.7 cm, %)", ""] + semantic_table(ours)
     md += ["", "## Timing", ""] + timing_tables(reports)
     plot_l1([(r.name, reports[r.id]) for r in METHODS_ROWS]
-            + ([("1 level", reports["one-level"])] if reports.get("one-level") else []), args.out / "paper_l1.png")
-    plot_semantics(ours, args.out / "paper_semantics.png")
-    shown = snapshots(args.data, args.work, args.scenes, args.out / "paper_scenes.png")
+            + ([("1 level", reports["one-level"])] if reports.get("one-level") else []), args.out_dir / "paper_l1.png")
+    plot_semantics(ours, args.out_dir / "paper_semantics.png")
+    shown = snapshots(args.split_dir, args.work, args.scenes, args.out_dir / "paper_scenes.png")
     md += ["", "## Figures", "", "![TDF L1 per region](paper_l1.png)", "", "![semantic accuracy](paper_semantics.png)"]
     if shown:
         md += ["", f"Top views of the first {len(shown)} test scenes ({', '.join(shown)}): input, Poisson, "
                "block-wise, ours with the completed part tinted, the complete mesh, and the labels of ours and "
                "of the complete mesh.", "", "![test scenes](paper_scenes.png)"]
-    (args.out / "paper_tables.md").write_text("\n".join(md) + "\n")
-    write_json({"commit": commit, "data": str(args.data), "data_seed": split.manifest.get("seed"),
+    (args.out_dir / "paper_tables.md").write_text("\n".join(md) + "\n")
+    write_json({"commit": commit, "data": str(args.split_dir), "data_seed": split.manifest.get("seed"),
                 "split": split.manifest.get("split"), "scenes": len(split.shards), "weights": str(shipped),
-                "rows": record_rows, "paper": PAPER, "snapshot_scenes": shown}, args.out / "paper_tables.json")
+                "rows": record_rows, "paper": PAPER, "snapshot_scenes": shown}, args.out_dir / "paper_tables.json")
     print(f"paper_tables: {sum(1 for r in reports.values() if r)} rows measured, "
-          f"{sum(1 for r in reports.values() if r is None)} not run -> {args.out / 'paper_tables.md'}", file=sys.stderr)
+          f"{sum(1 for r in reports.values() if r is None)} not run -> {args.out_dir / 'paper_tables.md'}", file=sys.stderr)
     return 0
 
 

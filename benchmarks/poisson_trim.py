@@ -1,14 +1,14 @@
 """The Poisson baseline's density trim, chosen on the val split (issue 13, item 2; never on test).
 
 For each of the first ``--scenes`` val scenes, the fused level-0 surface is reconstructed once by
-screened Poisson (:func:`complete.evaluate.poisson_reconstruct`, at the method's depth), then
+screened Poisson (:func:`complete.evaluation.baselines.poisson_reconstruct`, at the method's depth), then
 trimmed at each quantile of ``--trims`` (:meth:`complete.evaluate.PoissonSurface.trimmed`, clipped to
 the grid) and scored as ``sc-eval`` scores a prediction: the TDF L1 over the four regions against
-the target, and the mesh of that TDF (:func:`complete.evaluate.completion_mesh`) against the
+the target, and the mesh of that TDF (:func:`complete.evaluation.methods.completion_mesh`) against the
 complete mesh at 5 cm, pooled over the scenes. The trim with the lowest entire-volume L1 is
-:data:`complete.evaluate.POISSON_TRIM`.
+:data:`complete.evaluation.baselines.POISSON_TRIM`.
 
-    OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python benchmarks/poisson_trim.py --data data/val --scenes 3
+    OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python benchmarks/poisson_trim.py --split-dir data/val --scenes 3
 
 Writes benchmarks/results/poisson-trim.json and prints a Markdown table.
 """
@@ -30,7 +30,7 @@ TRIMS = (0.0, 0.01, 0.02, 0.03, 0.05, 0.1, 0.2, 0.3)
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, default=ROOT / "data" / "val")
+    p.add_argument("--split-dir", type=Path, default=ROOT / "data" / "val")
     p.add_argument("--scenes", type=int, default=3)
     p.add_argument("--trims", type=float, nargs="+", default=list(TRIMS))
     p.add_argument("--threads", type=int, default=1, help="Open3D threads (default 1: training may be running)")
@@ -49,9 +49,9 @@ def main(argv=None) -> int:
     from reconstruct.distance import surface_distance
     from viz.mesh import extract_mesh
 
-    split = read_split(args.data)
+    split = read_split(args.split_dir)
     if split.manifest.get("split") == "test":
-        p.error(f"{args.data} is a test split: choose the trim on val")
+        p.error(f"{args.split_dir} is a test split: choose the trim on val")
     config = scene_config(split.manifest)
     l1 = {t: {} for t in args.trims}
     input_l1 = {}
@@ -105,12 +105,12 @@ def main(argv=None) -> int:
     best = min(args.trims, key=lambda t: pooled[str(t)]["l1"]["entire"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     input_means = {r: tot / c for r, (tot, c) in input_l1.items() if c}
-    args.out.write_text(json.dumps({"data": str(args.data), "seed": split.manifest.get("seed"),
+    args.out.write_text(json.dumps({"data": str(args.split_dir), "seed": split.manifest.get("seed"),
                                     "split": split.manifest.get("split"), "commit": git_commit(),
                                     "scenes": len(scenes), "criterion": "lowest entire-volume TDF L1",
                                     "best_trim": best, "pooled": pooled, "input_l1": input_means,
                                     "per_scene": scenes}, indent=2, default=float))
-    print(f"| trim ({len(scenes)} scenes of {args.data}) | L1 entire | L1 pred. surface | L1 target surface | "
+    print(f"| trim ({len(scenes)} scenes of {args.split_dir}) | L1 entire | L1 pred. surface | L1 target surface | "
           f"L1 unknown | F@{MESH_THRESHOLD * 100:.0f}cm | accuracy cm | completeness cm |")
     print("|---|---|---|---|---|---|---|---|")
     r = input_means

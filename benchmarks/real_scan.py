@@ -9,12 +9,12 @@ both fused at 4.7 cm in the input's world frame. Reported:
   (``known`` False) but the whole scan did; the pseudo-ground-truth TDF there is the whole
   scan's |TSDF| (voxels, truncated at 3; a projective TSDF, so it overstates distances to
   surfaces seen at a slant). Rows: the input as it is (TDF 3 where unknown), ours, and any other
-  method of :data:`complete.evaluate.METHODS` given with ``--methods`` (e.g. ``poisson``).
+  method of :data:`complete.evaluation.methods.METHODS` given with ``--methods`` (e.g. ``poisson``).
 * **Mesh metrics** at 5 cm against the pseudo-ground-truth mesh (accuracy, completeness,
   Chamfer, precision, recall, F-score; points sampled at 1000 per m^2 on both meshes inside the
   pseudo ground truth's bounding box, exact point-to-mesh distances).
 * **Sensor consistency** of each output: the share of its surface in space the input observed
-  as free (:func:`complete.metrics.observed_free_share`), and the share of the input's fused
+  as free (:func:`complete.evaluation.metrics.observed_free_share`), and the share of the input's fused
   surface farther than a voxel from it (dropped).
 * **Speed** (``--timing``): ``sc-reconstruct`` on the whole sequence at 4.7 cm with the default
   completion and with ``--no-complete``, one after the other in this run: wall time and stages.
@@ -83,7 +83,7 @@ def mesh_scores(mesh, ref_mesh, ref_points, input_points, grid, bounds) -> dict:
 
 
 def shard_arrays(grids) -> dict:
-    """A fused hierarchy as the arrays of a shard's input (for the methods of complete.evaluate).
+    """A fused hierarchy as the arrays of a shard's input (for the methods of complete.evaluation).
     The grids' own frame is kept: origin and voxel size only matter for meshes, which are made
     here from the returned TDF."""
     from complete.data.format import key
@@ -118,15 +118,15 @@ def timing(data: Path, voxel_size: float, weights) -> dict:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, default=DATA)
+    p.add_argument("--rgbd", type=Path, default=DATA)
     p.add_argument("--weights", type=Path, help="ScanComplete weights (default: the shipped ones)")
     p.add_argument("--voxel-size", type=float, default=0.047)
-    p.add_argument("--methods", nargs="*", default=[], help="other complete.evaluate methods, e.g. poisson")
+    p.add_argument("--methods", nargs="*", default=[], help="other complete.evaluation methods, e.g. poisson")
     p.add_argument("--timing", action="store_true", help="also time sc-reconstruct on the whole sequence")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args(argv)
-    if not args.data.is_dir():
-        print(f"real_scan: {args.data} is missing (the shared HoloLens sequence); nothing to measure", file=sys.stderr)
+    if not args.rgbd.is_dir():
+        print(f"real_scan: {args.rgbd} is missing (the shared HoloLens sequence); nothing to measure", file=sys.stderr)
         return 2
 
     from complete.evaluation.methods import METHODS, MethodOptions, completion_mesh
@@ -139,7 +139,7 @@ def main(argv=None) -> int:
     if weights is None:
         print("real_scan: no --weights and none ship with the package", file=sys.stderr)
         return 2
-    frames = load_frames(args.data)
+    frames = load_frames(args.rgbd)
     n = len(frames)
     half = [frames[i] for i in range(0, n // 2, 2)]
     t0 = time.perf_counter()
@@ -172,11 +172,11 @@ def main(argv=None) -> int:
         pred = run(shard_arrays(ours["tdf"].grids))
         mesh = completion_mesh(pred.tdf, pred.labels, grid)
         rows[name] = {"l1_revealed": l1(pred.tdf), **mesh_scores(mesh, gt.mesh, ref_points, input_points, grid, bounds)}
-    doc = {"data": str(args.data), "frames": n, "input_frames": len(half), "voxel_size": args.voxel_size,
+    doc = {"data": str(args.rgbd), "frames": n, "input_frames": len(half), "voxel_size": args.voxel_size,
            "weights": str(weights), "grid_shape": list(grid.shape), "revealed_voxels": int(revealed.sum()),
            "seconds": round(time.perf_counter() - t0, 1), "rows": rows}
     if args.timing:
-        doc["timing"] = timing(args.data, args.voxel_size, args.weights)
+        doc["timing"] = timing(args.rgbd, args.voxel_size, args.weights)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2, default=float))
 

@@ -6,7 +6,7 @@ scan's fused grids (:class:`reconstruct.types.GridHierarchy`) coarse to fine. Th
 imports torch; importing this package for the interface alone does not.
 
 ``from complete import Pipeline, PipelineConfig``: frames to fused grids, completion, mesh and
-outputs (:mod:`complete.pipeline`; ``sc-reconstruct`` is :mod:`complete.cli`). The pipeline sits
+outputs (:mod:`complete.pipeline`; ``sc-reconstruct`` is :mod:`complete.cli.reconstruct`). The pipeline sits
 here, in the top layer, because it orchestrates ``reconstruct``, ``viz`` and this package; it is
 imported on first use too.
 """

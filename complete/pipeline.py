@@ -202,7 +202,7 @@ class PipelineResult:
 
     def save_grids(self, folder) -> list[Path]:
         """``level0.npz`` (finest), ``level1.npz``, ... in ``folder`` (created if missing); see
-        :func:`reconstruct.io.save_grid`. The levels that a completion predicted also hold
+        :func:`reconstruct.grid_files.save_grid`. The levels that a completion predicted also hold
         ``tdf`` (float16, voxels in [0, 3]), ``labels`` (uint8 class ids, 0 = empty) and
         ``classes`` (the class names in id order)."""
         grids, folder = self.grids, Path(folder)  # raises before creating anything if there are none
@@ -232,7 +232,7 @@ class PipelineResult:
         uint8 image)`` pair, when given), then :meth:`record` at ``json_path``; returns that record.
 
         Each file is written under a temporary name, and they are renamed together once all are
-        complete (:func:`reconstruct.io.outputs_together`): an error or an interrupt leaves none of
+        complete (:func:`reconstruct.runtime.outputs.outputs_together`): an error or an interrupt leaves none of
         them, and no grids folder that this call created. The grids are exported first (timed as
         'export'); writing the files is timed as 'write'.
         """

@@ -34,7 +34,7 @@ FINEST_GRID_BYTES_PER_VOXEL = 16
 #: Bytes per voxel of a coarser level: 9 kept (no colour) and the free-space distances it hands
 #: down (float32, and their upsampled copy at the next finer level).
 COARSE_GRID_BYTES_PER_VOXEL = 17
-#: The completion stage (``complete.model``), per finest voxel, besides its activations: the
+#: The completion stage (``complete.network.hierarchy``), per finest voxel, besides its activations: the
 #: encoded scan and its padded copy (16), the per-group TDF and class buffers and the merged
 #: result (10), and the scene-sized feature maps it keeps when they fit (up to 88 for the ``cpu``
 #: preset); the coarser levels add an eighth each. Its activations are bounded by the tiling's

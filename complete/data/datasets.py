@@ -1,6 +1,6 @@
 """Torch datasets over ``sc-datagen`` shards (numpy + torch only; no Open3D).
 
-Shards hold whole-scene volumes at every level (:mod:`complete.format`); crops are cut when read.
+Shards hold whole-scene volumes at every level (:mod:`complete.data.format`); crops are cut when read.
 
 * :class:`SceneDataset`: the whole-scene volumes of any split, per scene and level.
 * :class:`CropDataset`: the crops that the data generator picked (deterministic: validation).
@@ -10,11 +10,11 @@ Shards hold whole-scene volumes at every level (:mod:`complete.format`); crops a
 
 Every sample is a dict of tensors for a crop (or volume) of X x Y x Z voxels:
 
-* ``input``: (2, X, Y, Z) float32, the partial scan as :func:`complete.format.encode_scan` encodes
+* ``input``: (2, X, Y, Z) float32, the partial scan as :func:`complete.data.format.encode_scan` encodes
   it (TSDF / 3, known);
 * ``target_tdf``: (1, X, Y, Z) float32 voxels in [0, 3]; ``target_labels``: (X, Y, Z) int64;
 * for every level but the coarsest, ``coarse``: (13, X/2, Y/2, Z/2) float32, the next coarser
-  level's TDF and classes over the same region (:func:`complete.format.encode_prediction`): its
+  level's TDF and classes over the same region (:func:`complete.data.format.encode_prediction`): its
   *predictions* when the dataset was given them (``coarse=``, "pred. train" in the paper), else
   its target.
 """

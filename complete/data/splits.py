@@ -45,7 +45,7 @@ class Split:
     manifest: dict
     #: The hierarchy level that is evaluated, seen as level 0: :meth:`load` serves the shard's level
     #: ``level + l`` as level ``l``, so every method and metric runs unchanged on a coarser level
-    #: (the ablations at 9.4 cm, ``sc-complete --level 1``).
+    #: (the ablations at 9.4 cm, ``sc-predict --level 1``).
     level: int = 0
 
     @property

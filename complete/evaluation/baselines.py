@@ -171,7 +171,7 @@ def block_starts(shape, block=BLOCK_VOXELS):
 
 
 def complete_blockwise(model, arrays: dict, block=BLOCK_VOXELS) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The 3D-EPN-style block-wise completion of a shard: ``model`` (a :class:`complete.model.ScanComplete`
+    """The 3D-EPN-style block-wise completion of a shard: ``model`` (a :class:`complete.network.hierarchy.ScanComplete`
     from level 0, every level) run on each block of ``block`` level-0 voxels alone, with no
     surrounding context (Dai et al. 2018, appendix): level ``l`` reads the block's
     ``block / 2^l`` sub-volume of the shard's level-``l`` input, unknown where the block overhangs

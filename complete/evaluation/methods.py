@@ -55,7 +55,7 @@ class Prediction:
 
 @dataclass(frozen=True)
 class MethodOptions:
-    """What a run of ``sc-complete`` hands every method."""
+    """What a run of ``sc-predict`` hands every method."""
 
     weights: Path | None = None
     """Folder of trained weights (``level0.safetensors`` + ``level0.json``, ...), for learned methods."""
@@ -72,7 +72,7 @@ MethodRun = Callable[[dict], Prediction]
 
 @dataclass(frozen=True)
 class Method:
-    """A completion method that ``sc-complete --method NAME`` runs on every shard."""
+    """A completion method that ``sc-predict --method NAME`` runs on every shard."""
 
     name: str
     make: Callable[[MethodOptions], MethodRun]
@@ -119,7 +119,7 @@ def _make_input(options: MethodOptions) -> MethodRun:
 
 
 def _load_model(options: MethodOptions):
-    """The :class:`complete.model.ScanComplete` of ``options.weights``: its levels from the
+    """The :class:`complete.network.hierarchy.ScanComplete` of ``options.weights``: its levels from the
     evaluated one (``options.level``) up."""
     from complete.network.hierarchy import ScanComplete
     from complete.network.checkpoints import model_levels

@@ -67,7 +67,7 @@ def produce(data, out, method: str = "ours", options: MethodOptions | None = Non
     """Run ``method`` on every shard of the split ``data`` and write the prediction folder ``out``
     (see the module docstring); returns what ``prediction.json`` holds.
 
-    The folder's files appear together when every scene is done (:func:`reconstruct.io.outputs_together`):
+    The folder's files appear together when every scene is done (:func:`reconstruct.runtime.outputs.outputs_together`):
     an interrupted run leaves nothing. ``out`` must be new or empty unless ``force``."""
     options = options or MethodOptions()
     if method not in METHODS:
@@ -125,10 +125,10 @@ def read_prediction_record(pred) -> dict:
     """A prediction folder's ``prediction.json``, checked for its format version."""
     pred = Path(pred)
     if not pred.is_dir():
-        raise InputError(f"{pred}: no such folder (expected a prediction folder written by sc-complete)")
+        raise InputError(f"{pred}: no such folder (expected a prediction folder written by sc-predict)")
     path = pred / PREDICTION_JSON
     if not path.is_file():
-        raise InputError(f"{pred}: no {PREDICTION_JSON}; expected a prediction folder written by sc-complete")
+        raise InputError(f"{pred}: no {PREDICTION_JSON}; expected a prediction folder written by sc-predict")
     try:
         record = json.loads(path.read_text())
     except (OSError, ValueError) as err:
@@ -136,7 +136,7 @@ def read_prediction_record(pred) -> dict:
     if not isinstance(record, dict) or record.get("format_version") != PREDICTION_FORMAT:
         version = record.get("format_version") if isinstance(record, dict) else None
         raise InputError(f"{path}: prediction format {version!r}, this code reads format {PREDICTION_FORMAT}; "
-                         f"rerun sc-complete")
+                         f"rerun sc-predict")
     return record
 
 

@@ -1,15 +1,15 @@
 """Trained weights and training checkpoints on disk.
 
 * **Weights** of one hierarchy level: ``levelK.safetensors`` (the parameters; loading executes
-  no pickled code) and ``levelK.json`` beside it (the :class:`~complete.net.LevelConfig`, the
+  no pickled code) and ``levelK.json`` beside it (the :class:`~complete.network.level.LevelConfig`, the
   weights format and architecture versions, and how they were trained). A *model* is a folder
-  holding one such pair per level; :class:`complete.model.ScanComplete` loads it.
+  holding one such pair per level; :class:`complete.network.hierarchy.ScanComplete` loads it.
 * **Checkpoints** of a training run: ``checkpoint.pt``, a dict of tensors and plain values
   (model and optimizer state, step, config, format version) that ``torch.load(...,
   weights_only=True)`` reads.
 
 Anything that does not match the code (format, architecture, level) fails with a
-:class:`~reconstruct.errors.CheckpointError` that says what was expected and what was found.
+:class:`~reconstruct.runtime.errors.CheckpointError` that says what was expected and what was found.
 """
 from __future__ import annotations
 

@@ -220,7 +220,7 @@ def _merge(groups: torch.Tensor, shape) -> np.ndarray:
 
 
 def memory_available() -> int:
-    """Bytes of memory this process may still use (:func:`reconstruct.memory.available_memory`;
+    """Bytes of memory this process may still use (:func:`reconstruct.runtime.memory.available_memory`;
     where the system says nothing, the free physical pages)."""
     import os
 
@@ -249,7 +249,7 @@ class ScanComplete:
         device: torch device for inference ("cpu", "cuda", "cuda:N").
         max_memory: bytes that one pass's activations may take (default: half the memory
             available when a level starts); larger scenes are tiled.
-        numerics: see :func:`complete.numerics.choose_numerics` ("auto", "fp32", "bf16",
+        numerics: see :func:`complete.network.numerics.choose_numerics` ("auto", "fp32", "bf16",
             "fp32-channels-last").
     """
 

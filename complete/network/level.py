@@ -5,14 +5,14 @@ semantics at its voxel size from three inputs, each through a 3x3x3 convolution 
 blocks (1x1x1, 3x3x3, 1x1x1 with an identity or 1x1x1 shortcut), as the reference
 implementation builds them:
 
-* **scan** branch: the partial scan (:func:`complete.format.encode_scan`, 2 channels). Its 8
+* **scan** branch: the partial scan (:func:`complete.data.format.encode_scan`, 2 channels). Its 8
   voxel groups are stacked as channels (space to depth: 16 channels per 2x2x2 cell), so the branch
   runs on the cell lattice, sees every voxel of the scan, and is computed once per level for all
   groups. (The reference implementation runs it at full resolution and gives each group its own
   sub-lattice of the features, at 8x the cost; on a CPU that pass would dominate.)
 * **coarse** branch (every level but the coarsest): the coarser level's predicted TDF and classes
-  (:func:`complete.format.encode_prediction`, 13 channels). Upsampled 2x (nearest) and read on a
-  voxel group's sub-lattice, that is exactly the coarser grid itself (see :mod:`complete.groups`),
+  (:func:`complete.data.format.encode_prediction`, 13 channels). Upsampled 2x (nearest) and read on a
+  voxel group's sub-lattice, that is exactly the coarser grid itself (see :mod:`complete.network.groups`),
   so the branch runs on the coarse grid. Computed once per level.
 * **previous groups** branch (autoregressive): the TDF and classes already predicted for this
   level's earlier voxel groups. Each group's predictions are encoded by one shared branch on its
@@ -33,7 +33,7 @@ runs on grids of any size (odd sizes are padded by a voxel) and a tile with a ha
 :attr:`LevelNet.halo_cells` reproduces the whole-scene result.
 
 Training feeds every group the ground truth of the earlier groups and trains all 8 in one pass
-(:meth:`LevelNet.forward`); inference runs the 8 groups in order (:mod:`complete.model`).
+(:meth:`LevelNet.forward`); inference runs the 8 groups in order (:mod:`complete.network.hierarchy`).
 """
 from __future__ import annotations
 
@@ -148,7 +148,7 @@ PRESETS = tuple(_BASE)
 
 
 def encode_prediction_t(tdf: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-    """Torch twin of :func:`complete.format.encode_prediction`: (..., x, y, z) TDF and class ids ->
+    """Torch twin of :func:`complete.data.format.encode_prediction`: (..., x, y, z) TDF and class ids ->
     (..., 13, x, y, z) float32 (TDF / 3, one-hot class)."""
     one_hot = F.one_hot(labels.long(), PREDICTION_CHANNELS - 1).movedim(-1, -4).float()
     return torch.cat([(tdf.float() / TRUNCATION).clamp(0, 1).unsqueeze(-4), one_hot], -4)
@@ -264,7 +264,7 @@ class LevelNet(nn.Module):
         #: (12,) added to the semantic logits before the labels this level *returns* are decoded at
         #: inference (None: no bias); the later voxel groups are still fed the unbiased labels, as in
         #: training. A decision rule, not a weight: chosen on the validation split by
-        #: :func:`complete.calibrate.fit_label_bias` and kept in the level's JSON (``decode``).
+        #: :func:`complete.training.calibrate.fit_label_bias` and kept in the level's JSON (``decode``).
         self.label_bias: torch.Tensor | None = None
         self.scan = Branch(GROUPS * SCAN_CHANNELS, c.scan_width, c.scan_blocks, c.bottleneck)
         self.coarse = Branch(PREDICTION_CHANNELS, c.coarse_width, c.coarse_blocks, c.bottleneck) if c.coarse else None
@@ -388,7 +388,7 @@ class LevelNet(nn.Module):
     def forward(self, scan: torch.Tensor, coarse: torch.Tensor | None = None,
                 prev: torch.Tensor | None = None) -> LevelOutput:
         """All 8 voxel groups in one pass, each fed ``prev`` (the ground truth, encoded like
-        :func:`complete.format.encode_prediction`) for the groups before it.
+        :func:`complete.data.format.encode_prediction`) for the groups before it.
 
         ``scan`` (B, 2, X, Y, Z) with X, Y, Z even; ``coarse`` (B, 13, X/2, Y/2, Z/2);
         ``prev`` (B, 13, X, Y, Z). Returns outputs per group, (B, 8, C, X/2, Y/2, Z/2).

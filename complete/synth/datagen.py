@@ -8,7 +8,7 @@ Layout of a dataset folder::
 
 Every shard holds, for each level ``l`` (0 = finest, 4.7 cm), the whole-scene volumes and the
 start voxels of the training crops picked by :func:`complete.synth.pairs.sample_crops`, as
-:mod:`complete.format` lays them out (keys, dtypes, format version), plus ``meta``: a JSON string
+:mod:`complete.data.format` lays them out (keys, dtypes, format version), plus ``meta``: a JSON string
 with the scene's seed, rooms, extent, frame count, crop counts, class histograms and stage timings.
 
 Each scene is a pure function of (base seed, split, index) through :func:`scene_seed`, and

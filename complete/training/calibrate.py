@@ -35,7 +35,7 @@ MAX_VOXELS_PER_SCENE = 200_000
 
 
 def decode(logits: np.ndarray, tdf: np.ndarray, bias: np.ndarray) -> np.ndarray:
-    """The labels inference decodes (:func:`complete.net.decode_labels`) from (N, 12) logits plus
+    """The labels inference decodes (:func:`complete.network.level.decode_labels`) from (N, 12) logits plus
     ``bias`` at (N,) TDFs."""
     import torch
 
@@ -91,7 +91,7 @@ def fit_label_bias(logits: np.ndarray, tdf: np.ndarray, target: np.ndarray, grid
 
 def collect(model, split, shards: list[dict], seed: int = 0, progress: bool | None = None):
     """The finest level's logits (N, 12) float16, TDF (N,) and target classes (N,) on the visible
-    voxels of the ``shards`` of ``split`` (:func:`complete.evaluate.read_split`; at most
+    voxels of the ``shards`` of ``split`` (:func:`complete.data.splits.read_split`; at most
     :data:`MAX_VOXELS_PER_SCENE` a scene)."""
     from tqdm import tqdm
 

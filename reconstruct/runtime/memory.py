@@ -1,6 +1,6 @@
 """The memory this process may still use, read from the system (no Open3D, no torch), for the
 estimates that refuse oversized runs (:mod:`reconstruct.resources`) and the completion's tiling
-budget (:mod:`complete.model`)."""
+budget (:mod:`complete.network.hierarchy`)."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -42,7 +42,7 @@ def dataset(tmp_path_factory):
 @pytest.fixture(scope="session")
 def split(dataset):
     """The dataset fixture's two-scene train split (whole volumes, like a test split), read as
-    ``sc-complete`` and ``sc-eval`` read one."""
+    ``sc-predict`` and ``sc-eval`` read one."""
     from complete.data.splits import read_split
 
     root, _ = dataset

@@ -1,6 +1,6 @@
 """The baselines of issue 13, item 2: screened Poisson reconstruction of the fused input, and the
 network on independent blocks without context (3D-EPN-style), on constructed cases with known
-answers, and both end to end through sc-complete and sc-eval."""
+answers, and both end to end through sc-predict and sc-eval."""
 import importlib.util
 import json
 import math
@@ -254,7 +254,7 @@ def test_the_seams_figure(split, random_weights, tmp_path, monkeypatch, offscree
     monkeypatch.setattr("complete.network.hierarchy.ScanComplete.complete_levels", _stub_complete_levels)
     figure = _benchmark("figure_seams", monkeypatch)
     out = tmp_path / "seams.png"
-    assert figure.main(["--weights", str(random_weights), "--data", str(split.root), "--out", str(out)]) == 0
+    assert figure.main(["--weights", str(random_weights), "--split-dir", str(split.root), "--out", str(out)]) == 0
     from PIL import Image
 
     image = np.asarray(Image.open(out).convert("RGB"))

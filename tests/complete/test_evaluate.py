@@ -1,4 +1,4 @@
-"""sc-complete and sc-eval: the metrics against hand-computed cases, both commands end to end on a
+"""sc-predict and sc-eval: the metrics against hand-computed cases, both commands end to end on a
 two-scene split, and their answers to bad input."""
 import json
 import math
@@ -250,7 +250,7 @@ def test_ours_completes_every_level_of_a_shard(split, random_weights):
 
 
 def test_a_coarser_level_is_served_and_scored_as_level_0(split, random_weights, tmp_path, capsys):
-    """sc-complete --level 1 (the ablations' 9.4 cm): the split serves level 1 as level 0, the
+    """sc-predict --level 1 (the ablations' 9.4 cm): the split serves level 1 as level 0, the
     model runs from level 1, the predictions have level 1's shape and sc-eval scores them there."""
     from complete.data.splits import read_split
 

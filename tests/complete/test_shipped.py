@@ -1,4 +1,4 @@
-"""The weights that ship in the package (complete/models/cpu/): they load, complete a scan better
+"""The weights that ship in the package (complete/network/weights/cpu/): they load, complete a scan better
 than the scan itself, and sc-reconstruct completes with them by default."""
 import json
 
