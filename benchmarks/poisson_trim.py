@@ -42,19 +42,18 @@ def main(argv=None) -> int:
     from complete.evaluation.baselines import (POISSON_SCALE, mesh_tdf, oriented_points, poisson_depth,
                                                poisson_reconstruct)
     from complete.evaluation.methods import completion_mesh
-    from complete.evaluation.metrics import MeshSums, distance_sums, input_tdf, l1_sums
+    from complete.evaluation.metrics import L1Pool, MeshSums, distance_sums, input_tdf, l1_means
     from complete.evaluation.predictions import git_commit
     from complete.evaluation.scoring import MESH_DENSITY, MESH_THRESHOLD, complete_mesh, scene_config, surface_samples
-    from complete.pipeline import PipelineConfig
     from reconstruct.distance import surface_distance
-    from viz.mesh import extract_mesh
+    from viz.mesh import MeshConfig, extract_mesh
 
     split = read_split(args.split_dir)
     if split.manifest.get("split") == "test":
         p.error(f"{args.split_dir} is a test split: choose the trim on val")
     config = scene_config(split.manifest)
-    l1 = {t: {} for t in args.trims}
-    input_l1 = {}
+    l1 = {t: L1Pool() for t in args.trims}
+    input_l1 = L1Pool()
     mesh = {t: MeshSums(MESH_THRESHOLD) for t in args.trims}
     scenes = []
     for shard in split.shards[: args.scenes]:
@@ -62,12 +61,10 @@ def main(argv=None) -> int:
         grid = level_grid(arrays, 0)
         target, known = arrays[key(0, "target_tdf")].astype(np.float32), grid.known
         bounds = grid_bounds(arrays)
-        for region, (total, count) in l1_sums(input_tdf(grid.tsdf, known), target, known).items():
-            a, c = input_l1.get(region, (0.0, 0))
-            input_l1[region] = (a + total, c + count)
+        input_l1.add(input_tdf(grid.tsdf, known), target, known)
         ref = complete_mesh(shard["seed"], config, arrays, split.root / shard["file"])
         ref_points = surface_samples(*ref, bounds, MESH_DENSITY, seed=1)
-        fused = extract_mesh(grid, PipelineConfig().mesh)
+        fused = extract_mesh(grid, MeshConfig())  # the pipeline's default mesh settings
         points, normals = oriented_points(grid.world_to_voxel(fused.vertices), fused.faces)
         depth = poisson_depth(float(np.ptp(points, axis=0).max()))
         t = time.perf_counter()
@@ -80,10 +77,7 @@ def main(argv=None) -> int:
         for trim in args.trims:
             kept = surface.trimmed(trim, voxel_bounds)
             tdf = mesh_tdf(kept.vertices, kept.faces, grid.shape, threads=max(args.threads, 0))
-            sums = l1_sums(tdf, target, known)
-            for region, (total, count) in sums.items():
-                a, c = l1[trim].get(region, (0.0, 0))
-                l1[trim][region] = (a + total, c + count)
+            sums = l1[trim].add(tdf, target, known)
             out_mesh = completion_mesh(tdf, np.zeros(grid.shape, np.uint8), grid)
             samples = surface_samples(out_mesh.vertices, out_mesh.faces, bounds, MESH_DENSITY, seed=0) \
                 if len(out_mesh.faces) else np.zeros((0, 3))
@@ -94,17 +88,17 @@ def main(argv=None) -> int:
                 ms = MeshSums(MESH_THRESHOLD, ref_points=len(ref_points), empty=1)
             mesh[trim] = mesh[trim] + ms
             scene["trims"][str(trim)] = {"vertices": len(kept.vertices),
-                                         "l1": {r: tot / c for r, (tot, c) in sums.items() if c},
+                                         "l1": l1_means(sums),
                                          "fscore": ms.metrics()["fscore"]}
-            print(shard["file"], trim, {r: round(tot / c, 3) for r, (tot, c) in sums.items() if c},
+            print(shard["file"], trim, {r: round(v, 3) for r, v in l1_means(sums).items()},
                   f"F {ms.metrics()['fscore']:.3f}", file=sys.stderr)
         scenes.append(scene)
 
-    pooled = {str(t): {"l1": {r: tot / c for r, (tot, c) in l1[t].items() if c}, "mesh": mesh[t].metrics()}
+    pooled = {str(t): {"l1": l1[t].means(), "mesh": mesh[t].metrics()}
               for t in args.trims}
     best = min(args.trims, key=lambda t: pooled[str(t)]["l1"]["entire"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    input_means = {r: tot / c for r, (tot, c) in input_l1.items() if c}
+    input_means = input_l1.means()
     args.out.write_text(json.dumps({"data": str(args.split_dir), "seed": split.manifest.get("seed"),
                                     "split": split.manifest.get("split"), "commit": git_commit(),
                                     "scenes": len(scenes), "criterion": "lowest entire-volume TDF L1",

@@ -1,14 +1,22 @@
-"""Learned scene completion (ScanComplete, Dai et al. 2018): interface, network, training, and the
-pipeline that puts every stage together.
-
-``from complete import ScanComplete``: ``ScanComplete.load(path).complete(grids)`` completes a
-scan's fused grids (:class:`reconstruct.types.GridHierarchy`) coarse to fine. The network itself
-imports torch; importing this package for the interface alone does not.
+"""Learned scene completion (ScanComplete, Dai et al. 2018) and the pipeline that runs every stage.
 
 ``from complete import Pipeline, PipelineConfig``: frames to fused grids, completion, mesh and
-outputs (:mod:`complete.pipeline`; ``sc-reconstruct`` is :mod:`complete.cli.reconstruct`). The pipeline sits
-here, in the top layer, because it orchestrates ``reconstruct``, ``viz`` and this package; it is
-imported on first use too.
+outputs (:mod:`complete.pipeline`). ``from complete import ScanComplete``:
+``ScanComplete.load(path).complete(grids)`` completes a scan's fused grids
+(:class:`reconstruct.types.GridHierarchy`) coarse to fine. Both are imported on first use, so
+importing this package for the interface (:mod:`complete.types`) imports neither torch nor Open3D.
+
+Sub-packages, by concept (each imports only those after it; setup.cfg's import contracts):
+
+* :mod:`complete.cli`: the command-line entry points (``sc-reconstruct``, ``sc-train``, ...);
+* :mod:`complete.pipeline`: ``Pipeline``, the whole run from frames to mesh;
+* :mod:`complete.training`: recipes, the loss, the training loop and the label rule;
+* :mod:`complete.evaluation`: metrics, methods and baselines, predictions, scoring and reports;
+* :mod:`complete.synth`: the procedural training data (``sc-datagen``);
+* :mod:`complete.network`: the network, its hierarchy and tiled inference, weights on disk and
+  the shipped weights;
+* :mod:`complete.data`: the shard format, dataset splits and torch datasets;
+* :mod:`complete.types`: what the pipeline hands a completer and gets back.
 """
 from complete.types import Completer, CompletionResult, LevelPrediction
 

@@ -82,8 +82,7 @@ class PipelineConfig:
     grids: bool = True
     """Fuse every hierarchy level and carve free space, so that the result can export
     ScanComplete's grids (completion needs them). False fuses the finest level alone: the same
-    mesh, faster (the HoloLens scan at 2 cm fuses in 2.6 s instead of 3.2 s), and no grids
-    (reading ``PipelineResult.grids`` then raises); a run that completes refuses it."""
+    mesh, faster, and no grids (reading ``PipelineResult.grids`` then raises); a run that completes refuses it."""
     complete: bool = True
     """Complete the scan with the ScanComplete network (the weights of ``weights``); False
     reconstructs only. A ``completer`` given to :class:`Pipeline` is used whatever this says."""

@@ -177,8 +177,7 @@ def decode_batches(items: list, decode, workers: int) -> Iterator:
     decoded on ``workers`` threads, then yielded.
 
     A batch is decoded while the consumer waits, not while it works. Open3D's integration already
-    keeps every core busy (its TBB threads), and decoding beside it slowed a 2-core run down:
-    3.6 s against 3.0-3.2 s in batches for the HoloLens scan at 2 cm.
+    keeps every core busy (its TBB threads), and decoding beside it slows a 2-core run down.
     """
     if workers < 1 or len(items) < 2:
         yield from map(decode, items)

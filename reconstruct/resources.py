@@ -27,9 +27,8 @@ log = logging.getLogger(__name__)
 
 #: Bytes per voxel of the finest dense grid while the grids are exported: tsdf (float32), known
 #: (bool), weight (float32) and colour (3 x uint8) are kept, 12 bytes, and carving the free space
-#: takes about 4 more in temporary masks. With the constants below, the estimate of the HoloLens
-#: room with grids (a 424x184x512 finest grid at 2 cm) is 0.98 GB against a measured peak of
-#: 0.94 GB above the process's start; at 4.7 cm, 119 MB against 138 MB.
+#: takes about 4 more in temporary masks (checked against the peak memory of real runs:
+#: ``benchmarks/bench_fusion.py``).
 FINEST_GRID_BYTES_PER_VOXEL = 16
 #: Bytes per voxel of a coarser level: 9 kept (no colour) and the free-space distances it hands
 #: down (float32, and their upsampled copy at the next finer level).
@@ -38,14 +37,12 @@ COARSE_GRID_BYTES_PER_VOXEL = 17
 #: encoded scan and its padded copy (16), the per-group TDF and class buffers and the merged
 #: result (10), and the scene-sized feature maps it keeps when they fit (up to 88 for the ``cpu``
 #: preset); the coarser levels add an eighth each. Its activations are bounded by the tiling's
-#: budget (half the memory available when a level starts), so they are not counted here. Measured:
-#: 204x64x222 voxels, whole scene, 1.11 GB peak RSS of which about 0.3 GB is the interpreter and
-#: torch, i.e. about 280 bytes per voxel with the activations.
+#: budget (half the memory available when a level starts), so they are not counted here
+#: (``benchmarks/bench_scale.py`` records the peak memory of whole-scene and tiled completion).
 COMPLETION_BYTES_PER_VOXEL = 128
 #: The mesh of the finest level's blocks: their tsdf, weight and colour gathered out of Open3D
 #: (float32), copied to [x, y, z], then padded with their neighbours' first layers
-#: (``viz.mesh.extract_block_mesh``), per voxel of the block pool (the HoloLens room at 2 cm
-#: without grids: 0.32 GB estimated with fusion, 0.37 GB measured).
+#: (``viz.mesh.extract_block_mesh``), per voxel of the block pool.
 MESH_BYTES_PER_BLOCK_VOXEL = 24
 #: A run plans for at most this share of the memory available; the rest is for Python, Open3D,
 #: the frames being decoded and what the estimate misses.

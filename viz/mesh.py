@@ -40,9 +40,9 @@ class MeshConfig:
     :func:`signed_completion_field`: the fused TSDF where the input saw the surface, the predicted
     TDF signed by free space elsewhere; one surface, in place) or 'tdf' (the predicted TDF at its
     iso-level of 1 voxel, the paper's extraction: a shell about a voxel off either side of each
-    surface). On 5 validation scenes with the target as a perfect completion, 'signed' lands
-    1.3 cm from the complete mesh against 4.7 cm, F-score at 5 cm 92.4% against 88.6%, and 1.5%
-    of it in observed free space against 13.7% (``benchmarks/bench_extraction.py``; README)."""
+    surface). With the target as a perfect completion, 'signed' lands nearer the complete mesh
+    and less of it in observed free space (``benchmarks/bench_extraction.py``;
+    ``docs/results/``)."""
 
     def __post_init__(self):
         if self.color not in MESH_COLORS:

@@ -359,11 +359,6 @@ def offscreen_error() -> str | None:
     return _probe_result
 
 
-def offscreen_available() -> bool:
-    """Whether offscreen rendering works on this machine."""
-    return offscreen_error() is None
-
-
 def require_offscreen() -> None:
     """Raise DependencyError, naming the packages to install, when no offscreen context can be made."""
     message = offscreen_error()

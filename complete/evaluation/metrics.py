@@ -187,7 +187,7 @@ def point_sums(pred: np.ndarray, ref: np.ndarray, threshold: float = 0.05) -> Me
     if len(pred) == 0:
         return MeshSums(threshold, ref_points=len(ref), empty=1)
     # Unbalanced trees without shrunk nodes build faster and answer the many queries far from the
-    # other surface (missing geometry) about 3x faster on samples of planar scenes (measured).
+    # other surface (missing geometry) faster on samples of planar scenes.
     tree = {"balanced_tree": False, "compact_nodes": False}
     to_ref = cKDTree(ref, **tree).query(pred, workers=-1)[0]
     to_pred = cKDTree(pred, **tree).query(ref, workers=-1)[0]

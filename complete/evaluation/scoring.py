@@ -36,8 +36,7 @@ MESH_THRESHOLD = 0.05
 
 
 #: Points sampled per square metre of each mesh (about 3 cm apart). Their distances to the other
-#: mesh are exact (point to triangle), so the density sets only the metrics' sampling noise: the
-#: means of two scenes changed by under 1% (0.5 mm) between 250 and 4000 per m^2.
+#: mesh are exact (point to triangle), so the density sets only the metrics' sampling noise.
 MESH_DENSITY = 1000.0
 
 

@@ -51,10 +51,3 @@ def merge_groups(groups: torch.Tensor, shape=None) -> torch.Tensor:
     if shape is not None:
         x = x[..., : shape[0], : shape[1], : shape[2]]
     return x
-
-
-def group_view(x: torch.Tensor, group: int) -> torch.Tensor:
-    """(B, C, X, Y, Z) -> group ``group``'s voxels (B, C, x, y, z), without the other groups
-    (X, Y, Z even)."""
-    a, b, c = OFFSETS[group]
-    return x[..., a::2, b::2, c::2]

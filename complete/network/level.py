@@ -159,8 +159,8 @@ def conv3d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, pad
     """``F.conv3d``, but fp32 inference on the CPU goes to oneDNN directly.
 
     PyTorch picks oneDNN for a batch of one only when N * C * D * H > 20480 (a heuristic made for
-    2D images, blind to the last axis); below that it runs a slow fallback, 10-20x slower on
-    this machine for 16-channel 3x3x3 convolutions of a room's grid (9.5 ms against 195 ms).
+    2D images, blind to the last axis); below that it runs a slow fallback, many times slower
+    for the few-channel 3x3x3 convolutions of a room's grid (``benchmarks/bench_completion.py``).
     """
     if (not torch.is_grad_enabled() and x.device.type == "cpu" and x.dtype == torch.float32
             and weight.dtype == torch.float32 and torch.backends.mkldnn.is_available()

@@ -1,9 +1,8 @@
 """Which numerics a 3D-convolution network runs fastest with on this machine, chosen at run time.
 
-CPUs of one kind differ: with AMX (``amx_bf16``), bf16 autocast trains 3D convolutions about 3x
-faster than fp32; without it (AVX-512 alone, no ``avx512_bf16``) bf16 was 2-3x *slower*, and the
-channels-last memory format made fp32 1.6-2.4x faster. So the choice reads the CPU's flags, never
-a guess: ``bf16`` where the CPU has AMX or AVX512-BF16, else ``fp32-channels-last``. On CUDA,
+CPUs of one kind differ: with AMX (``amx_bf16``), bf16 autocast runs 3D convolutions faster than
+fp32; without it (AVX-512 alone, no ``avx512_bf16``) bf16 is slower, and the channels-last memory
+format makes fp32 faster. So the choice reads the CPU's flags, never a guess: ``bf16`` where the CPU has AMX or AVX512-BF16, else ``fp32-channels-last``. On CUDA,
 bf16 autocast where the GPU supports it, else fp16. ``benchmarks/bench_completion.py`` measures
 every path on the machine at hand.
 """

@@ -2,8 +2,8 @@
 
 The semantic head is trained with a class-weighted cross entropy (structural classes to objects
 1 : 10, as the paper), so its argmax is biased towards objects. A per-class bias added to the
-logits before the argmax (:attr:`complete.network.level.LevelNet.label_bias`) moves the decision boundaries without touching the
-weights. :func:`fit_label_bias` chooses it by coordinate ascent on the class-average accuracy of
+logits before the argmax (:attr:`complete.network.level.LevelNet.label_bias`) moves the decision
+boundaries without touching the weights. :func:`fit_label_bias` chooses it by coordinate ascent on the class-average accuracy of
 the voxels visible in the input (target surface the input observed, the paper's Table 3 "vis"
 set, :func:`semantics.metrics.semantic_masks`) of a **validation** split; ``sc-calibrate``
 refuses a split whose manifest calls it ``test``, so the test split stays unseen.

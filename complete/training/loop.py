@@ -238,7 +238,8 @@ def _check_config(cfg: TrainConfig, dist_info: _Dist) -> tuple[torch.device, Lev
     device = torch.device(cfg.device if not cfg.device.startswith("cuda") or dist_info.world == 1
                           else f"cuda:{dist_info.local_rank}")
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise InputError("--device cuda: this torch has no CUDA device; install a CUDA build of torch or use --device cpu")
+        raise InputError("--device cuda: this torch has no CUDA device; install a CUDA build of torch or use "
+                         "--device cpu")
     config = cfg.level_config()
     if not 0 <= cfg.level < cfg.levels:
         raise InputError(f"--level must be in [0, {cfg.levels - 1}], got {cfg.level}")

@@ -76,8 +76,7 @@ class Recipe:
 _CPU_DATA = ("sc-datagen --out-dir DATA/train --scenes 300 --seed 0 --split train; "
              "sc-datagen --out-dir DATA/val --scenes 30 --seed 1 --split val")
 
-#: The shipped weights' recipe: sized for a 2-core CPU (about 1 h 50 min for all three levels on
-#: an AVX2 machine without AVX-512).
+#: The shipped weights' recipe, sized for a 2-core CPU (its wall time: ``docs/model-card.md``).
 CPU = Recipe(
     name="cpu",
     description="the shipped weights: cpu architecture, 3 levels, self-feeding half of each batch, "
