@@ -38,6 +38,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_fusion.py
 	$(BIN)/python benchmarks/bench_datagen.py
 	$(BIN)/python benchmarks/bench_completion.py
+	$(BIN)/python benchmarks/results_docs.py
 
 # The training data of the shipped weights: fixed seeds; the test split's seed (7) is used by
 # nothing else. Resumable: rerunning skips finished scenes.
@@ -70,6 +71,7 @@ ablations: setup
 tables: setup
 	$(BIN)/pip install -q -e ".[bench]"
 	PYOPENGL_PLATFORM=egl $(BIN)/python benchmarks/paper_tables.py --split-dir $(DATA)/test --weights $(SHIPPED) --ablations $(ABLATIONS)
+	$(BIN)/python benchmarks/results_docs.py
 
 # Copy the trained run into the package: the weights that sc-reconstruct and Pipeline() use by default.
 ship:

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import resource
 import subprocess
 import sys
@@ -80,21 +78,6 @@ def one(shape, preset: str, numerics: str, repeats: int, save_tdf: str | None) -
             "runs_s": [round(r[0], 3) for r in runs]}
 
 
-def cpu_description() -> dict:
-    from complete.network.numerics import choose_numerics, cpu_flags
-
-    flags = cpu_flags()
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": model or platform.processor(), "cores": os.cpu_count(),
-            "flags": {f: f in flags for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")},
-            "auto_numerics": choose_numerics("cpu").mode}
 
 
 def child(args) -> dict:
@@ -122,6 +105,8 @@ def main() -> None:
         return
 
     import tempfile
+
+    from complete.network.numerics import cpu_description
 
     machine = cpu_description()
     sizes = [child({"shape": s, "preset": args.preset, "numerics": "auto", "repeats": args.repeats}) for s in SIZES]

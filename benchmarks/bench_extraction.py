@@ -1,4 +1,4 @@
-"""Which surface of a completion to mesh (issue 12, items 4 and 5): how far the surfaces land from
+"""Which surface of a completion to mesh: how far the surfaces land from
 the complete mesh, and how well the output respects what the sensor saw.
 
 For each scene of a dataset split, a completion (the network's, from an ``sc-predict`` prediction
@@ -124,7 +124,9 @@ def main(argv=None) -> int:
     source = "oracle" if args.oracle else args.pred.name
     out = ROOT / "benchmarks" / "results" / f"extraction-{source}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"data": str(args.split_dir), "seed": split.manifest.get("seed"), "source": source,
+    from complete.network.numerics import cpu_description
+
+    out.write_text(json.dumps({"machine": cpu_description(), "data": str(args.split_dir), "seed": split.manifest.get("seed"), "source": source,
                                "scenes": len(rows), "pooled": table, "per_scene": rows}, indent=2, default=float))
     print(f"| mesh ({source}, {len(rows)} scenes of {args.split_dir}) | accuracy cm | completeness cm | Chamfer cm | "
           f"F@{args.threshold * 100:.0f}cm | in observed free space | observed surface dropped |")

@@ -178,6 +178,9 @@ def main(argv=None) -> int:
         (args.out_dir / leftover).unlink(missing_ok=True)
     report["peak_rss_mb"] = {f"x{r}": peak_rss_mb(args.rgbd, r) for r in (1, 3)}
     print(f"peak RSS: {report['peak_rss_mb']}", file=sys.stderr)
+    from complete.network.numerics import cpu_description
+
+    report["machine"] = cpu_description()
     (args.out_dir / "fusion.json").write_text(json.dumps(report, indent=2) + "\n")
     print(markdown(report))
     return 0

@@ -25,7 +25,8 @@ OUT = Path(__file__).parent / "results" / "scale.json"
 
 
 def main() -> None:
-    from bench_completion import cpu_description, make_model, make_scans
+    from bench_completion import make_model, make_scans
+    from complete.network.numerics import cpu_description
 
     from complete.network.hierarchy import LevelRunner, memory_available
 

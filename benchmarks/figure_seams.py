@@ -1,4 +1,4 @@
-"""The seams of block-wise completion (issue 13, item 2): one scene completed by ScanComplete with
+"""The seams of block-wise completion: one scene completed by ScanComplete with
 its whole spatial context ("ours") beside the same network on independent blocks of
 :data:`complete.evaluation.baselines.BLOCK_VOXELS` voxels with none (the "3D-EPN (block-wise)" baseline,
 :func:`complete.evaluation.baselines.complete_blockwise`), with the block grid overlaid.
@@ -186,6 +186,9 @@ def main(argv=None) -> int:
               "slice_mean_abs_difference_by_distance_to_block_face": {
                   int(d): float(differ[to_face == d].mean()) for d in np.unique(to_face)},
               "rendered": bool(args.render)}
+    from complete.network.numerics import cpu_description
+
+    record["machine"] = cpu_description()
     write_json(record, args.out.with_suffix(".json"))
     print(f"figure_seams: {shard['file']} ours {seconds['ours']:.1f} s, block-wise {seconds['blockwise']:.1f} s "
           f"({record['blocks']} blocks) -> {args.out}", file=sys.stderr)

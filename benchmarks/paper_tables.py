@@ -1,4 +1,4 @@
-"""The paper's tables on our data (issue 13, item 4): one command, Markdown tables shaped like
+"""The paper's tables on our data: one command, Markdown tables shaped like
 Dai et al. 2018's Tables 1, 2 and 3 and its timing table, plots, and snapshots of two test scenes.
 
 Every row is an ``sc-predict`` prediction of the held-out test split scored by ``sc-eval``
@@ -396,7 +396,9 @@ def main(argv=None) -> int:
                "block-wise, ours with the completed part tinted, the complete mesh, and the labels of ours and "
                "of the complete mesh.", "", "![test scenes](paper_scenes.png)"]
     (args.out_dir / "paper_tables.md").write_text("\n".join(md) + "\n")
-    write_json({"commit": commit, "data": str(args.split_dir), "data_seed": split.manifest.get("seed"),
+    from complete.network.numerics import cpu_description
+
+    write_json({"machine": cpu_description(), "commit": commit, "data": str(args.split_dir), "data_seed": split.manifest.get("seed"),
                 "split": split.manifest.get("split"), "scenes": len(split.shards), "weights": str(shipped),
                 "rows": record_rows, "paper": PAPER, "snapshot_scenes": shown}, args.out_dir / "paper_tables.json")
     print(f"paper_tables: {sum(1 for r in reports.values() if r)} rows measured, "

@@ -1,4 +1,4 @@
-"""The Poisson baseline's density trim, chosen on the val split (issue 13, item 2; never on test).
+"""The Poisson baseline's density trim, chosen on the val split (never on test).
 
 For each of the first ``--scenes`` val scenes, the fused level-0 surface is reconstructed once by
 screened Poisson (:func:`complete.evaluation.baselines.poisson_reconstruct`, at the method's depth), then
@@ -99,7 +99,9 @@ def main(argv=None) -> int:
     best = min(args.trims, key=lambda t: pooled[str(t)]["l1"]["entire"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     input_means = input_l1.means()
-    args.out.write_text(json.dumps({"data": str(args.split_dir), "seed": split.manifest.get("seed"),
+    from complete.network.numerics import cpu_description
+
+    args.out.write_text(json.dumps({"machine": cpu_description(), "data": str(args.split_dir), "seed": split.manifest.get("seed"),
                                     "split": split.manifest.get("split"), "commit": git_commit(),
                                     "scenes": len(scenes), "criterion": "lowest entire-volume TDF L1",
                                     "best_trim": best, "pooled": pooled, "input_l1": input_means,

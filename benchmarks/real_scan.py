@@ -1,5 +1,4 @@
-"""Completion of a real scan against a pseudo ground truth (issue 13 item 5; issue 12's HoloLens
-bar and items 5 and 9).
+"""Completion of a real scan against a pseudo ground truth.
 
 On ``../shared/data/hololens2_000`` (187 HoloLens 2 frames), the **input** is every other frame
 of the first half of the sequence and the **pseudo ground truth** is the fusion of all frames,
@@ -178,6 +177,9 @@ def main(argv=None) -> int:
     if args.timing:
         doc["timing"] = timing(args.rgbd, args.voxel_size, args.weights)
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    from complete.network.numerics import cpu_description
+
+    doc["machine"] = cpu_description()
     args.out.write_text(json.dumps(doc, indent=2, default=float))
 
     print(f"hololens2_000: input {len(half)} of {n} frames (every other frame of the first half), pseudo ground "

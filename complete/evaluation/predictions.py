@@ -76,7 +76,7 @@ def produce(data, out, method: str = "ours", options: MethodOptions | None = Non
     split = read_split(data, options.level)
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: --out must be a folder, and this is a file")
+        raise InputError(f"{out}: --out-dir must be a folder, and this is a file")
     if out.is_dir() and any(out.iterdir()) and not force:
         raise InputError(f"{out}: already holds files; pass --force to overwrite the predictions there")
     weights = None

@@ -100,10 +100,11 @@ class LevelRunner:
 
     @torch.no_grad()
     def run(self, scan: np.ndarray, coarse: tuple[np.ndarray, np.ndarray] | None,
-            tiling: Tiling | None = None, logits: bool = False):
+            tiling: Tiling | None = None, logits: bool = False) -> LevelResult:
         """(2, X, Y, Z) encoded scan and the coarser level's (tdf, labels) on the coarse grid ->
-        this level's (tdf float32, labels uint8), (X, Y, Z); with ``logits``, also the semantic
-        logits (12, X, Y, Z) float16 that the labels were decoded from (label bias included)."""
+        this level's :class:`LevelResult`; with ``logits``, it holds the semantic logits that the
+        labels were decoded from too (label bias included)."""
+        t0 = time.perf_counter()
         net, dev = self.net, self.device
         shape = scan.shape[1:]
         cshape = cells(shape)
@@ -177,10 +178,8 @@ class LevelRunner:
                     out_lab[g][_sl(lo, hi)] = decode_labels(sem, tdf)[0][inner].to(torch.uint8).cpu()
                 if pred_logits is not None:
                     pred_logits[g][(slice(None),) + _sl(lo, hi)] = sem[0][(slice(None),) + inner].cpu().half()
-        if pred_logits is not None:
-            merged = merge_groups(pred_logits[None], shape)[0].numpy().copy()
-            return _merge(pred_tdf, shape), _merge(out_lab, shape), merged
-        return _merge(pred_tdf, shape), _merge(out_lab, shape)
+        merged = merge_groups(pred_logits[None], shape)[0].numpy().copy() if pred_logits is not None else None
+        return LevelResult(_merge(pred_tdf, shape), _merge(out_lab, shape), time.perf_counter() - t0, merged)
 
     def _budget(self) -> int:
         """Bytes one pass may take: ``max_memory``, else half the memory available now."""
@@ -302,15 +301,11 @@ class ScanComplete:
             t = time.perf_counter()
             runner = LevelRunner(self.nets[lv], self.device, self.numerics, self.max_memory)
             tiles = tiling[lv] if tiling is not None else None
-            raw = None
-            if logits and lv == 0:
-                tdf, labels, raw = runner.run(scans[lv], coarse, tiles, logits=True)
-            else:
-                tdf, labels = runner.run(scans[lv], coarse, tiles)
-            out[lv] = LevelResult(tdf, labels, time.perf_counter() - t, raw)
+            result = runner.run(scans[lv], coarse, tiles, logits=logits and lv == 0)
+            out[lv] = LevelResult(result.tdf, result.labels, time.perf_counter() - t, result.logits)
             if progress is not None:
                 progress(lv)
-            coarse = tdf, labels
+            coarse = result.tdf, result.labels
         return out
 
     def complete(self, grids: GridHierarchy) -> CompletionResult:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
+import platform
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -82,3 +84,20 @@ def choose_numerics(device, mode: str = "auto") -> Numerics:
     log.debug("numerics: %s (CPU flags: amx_bf16=%s avx512_bf16=%s)", chosen,
               "amx_bf16" in cpu_flags(), "avx512_bf16" in cpu_flags())
     return Numerics(chosen)
+
+
+def cpu_description() -> dict:
+    """The CPU a timing ran on, for the benchmarks' records: its model name, cores, the flags that
+    decide the numerics, and the numerics ``auto`` picks on it."""
+    flags = cpu_flags()
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": model or platform.processor(), "cores": os.cpu_count(),
+            "flags": {f: f in flags for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")},
+            "auto_numerics": choose_numerics("cpu").mode}

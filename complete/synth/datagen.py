@@ -150,7 +150,7 @@ def check_resume(out: Path, split: str, base_seed: int, config: DataConfig) -> N
     for key, mine in (("split", split), ("seed", base_seed), ("config", new_config)):
         if old.get(key) != mine:
             raise InputError(f"{out}: holds data generated with a different {key} "
-                             f"({old.get(key)!r} there); use another --out, or the same settings to resume")
+                             f"({old.get(key)!r} there); use another --out-dir, or the same settings to resume")
 
 
 def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers: int = 1,
@@ -165,7 +165,7 @@ def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers
     if workers < 1:
         raise InputError(f"--workers must be at least 1, got {workers}")
     if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: --out must be a folder, and this is a file")
+        raise InputError(f"{out}: --out-dir must be a folder, and this is a file")
     out.mkdir(parents=True, exist_ok=True)
     check_resume(out, split, base_seed, config)
     remove_stale_partials(out)

@@ -198,7 +198,8 @@ def validate(net: LevelNet, samples: list[dict], device, numerics: Numerics) -> 
         if net.coarse is not None:
             c = s["coarse"].numpy()
             coarse = (c[0] * TRUNCATION, c[1:].argmax(0).astype(np.uint8))
-        tdf, labels = runner.run(scan, coarse)
+        result = runner.run(scan, coarse)
+        tdf, labels = result.tdf, result.labels
         target, tlab = s["target_tdf"].numpy()[0], s["target_labels"].numpy()
         known = scan[1] > 0.5
         ours.add(tdf, target, known)
@@ -434,7 +435,17 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
         return {}
     out = Path(configs[0].out)
     out.mkdir(parents=True, exist_ok=True)
-    write_json({"recipe": recipe.to_dict(), "levels": {c.level: asdict(c) for c in configs}}, out / "recipe.json")
+    record_path = out / "recipe.json"
+    levels = {}
+    if record_path.exists():  # a run trained level by level: keep what the earlier levels recorded
+        try:
+            earlier = json.loads(record_path.read_text())
+        except ValueError:
+            earlier = {}
+        if earlier.get("recipe", {}).get("name") == recipe.name:
+            levels = earlier.get("levels", {})
+    levels.update({str(c.level): asdict(c) for c in configs})
+    write_json({"recipe": recipe.to_dict(), "levels": dict(sorted(levels.items(), reverse=True))}, record_path)
     finals = {}
     for cfg in configs:
         if resume and _finished(cfg):

@@ -68,7 +68,8 @@ def random_weights(tmp_path_factory):
 
 
 @pytest.fixture
-def shipped(random_weights, monkeypatch):
-    """The package's shipped weights are :func:`random_weights` (complete.network.shipped.SHIPPED points there)."""
+def random_package_weights(random_weights, monkeypatch):
+    """Random weights (:func:`random_weights`) in place of the package's weights folder
+    (complete.network.shipped.SHIPPED points there), for tests of what a default run does."""
     monkeypatch.setattr("complete.network.shipped.SHIPPED", random_weights)
     return random_weights

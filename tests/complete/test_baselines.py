@@ -1,4 +1,4 @@
-"""The baselines of issue 13, item 2: screened Poisson reconstruction of the fused input, and the
+"""The baselines of the paper's Table 1: screened Poisson reconstruction of the fused input, and the
 network on independent blocks without context (3D-EPN-style), on constructed cases with known
 answers, and both end to end through sc-predict and sc-eval."""
 import importlib.util

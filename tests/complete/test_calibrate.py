@@ -75,13 +75,15 @@ def test_a_label_bias_in_the_json_changes_what_inference_decodes(random_weights,
     scan = np.random.default_rng(1).uniform(-1, 1, (2, 12, 8, 10)).astype(np.float32)
     scan[1] = 1
     runner = LevelRunner(net, "cpu", Numerics("fp32"), max_memory=None)
-    tdf, plain = runner.run(scan, None)
+    unbiased = runner.run(scan, None)
+    tdf, plain = unbiased.tdf, unbiased.labels
     bias = [0.0] * 12
     bias[7] = 50.0  # sofa wins everywhere a class is decoded
     set_decode(weights, 2, {"label_bias": bias})
     biased_net, doc = load_level(weights, 2)
     assert doc["decode"]["label_bias"][7] == 50.0
-    tdf2, labels, logits = LevelRunner(biased_net, "cpu", Numerics("fp32"), max_memory=None).run(scan, None, logits=True)
+    biased = LevelRunner(biased_net, "cpu", Numerics("fp32"), max_memory=None).run(scan, None, logits=True)
+    tdf2, labels, logits = biased.tdf, biased.labels, biased.logits
     np.testing.assert_array_equal(tdf, tdf2)  # the geometry is not touched: later groups read unbiased labels
     solid = tdf < 2.999
     assert solid.any() and (labels[solid] == 7).all() and (labels[~solid] == 0).all()
@@ -100,16 +102,59 @@ def test_a_bad_label_bias_fails_in_one_line(random_weights, tmp_path):
         load_level(weights, 0)
 
 
-def test_sc_calibrate_writes_the_bias_fitted_on_a_validation_split(dataset, random_weights, tmp_path, capsys):
+#: The JSON rounds the accuracies to 4 decimals (5e-5), and the fit decodes the float16 logits that
+#: ``collect`` reads back where inference decodes float32 ones, so a voxel within float16's rounding
+#: of a tie may decode differently (8e-5 on the fixture's validation scene).
+RECORDED_ACCURACY_ATOL = 1e-3
+
+
+def _vis_class_average(weights, split) -> tuple[float, int]:
+    """The class-average accuracy of the labels that ``weights``, loaded as inference loads them
+    (their JSON's ``decode`` included), decode on the vis voxels of every scene of ``split``, and
+    the number of those voxels."""
+    from complete.data.format import encode_scan, key
+    from complete.network.hierarchy import ScanComplete
+    from complete.training.calibrate import class_average
+    from semantics.metrics import semantic_masks
+
+    model = ScanComplete.load(weights)
+    pred, target = [], []
+    for shard in split.shards:
+        arrays = split.load(shard)
+        scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
+        finest = model.complete_levels(scans)[0]
+        target_tdf = arrays[key(0, "target_tdf")].astype(np.float32)
+        vis = semantic_masks(finest.tdf, target_tdf, arrays[key(0, "known")])["vis"]
+        pred.append(finest.labels[vis])
+        target.append(arrays[key(0, "target_labels")][vis])
+    pred, target = np.concatenate(pred), np.concatenate(target)
+    return class_average(pred, target), len(target)
+
+
+def test_sc_calibrate_writes_a_bias_that_inference_decodes_to_the_recorded_accuracy(dataset, random_weights,
+                                                                                     tmp_path, capsys):
+    """The bias written into level0.json, loaded and applied by inference itself (LevelRunner, not
+    the fit's fast decoding), scores the class-average accuracy that the JSON records on the
+    validation split's vis voxels; the weights without it score the recorded "before"."""
+    from complete.data.splits import read_split
+    from complete.training.calibrate import MAX_VOXELS_PER_SCENE
+
     weights = tmp_path / "w"
     shutil.copytree(random_weights, weights)
     root, _ = dataset
     assert main(["--weights", str(weights), "--split-dir", str(root / "val")]) == 0
-    doc = json.loads((weights / "level0.json").read_text())
-    fit = doc["decode"]["fit"]
-    assert len(doc["decode"]["label_bias"]) == 12 and fit["split"] == "val" and fit["voxels"] > 0
-    assert fit["class_avg_accuracy_after"] >= fit["class_avg_accuracy_before"]
     assert "sc-calibrate: class-average accuracy" in capsys.readouterr().err
+    doc = json.loads((weights / "level0.json").read_text())
+    bias, fit = np.asarray(doc["decode"]["label_bias"]), doc["decode"]["fit"]
+    assert bias.shape == (12,) and bias[0] == 0 and np.any(bias != 0) and fit["split"] == "val"
+    split = read_split(root / "val")
+    after, voxels = _vis_class_average(weights, split)
+    before, _ = _vis_class_average(random_weights, split)
+    assert voxels <= MAX_VOXELS_PER_SCENE * len(split.shards)  # so the fit saw every vis voxel, as here
+    assert fit["voxels"] == voxels and fit["scenes"] == len(split.shards)
+    assert fit["class_avg_accuracy_after"] == pytest.approx(after, abs=RECORDED_ACCURACY_ATOL)
+    assert fit["class_avg_accuracy_before"] == pytest.approx(before, abs=RECORDED_ACCURACY_ATOL)
+    assert after != before  # the bias changes what inference decodes
 
 
 def test_sc_calibrate_refuses_the_test_split(dataset, random_weights, tmp_path, capsys):

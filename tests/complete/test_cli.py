@@ -38,19 +38,54 @@ def test_hololens_end_to_end(hololens_dir, out_dir, capsys):
         assert data["world_from_grid"][1, 1] / voxel > 0.99
 
 
-def test_demo(out_dir, capsys, caplog):
-    """While no weights ship (tests/conftest.py hides any), the demo warns once and reconstructs."""
+def test_demo_completes_with_the_shipped_weights_by_default(out_dir, monkeypatch, caplog):
+    """What a user gets from ``sc-reconstruct --demo``: the package's own weights complete the
+    scan, so the mesh is labelled, marks what it completed, and has more surface than the same
+    run with --no-complete."""
+    from tests.conftest import PACKAGE_WEIGHTS
+    from viz.export import read_mesh
+
+    monkeypatch.setattr("complete.network.shipped.SHIPPED", PACKAGE_WEIGHTS)  # undo tests/conftest.py
+    out, fused_out = out_dir / "demo.ply", out_dir / "fused.ply"
+    assert main(["--demo", "--out", str(out)]) == 0
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]
+    assert main(["--demo", "--out", str(fused_out), "--no-complete"]) == 0
+    assert sorted(p.name for p in out_dir.iterdir()) == ["demo.ply", "demo.ply.json", "fused.ply", "fused.ply.json"]
+    record = json.loads((out_dir / "demo.ply.json").read_text())
+    stats, fused = record["stats"], json.loads((out_dir / "fused.ply.json").read_text())["stats"]
+    assert record["config"]["complete"] is True and record["config"]["weights"] is None  # the default run
+    assert stats["completed"] is True and fused["completed"] is False
+    assert stats["completion"]["weights"] == str(PACKAGE_WEIGHTS)
+    assert sorted(stats["completion"]["seconds_per_level"]) == ["level0", "level1", "level2"]
+    assert 0 < stats["completed_area_m2"] < stats["area_m2"]
+    assert stats["completed_area_m2"] + stats["observed_area_m2"] == pytest.approx(stats["area_m2"], abs=1e-3)
+    assert stats["faces"] > fused["faces"] and stats["area_m2"] > fused["area_m2"]
+    mesh = read_mesh(out)
+    assert len(mesh.faces) == stats["faces"] and mesh.labels is not None and mesh.observed is not None
+    assert (~mesh.observed).any() and mesh.observed.any()
+    assert len(set(np.unique(mesh.labels)) - {0}) > 1  # labelled with several classes, not one
+
+
+def test_demo_with_an_empty_weights_folder_warns_once_and_reconstructs_only(tmp_path, out_dir, monkeypatch,
+                                                                            capsys, caplog):
+    """An installation whose weights folder is empty (a supported case: the run says so and
+    fuses): one warning that names the folder and --weights, and a mesh-only run."""
     import trimesh
 
+    empty = tmp_path / "weights" / "cpu"
+    empty.mkdir(parents=True)
+    monkeypatch.setattr("complete.network.shipped.SHIPPED", empty)
     out = out_dir / "demo.obj"
     assert main(["--demo", "--out", str(out)]) == 0
     warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
-    assert len(warnings) == 1 and "no ScanComplete weights ship" in warnings[0] and "--weights" in warnings[0]
+    assert len(warnings) == 1 and "no ScanComplete weights ship" in warnings[0]
+    assert str(empty) in warnings[0] and "--weights" in warnings[0]
     err = capsys.readouterr().err
     summary = err.strip().splitlines()[-1]
     assert "voxels fused" in summary and "export" not in summary  # a mesh-only run: no dense grids
     # ... and it fused the finest level alone (no --save-grids).
-    assert json.loads((out_dir / "demo.obj.json").read_text())["config"]["grids"] is False
+    record = json.loads((out_dir / "demo.obj.json").read_text())
+    assert record["config"]["grids"] is False and record["stats"]["completed"] is False
     mesh = trimesh.load(out, process=False, force="mesh")
     np.testing.assert_allclose(mesh.bounds[1] - mesh.bounds[0], [4.0, 2.6, 3.6], atol=0.1)
 
@@ -220,9 +255,11 @@ def _ply_properties(path) -> list[str]:
     return list(trimesh.load(path, process=False).metadata["_ply_raw"]["vertex"]["data"].dtype.names)
 
 
-def test_the_shipped_weights_complete_by_default(shipped, tmp_path, scan_frames, out_dir, caplog):
-    """No --weights: the shipped ones (random here) complete the scan; the PLY carries label and
-    observed, --save-grids the prediction, the JSON the completion's numbers."""
+def test_the_package_weights_folder_completes_by_default(random_package_weights, tmp_path, scan_frames, out_dir, caplog):
+    """No --weights: the weights in the package's folder (random ones stand in for the shipped
+    weights here; test_demo_completes_with_the_shipped_weights_by_default runs the real ones)
+    complete the scan; the PLY carries label and observed, --save-grids the prediction, the JSON
+    the completion's numbers."""
     from semantics.labels import CLASSES, NUM_CLASSES
     from viz.export import read_mesh
 
@@ -236,7 +273,7 @@ def test_the_shipped_weights_complete_by_default(shipped, tmp_path, scan_frames,
     record = json.loads((out_dir / "room.ply.json").read_text())
     stats = record["stats"]
     assert stats["completed"] is True and record["config"]["complete"] is True and record["config"]["grids"] is True
-    assert stats["completion"]["weights"] == str(shipped) and stats["completion"]["surface"] == "signed"
+    assert stats["completion"]["weights"] == str(random_package_weights) and stats["completion"]["surface"] == "signed"
     assert sorted(stats["completion"]["seconds_per_level"]) == ["level0", "level1", "level2"]
     assert stats["completed_area_m2"] + stats["observed_area_m2"] == pytest.approx(stats["area_m2"], abs=1e-3)
     assert sum(stats["label_area_m2"].values()) == pytest.approx(stats["area_m2"], abs=1e-2)
@@ -247,7 +284,7 @@ def test_the_shipped_weights_complete_by_default(shipped, tmp_path, scan_frames,
         assert tuple(data["classes"]) == CLASSES
 
 
-def test_no_complete_writes_none_of_the_completion(shipped, tmp_path, scan_frames, out_dir):
+def test_no_complete_writes_none_of_the_completion(random_package_weights, tmp_path, scan_frames, out_dir):
     root = write_scan(tmp_path, scan_frames)
     out = out_dir / "room.ply"
     assert main(["--rgbd", str(root), "--out", str(out), "--voxel-size", "0.1", "--no-complete",
@@ -259,7 +296,7 @@ def test_no_complete_writes_none_of_the_completion(shipped, tmp_path, scan_frame
     assert "tdf" not in np.load(out_dir / "grids" / "level0.npz").files
 
 
-def test_semantic_colour_and_the_signed_surface(shipped, tmp_path, scan_frames, out_dir):
+def test_semantic_colour_and_the_signed_surface(random_package_weights, tmp_path, scan_frames, out_dir):
     from semantics.palette import PALETTE
     from viz.export import read_mesh
 
@@ -282,7 +319,7 @@ def test_semantic_colour_without_a_completion_exits_2_before_fusion(tmp_path, sc
     assert list(out_dir.iterdir()) == []
 
 
-def test_a_completed_snapshot_has_three_panels(offscreen, shipped, tmp_path, scan_frames, out_dir):
+def test_a_completed_snapshot_has_three_panels(offscreen, random_package_weights, tmp_path, scan_frames, out_dir):
     from PIL import Image
 
     from viz.snapshot import GAP

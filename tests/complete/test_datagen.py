@@ -216,14 +216,9 @@ def test_cli_out_must_be_a_folder(tmp_path, capsys):
     assert "must be a folder" in capsys.readouterr().err
 
 
-def test_preview_shows_the_scene_beside_its_scan(tmp_path):
+def test_preview_shows_the_scene_beside_its_scan(offscreen, tmp_path):
     from PIL import Image
 
-    from viz.render import offscreen_error
-
-    reason = offscreen_error()
-    if reason:
-        pytest.skip(f"no offscreen OpenGL context: {reason}")
     out = tmp_path / "preview.png"
     assert main(["--preview", "3", "--preset", "small", "--out", str(out)]) == 0
     image = np.asarray(Image.open(out).convert("RGB"))

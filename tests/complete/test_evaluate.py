@@ -293,7 +293,9 @@ def test_ours_without_weights_asks_for_them(split, tmp_path, monkeypatch, capsys
     assert not (tmp_path / "p").exists()
 
 
-def test_the_shipped_weights_are_the_default(split, random_weights, tmp_path, monkeypatch):
+def test_the_package_weights_folder_is_the_default_for_ours(split, random_weights, tmp_path, monkeypatch):
+    """Without --weights, "ours" is given the package's weights folder (random weights stand in
+    for the shipped ones, and a spy for the network)."""
     import complete.network.shipped
 
     monkeypatch.setattr(complete.network.shipped, "SHIPPED", random_weights)

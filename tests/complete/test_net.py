@@ -170,7 +170,8 @@ def test_own_predictions_are_what_inference_feeds_the_later_groups(name):
     scan = random_scan((8, 6, 10), 3)
     rng = np.random.default_rng(4)
     coarse = (rng.uniform(0, 3, (4, 3, 5)).astype(np.float32), rng.integers(0, 12, (4, 3, 5)).astype(np.uint8))
-    tdf, labels = LevelRunner(net, "cpu", Numerics("fp32"), max_memory=None).run(scan, coarse)
+    result = LevelRunner(net, "cpu", Numerics("fp32"), max_memory=None).run(scan, coarse)
+    tdf, labels = result.tdf, result.labels
     from complete.network.level import encode_prediction_t
 
     coarse_t = encode_prediction_t(torch.from_numpy(coarse[0]), torch.from_numpy(coarse[1]))[None]

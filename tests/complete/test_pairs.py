@@ -64,11 +64,12 @@ def test_tdf_is_about_zero_on_surfaces_and_three_far_from_them(small_pair):
     # The nearest voxel centre is at most half a voxel's diagonal from the surface point.
     assert target.tdf[tuple(ijk[ok].T)].max() <= np.sqrt(3) / 2 + 1e-3
     assert np.median(target.tdf[tuple(ijk[ok].T)]) < 0.6
-    # Far from everything (the middle of the room, a metre above the floor), exactly 3.
+    # Far from everything (the middle of the room, a metre above the floor: about 10 voxels from
+    # the nearest triangle in this scene), exactly 3.
     middle = np.round(grid.world_to_voxel(np.array([[1.5, 1.3, 1.5]]))).astype(int)[0]
     d = point_triangle_distance(grid.voxel_to_world(middle[None]).astype(np.float64), tri).min()
-    if d > 3 * grid.voxel_size:
-        assert target.tdf[tuple(middle)] == TRUNCATION_VOXELS
+    assert d > TRUNCATION_VOXELS * grid.voxel_size, "the scene's middle should be clear of every surface"
+    assert target.tdf[tuple(middle)] == TRUNCATION_VOXELS
 
 
 LABEL_TIE_M = 1e-4  # a voxel equidistant from two classes may take either

@@ -215,11 +215,13 @@ def _no_frames():
     yield
 
 
-def test_the_default_pipeline_completes_with_the_shipped_weights(shipped, caplog):
+def test_the_default_pipeline_completes_with_the_package_weights_folder(random_package_weights, caplog):
+    """No weights in the config: the pipeline loads the package's weights folder (random weights
+    stand in for the shipped ones; tests/complete/test_cli.py and test_shipped.py run the real ones)."""
     config = PipelineConfig(fusion=FusionConfig(voxel_size=0.1), progress=False)
     result = Pipeline(config).run(demo_frames(16, 80, 60))
     assert result.completion is not None and len(result.completion.levels) == 3
-    assert result.weights == str(shipped) and result.stats()["completion"]["weights"] == str(shipped)
+    assert result.weights == str(random_package_weights) and result.stats()["completion"]["weights"] == str(random_package_weights)
     assert result.mesh.labels is not None and result.mesh.observed is not None
     assert not [r for r in caplog.records if r.levelname == "WARNING"]
 
@@ -238,7 +240,7 @@ def test_without_shipped_weights_the_default_pipeline_warns_once_and_reconstruct
     assert len(read_mesh(tmp_path / "run" / "mesh.ply").faces) == len(results[0].mesh.faces) > 100
 
 
-def test_complete_false_reconstructs_only_and_a_given_completer_wins(shipped, caplog):
+def test_complete_false_reconstructs_only_and_a_given_completer_wins(random_package_weights, caplog):
     frames = demo_frames(16, 80, 60)
     off = PipelineConfig(fusion=FusionConfig(voxel_size=0.1), progress=False, complete=False)
     assert Pipeline(off).run(frames).completion is None
@@ -270,7 +272,7 @@ def test_bad_explicit_weights_fail_in_one_line_before_any_frame_is_read(random_w
     assert "\n" not in str(error.value) and str(weights) in str(error.value)
 
 
-def test_saved_grids_hold_the_prediction_of_every_level(shipped, tmp_path):
+def test_saved_grids_hold_the_prediction_of_every_level(random_package_weights, tmp_path):
     from semantics.labels import CLASSES
 
     config = PipelineConfig(fusion=FusionConfig(voxel_size=0.1), progress=False)

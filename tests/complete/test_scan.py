@@ -55,18 +55,25 @@ def test_frames_are_a_pure_function_of_the_seed(two_room_scan):
     np.testing.assert_array_equal(a.color, b.color)
 
 
-NOISE_RTOL = 0.25  # sample sd of 20,000 pixels, after quantisation, against the model's sd
+NOISE_IMAGE = (100, 200)
+#: The sample sd of n normal values has a relative standard error of 1 / sqrt(2 n): 0.5% for
+#: the 20,000 pixels of NOISE_IMAGE (less the 0.2% dropped); three of those.
+NOISE_RTOL = 3 / np.sqrt(2 * np.prod(NOISE_IMAGE))
+DEPTH_STEP_M = 1e-3  # the sensor reports whole millimetres
 
 
 @pytest.mark.parametrize("z", [1.0, 3.0])
 def test_depth_noise_grows_with_depth(z):
     sensor = SensorConfig(disparity_step=0)
-    depth = np.full((100, 200), z, np.float32)
+    depth = np.full(NOISE_IMAGE, z, np.float32)
     measured = apply_sensor(depth, np.ones_like(depth), sensor, np.random.default_rng(0))
     valid = measured > 0
-    expected = sensor.noise_base + sensor.noise_quadratic * (z - 0.4) ** 2
+    model_sd = sensor.noise_base + sensor.noise_quadratic * (z - 0.4) ** 2
+    # Rounding to millimetres adds the variance of a uniform step (Sheppard's correction): +1.2% at 1 m.
+    expected = np.sqrt(model_sd ** 2 + DEPTH_STEP_M ** 2 / 12)
     assert measured[valid].std() == pytest.approx(expected, rel=NOISE_RTOL)
-    assert abs(measured[valid].mean() - z) < 3 * expected / np.sqrt(valid.sum()) + 5e-4
+    # Unbiased: the noise is zero-mean and z is a whole millimetre, so rounding adds no bias either.
+    assert abs(measured[valid].mean() - z) < 3 * expected / np.sqrt(valid.sum())
 
 
 def test_disparity_quantisation_coarsens_with_depth():

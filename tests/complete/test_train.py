@@ -237,3 +237,32 @@ def test_a_run_records_the_crop_it_trained_on(coarse_run):
     out, final = coarse_run
     assert final["crop"] == [16, 16, 16]
     assert json.loads((out / "level2" / "config.json").read_text())["crop"] == [16, 16, 16]
+
+
+TINY_CLI = ["--preset", "tiny", "--steps", "2", "--batch", "1", "--crop", "16", "16", "16", "--val-crops", "1",
+            "--val-every", "2", "--checkpoint-every", "2"]
+
+
+def test_a_recipe_trains_every_level_coarsest_first_then_its_label_rule(dataset, tmp_path, capsys):
+    """sc-train's default run: the cpu recipe's three levels (tiny here), each conditioned on the
+    ones before it, the label rule fitted on the validation split, the recipe recorded; rerun with
+    --resume, the finished levels are kept."""
+    root, _ = dataset
+    out = tmp_path / "run"
+    assert main(["--data", str(root), "--out-dir", str(out), *TINY_CLI]) == 0
+    assert [line.split(" (")[0] for line in capsys.readouterr().err.splitlines() if " steps" in line] == [
+        "sc-train: level 2", "sc-train: level 1", "sc-train: level 0"]
+    model = ScanComplete.load(out)
+    assert model.first == 0 and model.levels == 3
+    level0 = json.loads((out / "level0.json").read_text())
+    assert level0["decode"]["fit"]["split"] == "val" and len(level0["decode"]["label_bias"]) == 12
+    record = json.loads((out / "recipe.json").read_text())
+    assert record["recipe"]["name"] == "cpu" and list(record["levels"]) == ["2", "1", "0"]
+    for level in range(3):
+        train_doc = json.loads((out / f"level{level}.json").read_text())["info"]["train"]
+        assert train_doc["recipe"] == "cpu" and train_doc["steps"] == 2 and train_doc["preset"] == "tiny"
+        assert train_doc["self_feed"] == 0.5 and train_doc["full_height"] == (level == 0)  # the recipe's
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("level*.safetensors")}
+    assert main(["--data", str(root), "--out-dir", str(out), "--resume", *TINY_CLI]) == 0
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("level*.safetensors")} == stamps
+    assert "steps" not in capsys.readouterr().err.replace("levels [2, 1, 0]", "")

@@ -26,7 +26,7 @@ def _wait_here(stage: str) -> None:
 
 
 def main(stage: str, argv: list[str]) -> int:
-    from complete.cli.reconstruct import reconstruct as cli
+    from complete.cli import reconstruct as cli
     from reconstruct import fusion
 
     if stage == "fuse":

@@ -1,5 +1,5 @@
-"""One test per row of the README's "Bad inputs" table: what sc-reconstruct says (one line) and
-its exit code, and that a failed run writes nothing (issue 14).
+"""One test per row of the "Bad inputs" table in docs/bad-inputs.md: what sc-reconstruct says
+(one line) and its exit code, and that a failed run writes nothing.
 
 Each test is registered with its row (:func:`row`); :func:`test_the_readme_table_and_the_tests_agree`
 checks that every row of the table has its test and every test its row.
@@ -21,7 +21,7 @@ from complete.cli.reconstruct import main
 from tests.conftest import REPO
 from tests.reconstruct.layouts import write_scan
 
-#: README row -> the test that covers it.
+#: Table row (docs/bad-inputs.md) -> the test that covers it.
 ROWS: dict[str, str] = {}
 #: Rows whose tests live in other modules.
 ROWS_TESTED_ELSEWHERE = {
@@ -41,7 +41,7 @@ ROWS_TESTED_ELSEWHERE = {
 
 
 def row(name: str):
-    """Registers the decorated test as the one of README row ``name``."""
+    """Registers the decorated test as the one of table row ``name``."""
     def register(test):
         ROWS[name] = test.__name__
         return test
@@ -49,11 +49,16 @@ def row(name: str):
 
 
 def readme_rows() -> list[str]:
-    """The first column of the README's "Bad inputs" table."""
-    text = (REPO / "README.md").read_text()
-    section = text.split("## Bad inputs", 1)[1].split("\n## ", 1)[0]
-    rows = [line.split("|")[1].strip() for line in section.splitlines() if line.startswith("| ")]
-    return [r for r in rows if r != "Case"]
+    """The first column of the "Bad inputs" table in docs/bad-inputs.md (the table whose header
+    starts with "Case")."""
+    lines = (REPO / "docs" / "bad-inputs.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| Case |"))
+    table = []
+    for line in lines[start + 2:]:  # after the header and its |---| line
+        if not line.startswith("| "):
+            break
+        table.append(line)
+    return [line.split("|")[1].strip() for line in table]
 
 
 def test_the_readme_table_and_the_tests_agree():

@@ -1,4 +1,4 @@
-"""Per-frame warnings folded into one line per kind (issue 14)."""
+"""Per-frame warnings folded into one line per kind."""
 import logging
 
 from reconstruct.frame_warnings import FrameWarnings

@@ -1,5 +1,5 @@
 """Property-based tests of every reader and parser: whatever bytes arrive, the toolkit's
-InputError comes out, never another exception (issue 14).
+InputError comes out, never another exception.
 
 Inputs: random bytes, truncated valid files, wrong numbers of values, NaN and Inf, huge numbers
 and huge image dimensions. Fixed seed (``derandomize``) and a bounded number of examples, so CI
@@ -65,6 +65,14 @@ def _only_input_errors(call):
         return None
 
 
+def _input_error(call) -> InputError:
+    """Run ``call``, which must fail with a one-line InputError; return it."""
+    with pytest.raises(InputError) as error:
+        call()
+    assert "\n" not in str(error.value), "messages are one line"
+    return error.value
+
+
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("fuzz")
@@ -123,18 +131,31 @@ def test_tum_list(folder, data):
         assert np.isfinite(t)
 
 
-TUM_GT = b"1305031102.1 1.3 0.6 1.6 0.6 0.6 -0.3 -0.3\n1305031102.2 1.3 0.6 1.6 0.6 0.6 -0.3 -0.3\n"
-TUM_DEPTH = b"1305031102.15 depth/a.png\n"
+# Whole, these three lists pair depth/a.png with rgb/1305031102.175304.png and the first pose.
+TUM_GT = b"1305031102.18 1.3 0.6 1.6 0.6 0.6 -0.3 -0.3\n1305031102.2 1.3 0.6 1.6 0.6 0.6 -0.3 -0.3\n"
+TUM_DEPTH = b"1305031102.18 depth/a.png\n"
+
+
+def _write_tum(root: Path, rgb: bytes, depth: bytes, groundtruth: bytes) -> Path:
+    root.mkdir(exist_ok=True)
+    for name, data in (("rgb.txt", rgb), ("depth.txt", depth), ("groundtruth.txt", groundtruth)):
+        (root / name).write_bytes(data)
+    return root
 
 
 @FUZZ
 @given(rgb=_content(TUM_LIST), depth=_content(TUM_DEPTH), groundtruth=_content(TUM_GT))
 def test_tum_sequence(folder, rgb, depth, groundtruth):
-    root = folder / "tum"
-    root.mkdir(exist_ok=True)
-    for name, data in (("rgb.txt", rgb), ("depth.txt", depth), ("groundtruth.txt", groundtruth)):
-        (root / name).write_bytes(data)
-    _only_input_errors(lambda: load_frames(root, format="tum", workers=0))  # no images: always an error
+    """The folder holds the three lists and no images: whatever the lists say, an InputError."""
+    root = _write_tum(folder / "tum", rgb, depth, groundtruth)
+    _input_error(lambda: load_frames(root, format="tum", workers=0))
+
+
+def test_tum_lists_that_pair_still_need_their_images(tmp_path):
+    """The fuzzed lists' valid originals get past every check of the lists, to the missing image."""
+    root = _write_tum(tmp_path, TUM_LIST, TUM_DEPTH, TUM_GT)
+    error = _input_error(lambda: load_frames(root, format="tum", workers=0))
+    assert str(error) == f"{root / 'depth' / 'a.png'}: image file is missing"
 
 
 PINHOLE = json.dumps({"width": 640, "height": 480, "intrinsic_matrix": [525, 0, 0, 0, 525, 0, 319.5, 239.5, 1]})

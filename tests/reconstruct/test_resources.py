@@ -1,4 +1,4 @@
-"""The memory estimate and the checks of memory and disk before fusion (issue 14)."""
+"""The memory estimate and the checks of memory and disk before fusion."""
 import numpy as np
 import pytest
 

@@ -1,6 +1,6 @@
 """Ctrl-C (SIGINT) and SIGTERM sent to a real sc-reconstruct process during fusion and during
 writing: exit 130 or 143 with one line, and nothing left behind, neither outputs nor temporary
-files (issue 14)."""
+files."""
 import os
 import signal
 import subprocess
