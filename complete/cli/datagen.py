@@ -9,6 +9,7 @@ import argparse
 import logging
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from reconstruct.runtime.commands import run_command
@@ -19,6 +20,7 @@ log = logging.getLogger("sc-datagen")
 
 def build_parser() -> argparse.ArgumentParser:
     from complete.synth.datagen import SPLITS
+    from complete.synth.pairs import TARGETS
     from complete.synth.scene import PRESETS
 
     p = argparse.ArgumentParser(
@@ -35,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, metavar="K", help="local worker processes (default 1)")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS),
                    help="scene distribution: default (1-8 rooms, 3x3 m to ~15x15 m), two-room, small, large")
+    p.add_argument("--targets", default="paper", choices=TARGETS,
+                   help="paper: the TDF of the complete scene mesh (Dai et al. 2018; default); complete-scan: that of "
+                        "the surfaces visible from the rooms' free space, with the voxels a complete scan knows and "
+                        "the paper's target beside it")
     p.add_argument("--preview", type=int, default=None, metavar="SEED",
                    help="render the scene of this seed and its partial scan side by side into --out (a PNG)")
     p.add_argument("--force", action="store_true", help="with --preview: overwrite an existing PNG")
@@ -60,7 +66,8 @@ def run(args) -> int:
     from complete.synth.pairs import data_config
 
     t = time.perf_counter()
-    manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, data_config(args.preset))
+    config = replace(data_config(args.preset), targets=args.targets)
+    manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, config)
     counts = manifest["counts"]
     print(f"sc-datagen: {counts['scenes']} {args.split} scenes, {counts['frames']} frames, crops per level "
           f"{counts['crops']} in {time.perf_counter() - t:.1f} s -> {args.out_dir}", file=sys.stderr)

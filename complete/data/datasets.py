@@ -35,7 +35,7 @@ from reconstruct.runtime.errors import InputError
 
 def level_keys(level: int, levels: int) -> tuple[str, ...]:
     """Shard members that a sample of ``level`` reads (its volumes, crops and the coarser target)."""
-    keys = [key(level, k) for k in VOLUME_KEYS + ("crops", "origin", "voxel_size")]
+    keys = [key(level, k) for k in VOLUME_KEYS + ("target_known", "crops", "origin", "voxel_size")]
     if level + 1 < levels:
         keys += [key(level + 1, "target_tdf"), key(level + 1, "target_labels")]
     return tuple(keys)
@@ -51,6 +51,9 @@ def cut_sample(arrays: dict, level: int, start, size, coarse: tuple[np.ndarray, 
         "target_tdf": torch.from_numpy(cut["target_tdf"].astype(np.float32)[None]),
         "target_labels": torch.from_numpy(cut["target_labels"].astype(np.int64)),
     }
+    if key(level, "target_known") in arrays:  # the complete scan's targets: a loss ignores the rest
+        sample["target_known"] = torch.from_numpy(window(arrays[key(level, "target_known")], start, size,
+                                                         FILL["target_known"]))
     if coarse is None and key(level + 1, "target_tdf") in arrays:
         coarse = arrays[key(level + 1, "target_tdf")], arrays[key(level + 1, "target_labels")]
     if coarse is not None:

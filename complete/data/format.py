@@ -16,6 +16,11 @@ Shard layout (format :data:`FORMAT_VERSION`), one ``scene-NNNNNN.npz`` per scene
   rules picked (Dai et al. 2018, Sec. 4); crops are cut from the volumes when read. Starts are
   even, so a crop nests in the coarser level's voxels (coarse start = start // 2); they may lie
   partly outside the volume, which then reads as unknown input and empty target;
+* with the complete scan's targets (``sc-datagen --targets complete-scan``,
+  :mod:`complete.synth.visibility`), ``l{l}_target_tdf`` and ``l{l}_target_labels`` are those of the
+  surfaces visible from the rooms' free space, and each level also holds ``l{l}_target_known``
+  bool (the voxels a complete scan observes: a loss ignores the others) and the paper's target,
+  the complete mesh's TDF, as ``l{l}_paper_tdf`` float16 and ``l{l}_paper_labels`` uint8;
 * ``meta``: a JSON string (seed, rooms, extent, frames, crop counts, class histograms, timings).
 
 Format 2 stores whole volumes in every split (format 1 stored only crops in train and val), so
@@ -37,6 +42,8 @@ TRUNCATION = TRUNCATION_VOXELS
 
 #: Per-level volume members of a shard, and the array each holds.
 VOLUME_KEYS = ("input_tsdf", "known", "target_tdf", "target_labels")
+#: Per-level volume members of shards with the complete scan's targets (see above).
+COMPLETE_SCAN_KEYS = ("target_known", "paper_tdf", "paper_labels")
 #: Number of input channels of the partial scan (see :func:`encode_scan`).
 SCAN_CHANNELS = 2
 #: Channels that carry a prediction (coarser level's, or earlier voxel groups'): TDF / 3 and the
@@ -107,17 +114,26 @@ def holds_object(labels: np.ndarray, tdf: np.ndarray) -> bool:
     return bool(np.any((surface != 0) & ~np.isin(surface, list(STRUCTURAL))))
 
 
-#: What lies outside a volume: unknown input, empty target.
+#: What lies outside a volume: unknown input, empty target (unknown to a complete scan too).
 FILL = {"input_tsdf": np.float16(-TRUNCATION), "known": False, "target_tdf": np.float16(TRUNCATION),
-        "target_labels": np.uint8(0)}
+        "target_labels": np.uint8(0), "target_known": False, "paper_tdf": np.float16(TRUNCATION),
+        "paper_labels": np.uint8(0)}
 
 
 def pack_level(level: int, grid, target_tdf: np.ndarray, target_labels: np.ndarray,
-               crop_starts: np.ndarray) -> dict:
-    """One level's shard members from its fused grid, its targets and its crops' starts."""
-    return {key(level, "input_tsdf"): grid.tsdf.astype(np.float16), key(level, "known"): grid.known,
-            key(level, "target_tdf"): target_tdf.astype(np.float16),
-            key(level, "target_labels"): target_labels.astype(np.uint8),
-            key(level, "origin"): np.asarray(grid.origin, np.float64),
-            key(level, "voxel_size"): np.float64(grid.voxel_size),
-            key(level, "crops"): np.asarray(crop_starts, np.int64).reshape(-1, 3)}
+               crop_starts: np.ndarray, target_known: np.ndarray | None = None,
+               paper: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
+    """One level's shard members from its fused grid, its targets and its crops' starts; with the
+    complete scan's targets, also their known mask and the paper's (tdf, labels)."""
+    arrays = {key(level, "input_tsdf"): grid.tsdf.astype(np.float16), key(level, "known"): grid.known,
+              key(level, "target_tdf"): target_tdf.astype(np.float16),
+              key(level, "target_labels"): target_labels.astype(np.uint8),
+              key(level, "origin"): np.asarray(grid.origin, np.float64),
+              key(level, "voxel_size"): np.float64(grid.voxel_size),
+              key(level, "crops"): np.asarray(crop_starts, np.int64).reshape(-1, 3)}
+    if target_known is not None:
+        arrays[key(level, "target_known")] = np.asarray(target_known, bool)
+    if paper is not None:
+        arrays[key(level, "paper_tdf")] = paper[0].astype(np.float16)
+        arrays[key(level, "paper_labels")] = paper[1].astype(np.uint8)
+    return arrays

@@ -76,8 +76,10 @@ def generate_shard(job: ShardJob) -> dict:
     rng = np.random.default_rng(np.random.SeedSequence([job.seed, 0xC209]))
     crops = sample_crops(pair, job.config.crops, rng)
     arrays = {}
-    for level, (grid, target, level_crops) in enumerate(zip(pair.grids.levels, pair.targets, crops)):
-        arrays.update(pack_level(level, grid, target.tdf, target.labels, level_crops.start))
+    papers = pair.paper_targets or (None,) * len(pair.targets)
+    for level, (grid, target, paper, level_crops) in enumerate(zip(pair.grids.levels, pair.targets, papers, crops)):
+        arrays.update(pack_level(level, grid, target.tdf, target.labels, level_crops.start, target.known,
+                                 None if paper is None else (paper.tdf, paper.labels)))
     histograms = [np.bincount(target.labels.ravel(), minlength=NUM_CLASSES).tolist() for target in pair.targets]
     crops_per_level = [len(c) for c in crops]
     meta = {
@@ -147,6 +149,8 @@ def check_resume(out: Path, split: str, base_seed: int, config: DataConfig) -> N
     except (OSError, ValueError) as err:
         raise InputError(f"{path}: not a readable manifest ({err}); remove it to re-index the folder") from None
     new_config = json.loads(json.dumps(asdict(config)))
+    if isinstance(old.get("config"), dict):  # settings newer than the folder's manifest: their defaults
+        old = dict(old, config={**json.loads(json.dumps(asdict(DataConfig()))), **old["config"]})
     for key, mine in (("split", split), ("seed", base_seed), ("config", new_config)):
         if old.get(key) != mine:
             raise InputError(f"{out}: holds data generated with a different {key} "

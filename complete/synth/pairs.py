@@ -23,7 +23,10 @@ import numpy as np
 from complete.data.format import holds_object, holds_surface, window
 from complete.synth.scan import ScanConfig, VirtualScan, scan_scene
 from complete.synth.scene import PRESETS, SceneConfig, SynthScene, generate_scene
+from complete.synth.visibility import (VisibilityConfig, free_space_viewpoints, visible_targets,
+                                       visible_triangles)
 from reconstruct.fusion import FusionConfig, children_within_truncation
+from reconstruct.runtime.errors import InputError
 from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy, RGBDFrame
 
 
@@ -43,6 +46,10 @@ class CropConfig:
     """Fraction of the crops holding only walls, floor and ceiling that are kept."""
 
 
+#: The training targets a dataset can hold (:attr:`DataConfig.targets`).
+TARGETS = ("paper", "complete-scan")
+
+
 @dataclass
 class DataConfig:
     """Everything that decides a generated scene's data; saved in the dataset's manifest."""
@@ -54,6 +61,16 @@ class DataConfig:
     crops: CropConfig = field(default_factory=CropConfig)
     padding: float = 0.2
     """Metres of margin around the scene's geometry in the grids."""
+    targets: str = "paper"
+    """'paper': the TDF of the complete scene mesh (Dai et al. 2018); 'complete-scan': that of the
+    surfaces visible from the rooms' free space, with the voxels a complete scan knows
+    (:mod:`complete.synth.visibility`), and the paper's target beside it."""
+    visibility: VisibilityConfig = field(default_factory=VisibilityConfig)
+    """Where the complete scan's viewpoints are (``targets='complete-scan'``)."""
+
+    def __post_init__(self):
+        if self.targets not in TARGETS:
+            raise InputError(f"unknown targets {self.targets!r}; expected one of {', '.join(TARGETS)}")
 
 
 def data_config(preset: str) -> DataConfig:
@@ -68,6 +85,7 @@ class Targets:
 
     tdf: np.ndarray  #: (X, Y, Z) float32 unsigned distance in voxels, truncated at 3
     labels: np.ndarray  #: (X, Y, Z) uint8 class of the nearest surface; 0 (empty) where tdf = 3
+    known: np.ndarray | None = None  #: (X, Y, Z) bool voxels the target knows; None: every voxel
 
 
 @dataclass(eq=False)
@@ -80,6 +98,8 @@ class ScenePair:
     grids: GridHierarchy
     targets: tuple[Targets, ...]
     timings: dict[str, float]  #: seconds per stage: generation, planning, rendering, fusion, targets
+    paper_targets: tuple[Targets, ...] | None = None
+    """The paper's targets (the complete mesh's TDF) when ``targets`` are the complete scan's."""
 
 
 def grid_bounds(scene: SynthScene, padding: float) -> np.ndarray:
@@ -154,7 +174,17 @@ def make_pair(seed: int, config: DataConfig | None = None, threads: int = 0) -> 
     t = time.perf_counter()
     targets = compute_targets(scene, grids, scan.raycaster)
     timings["targets"] = time.perf_counter() - t
-    return ScenePair(int(seed), scene, scan, grids, targets, timings)
+    if config.targets == "paper":
+        return ScenePair(int(seed), scene, scan, grids, targets, timings)
+    t = time.perf_counter()
+    raycaster = scan.raycaster
+    viewpoints = np.concatenate([free_space_viewpoints(scene, raycaster, config.visibility),
+                                 scan.poses[:, :3, 3].astype(np.float32)]) if len(scan) else \
+        free_space_viewpoints(scene, raycaster, config.visibility)
+    visible = visible_triangles(scene, raycaster, viewpoints, config.visibility.rays)
+    complete = tuple(Targets(v.tdf, v.labels, v.known) for v in visible_targets(scene, grids, raycaster, visible))
+    timings["visibility"] = time.perf_counter() - t
+    return ScenePair(int(seed), scene, scan, grids, complete, timings, paper_targets=targets)
 
 
 # -- crops -----------------------------------------------------------------------------------------

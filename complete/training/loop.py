@@ -312,7 +312,8 @@ def train_step(cfg: TrainConfig, m: _Model, batch: dict, weights: torch.Tensor, 
             prev = torch.cat([own.to(prev.dtype), prev[k:]])
     with m.numerics.autocast(device):
         out = m.model(batch["input"], batch.get("coarse"), prev)
-    loss, parts = level_loss(m.net, out, batch["target_tdf"], batch["target_labels"], weights, cfg.semantic_weight)
+    loss, parts = level_loss(m.net, out, batch["target_tdf"], batch["target_labels"], weights, cfg.semantic_weight,
+                             batch.get("target_known"))
     m.optimizer.zero_grad(set_to_none=True)
     if m.scaler is not None:
         m.scaler.scale(loss).backward()

@@ -1,6 +1,8 @@
 """The loss of one hierarchy level (Dai et al. 2018, Sec. 5): over all 8 voxel groups, TDF L1 in
 voxels (or the cross entropy over the probabilistic head's bins) plus the semantic cross entropy
-with :func:`semantics.class_weights.class_weights` (structural classes to objects 1 : 10)."""
+with :func:`semantics.class_weights.class_weights` (structural classes to objects 1 : 10), over
+the voxels the target knows (every voxel of the paper's target; those a complete scan observes,
+with ``sc-datagen --targets complete-scan``)."""
 from __future__ import annotations
 
 import torch
@@ -17,15 +19,29 @@ def encode_targets(tdf: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
 
 
 def level_loss(net: LevelNet, out, tdf: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor,
-               semantic_weight: float) -> tuple[torch.Tensor, dict]:
+               semantic_weight: float, known: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """Loss of all 8 groups: TDF (L1 in voxels, or bins' cross entropy) + weighted semantic CE;
-    returns it and its parts (``geo``, ``sem``) as floats."""
+    returns it and its parts (``geo``, ``sem``) as floats. ``known``: (B, X, Y, Z) bool, the voxels
+    the target knows (the complete scan's targets); the others count neither as surface nor as
+    empty. None: every voxel counts."""
     t = split_groups(tdf)  # (B, 8, 1, cells)
     lab = split_groups(labels[:, None]).squeeze(2)  # (B, 8, cells)
     raw_tdf, raw_sem = out.tdf.float(), out.semantics.float()
-    if net.config.tdf_head == "deterministic":
-        geo = (raw_tdf - t).abs().mean()
+    if known is None:
+        if net.config.tdf_head == "deterministic":
+            geo = (raw_tdf - t).abs().mean()
+        else:
+            geo = F.cross_entropy(raw_tdf.flatten(0, 1), net.tdf_bin(t.squeeze(2)).flatten(0, 1))
+        sem = F.cross_entropy(raw_sem.flatten(0, 1), lab.flatten(0, 1), weight=weights)
     else:
-        geo = F.cross_entropy(raw_tdf.flatten(0, 1), net.tdf_bin(t.squeeze(2)).flatten(0, 1))
-    sem = F.cross_entropy(raw_sem.flatten(0, 1), lab.flatten(0, 1), weight=weights)
+        mask = split_groups(known[:, None].float()).squeeze(2)  # (B, 8, cells)
+        if net.config.tdf_head == "deterministic":
+            geo = ((raw_tdf - t).abs().squeeze(2) * mask).sum() / mask.sum().clamp(min=1)
+        else:
+            per_voxel = F.cross_entropy(raw_tdf.flatten(0, 1), net.tdf_bin(t.squeeze(2)).flatten(0, 1), reduction="none")
+            geo = (per_voxel * mask.flatten(0, 1)).sum() / mask.sum().clamp(min=1)
+        flat_lab, flat_mask = lab.flatten(0, 1), mask.flatten(0, 1)
+        per_voxel = F.cross_entropy(raw_sem.flatten(0, 1), flat_lab, weight=weights, reduction="none")
+        # the weighted mean over known voxels, as cross_entropy's own mean over all: sum w l / sum w
+        sem = (per_voxel * flat_mask).sum() / (weights[flat_lab] * flat_mask).sum().clamp(min=1e-12)
     return geo + semantic_weight * sem, {"geo": float(geo.detach()), "sem": float(sem.detach())}

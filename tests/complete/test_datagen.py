@@ -105,7 +105,7 @@ def test_crop_dataset_reads_shards_lazily(train_split, monkeypatch):
     order (with a cache of one shard), and every crop is the window of the stored volumes."""
     import complete.data.datasets as data
     from complete.data.datasets import CropDataset
-    from complete.data.format import FILL, encode_prediction, encode_scan, key, window
+    from complete.data.format import FILL, VOLUME_KEYS, encode_prediction, encode_scan, key, window
 
     out, manifest = train_split
     decodes = []
@@ -124,7 +124,7 @@ def test_crop_dataset_reads_shards_lazily(train_split, monkeypatch):
             name, k = ds.index[i]
             with np.load(out / name) as a:
                 start = a[key(level, "crops")][k]
-                cut = {n: window(a[key(level, n)], start, shape, FILL[n]) for n in FILL}
+                cut = {n: window(a[key(level, n)], start, shape, FILL[n]) for n in VOLUME_KEYS}
                 np.testing.assert_array_equal(sample["input"].numpy(), encode_scan(cut["input_tsdf"], cut["known"]))
                 np.testing.assert_array_equal(sample["target_tdf"][0].numpy(), cut["target_tdf"].astype(np.float32))
                 np.testing.assert_array_equal(sample["target_labels"].numpy(), cut["target_labels"])
