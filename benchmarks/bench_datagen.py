@@ -52,8 +52,11 @@ def main() -> None:
                          "crops_per_level": meta["crops"], "shard_mb": round(size / 1e6, 2),
                          "total_s": round(wall, 2), **stages})
     median = {k: float(np.median([r[k] for r in rows])) for k in STAGES + ("total_s", "frames", "shard_mb")}
-    result = {"machine": f"{os.cpu_count()} cores; one thread: OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, "
-                         f"Open3D max threads {o3d.utility.get_max_threads()}, ray casting 1",
+    from complete.network.numerics import cpu_description
+
+    threads = (f"one thread: OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, Open3D max threads "
+               f"{o3d.utility.get_max_threads()}, ray casting 1")
+    result = {"machine": {**cpu_description(), "note": threads},
               "scenes": rows, "median": median,
               "hours_for_5000_scenes_one_core": round(5000 * median["total_s"] / 3600, 1)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
