@@ -335,6 +335,31 @@ REAL_ROWS = (("input (no completion)", "input (no completion)"),
              ("ours (signed surface)", "ours, signed surface (default)"), ("poisson", "Poisson"))
 
 
+def scan_realism_page(doc) -> str:
+    body = [cpu_line(doc.get("machine")), "",
+            "`benchmarks/scan_realism.py`: the same statistics of real frames (`../shared/data`) and of the "
+            "virtual scans of validation-split scenes (default preset), for each named scan of "
+            "`sc-datagen --scan`. Medians over frames; the unknown share is over the sequences (real) or scenes "
+            "(virtual).", ""]
+    ranges = [f"{lo:g}-{hi:g}" for lo, hi in doc["ranges_m"]]
+    rows = []
+    for name, r in doc["sequences"].items():
+        rows.append([name, str(r["frames"]), f(r["valid"], percent=True)]
+                    + [f(r["noise_mm"].get(k), 1) for k in ranges]
+                    + [f(r["hole_boundary"], percent=True), f"{100 * r['isolated']:.2f}%", f(r["surface_m2"], 1),
+                       f(r.get("unknown_share"), percent=True)])
+    body += table(["sequence", "frames", "valid pixels"] + [f"noise {k} m (mm)" for k in ranges]
+                  + ["hole boundary", "isolated returns", "surface per frame (m^2)", "unknown share"], rows)
+    body += ["", f"- **Noise**: the median absolute difference between a pixel's depth and the mean of its 8 "
+                 f"neighbours, where all are valid and within {100 * doc['smooth_m']:g} cm of it (no edge).",
+             "- **Hole boundary**: the share of the valid pixels next to a pixel without a reading. "
+             "**Isolated returns**: the share of the valid pixels farther than that from all 8 neighbours.",
+             "- **Surface per frame**: the fronto-parallel area the valid pixels cover. **Unknown share**: fused at "
+             "4.7 cm without completion, the share of the voxels in the box of the observed ones that no frame "
+             "observed."]
+    return page("How like real scans the virtual ones are", ["scan_realism.json"], body)
+
+
 def real_scan_page(doc) -> str:
     body = [cpu_line(doc.get("machine")), "",
             f"`benchmarks/real_scan.py` on `{data_path(doc['data'])}` (HoloLens 2). The input is "
@@ -567,6 +592,7 @@ PAGE_TITLES = {
     "extraction.md": "Meshing a completion: the paper's TDF shell against the signed surface",
     "seams.md": "Seams of block-wise completion",
     "poisson-trim.md": "The Poisson baseline's density trim, chosen on val",
+    "scan-realism.md": "Virtual scans against real ones: valid pixels, depth noise, holes, coverage",
 }
 
 
@@ -576,7 +602,8 @@ def pages() -> dict[str, str]:
     md = md_path.read_text() if md_path.is_file() else None
     docs = {name: load(name) for name in ("completion.json", "scale.json", "fusion.json", "datagen.json",
                                           "paper_tables.json", "real_scan.json", "extraction-oracle.json",
-                                          "extraction-ours.json", "seams.json", "poisson-trim.json")}
+                                          "extraction-ours.json", "seams.json", "poisson-trim.json",
+                                          "scan_realism.json")}
     makers = {
         "completion.md": (completion_page, "completion.json"),
         "scale.md": (scale_page, "scale.json"),
@@ -586,6 +613,7 @@ def pages() -> dict[str, str]:
         "real-scan.md": (real_scan_page, "real_scan.json"),
         "seams.md": (seams_page, "seams.json"),
         "poisson-trim.md": (poisson_page, "poisson-trim.json"),
+        "scan-realism.md": (scan_realism_page, "scan_realism.json"),
     }
     out = {}
     for name, (make, source) in makers.items():

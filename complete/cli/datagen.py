@@ -21,6 +21,7 @@ log = logging.getLogger("sc-datagen")
 def build_parser() -> argparse.ArgumentParser:
     from complete.synth.datagen import SPLITS
     from complete.synth.pairs import TARGETS
+    from complete.synth.scan import SCANS
     from complete.synth.scene import PRESETS
 
     p = argparse.ArgumentParser(
@@ -37,6 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, metavar="K", help="local worker processes (default 1)")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS),
                    help="scene distribution: default (1-8 rooms, 3x3 m to ~15x15 m), two-room, small, large")
+    p.add_argument("--scan", default="views", choices=sorted(SCANS),
+                   help="views: the paper's cameras, one per floor-plan region, and a Kinect-class sensor (default); "
+                        "handheld: walking loops through a room or a few, tracking drift, returns lost or smeared at "
+                        "depth edges and on dark surfaces, glass and screens")
     p.add_argument("--targets", default="paper", choices=TARGETS,
                    help="paper: the TDF of the complete scene mesh (Dai et al. 2018; default); complete-scan: that of "
                         "the surfaces visible from the rooms' free space, with the voxels a complete scan knows and "
@@ -66,7 +71,10 @@ def run(args) -> int:
     from complete.synth.pairs import data_config
 
     t = time.perf_counter()
-    config = replace(data_config(args.preset), targets=args.targets)
+    from complete.synth.scan import SCANS
+
+    scan = replace(SCANS[args.scan], sensor=replace(SCANS[args.scan].sensor))
+    config = replace(data_config(args.preset), targets=args.targets, scan=scan)
     manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, config)
     counts = manifest["counts"]
     print(f"sc-datagen: {counts['scenes']} {args.split} scenes, {counts['frames']} frames, crops per level "

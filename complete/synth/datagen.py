@@ -139,6 +139,18 @@ def write_manifest(out, split: str, base_seed: int, scenes: int, config: DataCon
     return manifest
 
 
+def _with_defaults(recorded: dict, defaults: dict) -> dict:
+    """``recorded`` with the settings it lacks (written by a version without them) taken from
+    ``defaults``, at every depth."""
+    out = dict(recorded)
+    for k, v in defaults.items():
+        if k not in out:
+            out[k] = v
+        elif isinstance(v, dict) and isinstance(out[k], dict):
+            out[k] = _with_defaults(out[k], v)
+    return out
+
+
 def check_resume(out: Path, split: str, base_seed: int, config: DataConfig) -> None:
     """Refuse to add scenes to a folder generated with another split, seed or config."""
     path = out / MANIFEST
@@ -150,7 +162,7 @@ def check_resume(out: Path, split: str, base_seed: int, config: DataConfig) -> N
         raise InputError(f"{path}: not a readable manifest ({err}); remove it to re-index the folder") from None
     new_config = json.loads(json.dumps(asdict(config)))
     if isinstance(old.get("config"), dict):  # settings newer than the folder's manifest: their defaults
-        old = dict(old, config={**json.loads(json.dumps(asdict(DataConfig()))), **old["config"]})
+        old = dict(old, config=_with_defaults(old["config"], json.loads(json.dumps(asdict(DataConfig())))))
     for key, mine in (("split", split), ("seed", base_seed), ("config", new_config)):
         if old.get(key) != mine:
             raise InputError(f"{out}: holds data generated with a different {key} "

@@ -228,3 +228,18 @@ def test_preview_shows_the_scene_beside_its_scan(offscreen, tmp_path):
         panel = image[40:-60, k * third:(k + 1) * third]
         assert (panel.min(axis=2) < 200).mean() > 0.05
     assert main(["--preview", "3", "--preset", "small", "--out", str(out)]) == 2  # exists, no --force
+
+
+def test_cli_makes_handheld_scans_with_the_complete_scans_targets(tmp_path, capsys):
+    out = tmp_path / "data"
+    argv = ["--out-dir", str(out), "--scenes", "1", "--seed", "9", "--split", "val", "--preset", "small",
+            "--scan", "handheld", "--targets", "complete-scan"]
+    assert main(argv) == 0
+    config = json.loads((out / "manifest.json").read_text())["config"]
+    assert config["targets"] == "complete-scan" and config["scan"]["trajectory"] == "walk"
+    assert config["scan"]["sensor"]["edge_dropout"] > 0 and config["scan"]["pose_noise_m"] > 0
+    with np.load(out / "scene-000000.npz") as shard:
+        assert {"l0_target_known", "l0_paper_tdf", "l0_paper_labels"} <= set(shard.files)
+    assert main(argv) == 0  # resumes: the scene is there
+    assert main(argv[:-2]) == 2  # the paper's targets into the same folder: other settings
+    assert "different config" in capsys.readouterr().err

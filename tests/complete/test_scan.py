@@ -1,4 +1,6 @@
 """Virtual scanning: camera placement and the depth sensor model."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -94,3 +96,107 @@ def test_grazing_angles_range_and_invalid_pixels_drop_out():
     assert kept[0] > 0.99 and kept[2] > 0.99  # frontal and 60 degrees: kept
     assert kept[1] == 0  # 89 degrees: past grazing_end_deg
     assert kept[3] == 0 and kept[4] == 0 and kept[5] == 0  # beyond range, no return, too close
+
+
+# -- the handheld scan: a walk, tracking drift, and a sensor that fails where real ones do -------------
+#: A share estimated from N Bernoulli samples is within 4 standard errors of its probability.
+def _share_tolerance(p: float, n: int) -> float:
+    return 4 * np.sqrt(p * (1 - p) / n)
+
+
+def _step_image(near: float = 1.0, far: float = 3.0, shape=(200, 100)) -> np.ndarray:
+    """Depth of a near plane (left half) in front of a far one (right half), metres."""
+    depth = np.full(shape, far, np.float32)
+    depth[:, : shape[1] // 2] = near
+    return depth
+
+
+def test_the_default_sensor_ignores_what_only_the_handheld_one_uses():
+    depth, cos = _step_image(), np.ones((200, 100), np.float32)
+    plain = apply_sensor(depth, cos, SensorConfig(), np.random.default_rng(3))
+    told = apply_sensor(depth, cos, SensorConfig(), np.random.default_rng(3), luminance=np.zeros_like(depth),
+                        transparent=np.ones(depth.shape, bool))
+    np.testing.assert_array_equal(plain, told)
+
+
+def test_depth_edges_are_the_near_side_of_a_jump():
+    from complete.synth.scan import depth_edges
+
+    edge, behind = depth_edges(_step_image().astype(np.float64), 0.03)
+    assert edge[:, 49].all() and not edge[:, :49].any() and not edge[:, 50:].any()
+    np.testing.assert_allclose(behind[:, 49], 3.0)
+
+
+def test_edge_pixels_drop_out_or_fly_between_the_surfaces():
+    depth, cos = _step_image(), np.ones((200, 100), np.float32)
+    exact = SensorConfig(noise_base=0, noise_quadratic=0, disparity_step=0, dropout=0, edge_jump=0.03)
+    dropped = apply_sensor(depth, cos, replace(exact, edge_dropout=1.0), np.random.default_rng(0))
+    assert (dropped[:, 49] == 0).all() and (dropped[:, :49] == 1).all() and (dropped[:, 50:] == 3).all()
+    flown = apply_sensor(depth, cos, replace(exact, flying_pixels=1.0), np.random.default_rng(0))
+    edge = flown[:, 49]
+    assert ((edge > 1) & (edge < 3)).mean() > 0.95  # between the near surface and the one behind
+    assert (flown[:, :49] == 1).all() and (flown[:, 50:] == 3).all()
+
+
+@pytest.mark.parametrize("what", ["dark", "transparent"])
+def test_dark_and_transparent_surfaces_return_less_often(what):
+    n = 20_000
+    depth, cos = np.full((1, n), 2.0, np.float32), np.ones((1, n), np.float32)
+    sensor = SensorConfig(dropout=0, dark_luminance=0.2, dark_dropout=0.6, transparent_dropout=0.8)
+    if what == "dark":
+        kwargs, expected = {"luminance": np.full((1, n), 0.05, np.float32)}, 0.6 * (1 - 0.05 / 0.2)
+    else:
+        kwargs, expected = {"transparent": np.ones((1, n), bool)}, 0.8
+    lost = float((apply_sensor(depth, cos, sensor, np.random.default_rng(5), **kwargs) == 0).mean())
+    assert lost == pytest.approx(expected, abs=_share_tolerance(expected, n))
+    bright = apply_sensor(depth, cos, sensor, np.random.default_rng(5), luminance=np.ones((1, n), np.float32))
+    assert (bright > 0).all()
+
+
+def test_tracking_drift_moves_the_fused_poses_not_the_rendered_views(two_room_scan):
+    from complete.synth.scan import VirtualScan
+
+    scene, scan = two_room_scan
+    config = replace(scan.config, pose_noise_m=0.01, pose_noise_deg=0.1)
+    drifting = VirtualScan(scene, scan.pose_list, config, scan.seed, raycaster=scan.raycaster)
+    again = VirtualScan(scene, scan.pose_list, config, scan.seed, raycaster=scan.raycaster)
+    offsets = np.array([np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in zip(drifting.tracked, scan.pose_list)])
+    assert offsets[0] > 0 and offsets[-1] > offsets[0]  # a random walk: it grows along the scan
+    np.testing.assert_array_equal(np.stack(drifting.tracked), np.stack(again.tracked))
+    for pose in drifting.tracked:
+        np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-9)
+    frame = drifting[3]
+    np.testing.assert_array_equal(frame.pose, drifting.tracked[3])
+    np.testing.assert_array_equal(frame.depth, scan[3].depth)  # rendered from the true pose
+    assert all(np.array_equal(a, b) for a, b in zip(scan.tracked, scan.pose_list))  # no drift by default
+
+
+@pytest.fixture(scope="module")
+def walk(two_room_scan):
+    from complete.synth.scan import SCANS
+
+    scene, _ = two_room_scan
+    config = replace(SCANS["handheld"], sensor=SensorConfig(width=160, height=120))
+    return scene, config, scan_scene(scene, config)
+
+
+def test_a_walk_goes_along_the_walls_at_eye_height(walk):
+    scene, config, scan = walk
+    w = config.walk
+    positions = scan.poses[:, :3, 3]
+    assert 10 <= len(positions) <= w.max_frames
+    assert scene.inside_room(positions[:, [0, 2]]).all()
+    assert (positions[:, 1] >= w.height_range[0] - 0.021).all() and (positions[:, 1] <= w.height_range[1] + 0.021).all()
+    assert np.ptp(positions[:, 1]) <= 0.041  # one height per walk, and a 2 cm gait bob
+    steps = np.linalg.norm(np.diff(positions[:, [0, 2]], axis=0), axis=1)
+    assert np.median(steps) == pytest.approx(w.step, rel=0.2)  # a frame every step along the loop
+    assert (scan.raycaster.nearest_surface(positions.astype(np.float32))[0] >= config.clearance).all()
+    again = scan_scene(scene, config)
+    np.testing.assert_array_equal(scan.poses, again.poses)
+
+
+def test_an_unknown_trajectory_is_refused():
+    from reconstruct.runtime.errors import InputError
+
+    with pytest.raises(InputError, match="unknown trajectory 'orbit'"):
+        ScanConfig(trajectory="orbit")
