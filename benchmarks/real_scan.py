@@ -65,11 +65,16 @@ def lookup(grid, source, values, fill):
     return out.reshape(grid.shape)
 
 
-def mesh_scores(mesh, ref_mesh, ref_points, input_points, grid, bounds) -> dict:
-    from complete.evaluation.metrics import MeshSums, distance_sums, mesh_area, observed_free_share
+def mesh_scores(mesh, ref, ref_points, input_points, grid, bounds) -> dict:
+    """A mesh against the reference run ``ref`` (the whole scan): the mesh metrics, its share in the
+    input's observed free space, the input surface it dropped, and where its completed surface lies
+    (:func:`complete.evaluation.metrics.completed_surface_scores`, keys ``completed_*``)."""
+    from complete.evaluation.metrics import (MeshSums, completed_faces, completed_surface_scores, distance_sums,
+                                             mesh_area, observed_free_share)
     from complete.evaluation.scoring import surface_samples
     from reconstruct.distance import surface_distance
 
+    ref_mesh = ref.mesh
     if len(mesh.faces) == 0:
         return {**MeshSums(THRESHOLD, ref_points=len(ref_points), empty=1).metrics(), "free_share": float("nan"),
                 "dropped_share": 1.0}
@@ -77,8 +82,15 @@ def mesh_scores(mesh, ref_mesh, ref_points, input_points, grid, bounds) -> dict:
     sums = distance_sums(surface_distance(ref_mesh.vertices, ref_mesh.faces, points),
                          surface_distance(mesh.vertices, mesh.faces, ref_points), THRESHOLD)
     dropped = surface_distance(mesh.vertices, mesh.faces, input_points) > grid.voxel_size
-    return {**sums.metrics(), "free_share": observed_free_share(points, grid), "dropped_share": float(dropped.mean()),
-            "area_m2": float(mesh_area(mesh.vertices, mesh.faces))}
+    out = {**sums.metrics(), "free_share": observed_free_share(points, grid), "dropped_share": float(dropped.mean()),
+           "area_m2": float(mesh_area(mesh.vertices, mesh.faces))}
+    completed = completed_faces(mesh)
+    out["completed_area_m2"] = float(mesh_area(mesh.vertices, completed)) if len(completed) else 0.0
+    samples = surface_samples(mesh.vertices, completed, bounds, DENSITY, seed=3) if len(completed) else np.zeros((0, 3))
+    scores = completed_surface_scores(samples, ref_mesh.vertices, ref_mesh.faces, ref.grids.finest,
+                                      ref.grids.aligned_from_world, THRESHOLD)
+    out.update({f"completed_{k}": v for k, v in scores.items()})
+    return out
 
 
 def shard_arrays(grids) -> dict:
@@ -159,10 +171,10 @@ def main(argv=None) -> int:
     ref_points = surface_samples(gt.mesh.vertices, gt.mesh.faces, bounds, DENSITY, seed=1)
     input_points = surface_samples(inp.mesh.vertices, inp.mesh.faces, bounds, DENSITY, seed=2)
     rows = {"input (no completion)": {"l1_revealed": l1(input_tdf(grid.tsdf, grid.known)),
-                                      **mesh_scores(inp.mesh, gt.mesh, ref_points, input_points, grid, bounds)}}
+                                      **mesh_scores(inp.mesh, gt, ref_points, input_points, grid, bounds)}}
     for surface, result in ours.items():
         rows[f"ours ({surface} surface)"] = {"l1_revealed": l1(result.completion.tdf),
-                                             **mesh_scores(result.mesh, gt.mesh, ref_points, input_points, grid, bounds),
+                                             **mesh_scores(result.mesh, gt, ref_points, input_points, grid, bounds),
                                              "seconds_per_level": [round(lv.seconds, 2) for lv in result.completion.levels]}
     for name in args.methods:
         method = METHODS[name]
@@ -170,7 +182,10 @@ def main(argv=None) -> int:
                              else MethodOptions(mesh=False))
         pred = run(shard_arrays(ours["tdf"].grids))
         mesh = completion_mesh(pred.tdf, pred.labels, grid)
-        rows[name] = {"l1_revealed": l1(pred.tdf), **mesh_scores(mesh, gt.mesh, ref_points, input_points, grid, bounds)}
+        rows[name] = {"l1_revealed": l1(pred.tdf), **mesh_scores(mesh, gt, ref_points, input_points, grid, bounds)}
+    base = rows["input (no completion)"]["fscore"]
+    for r in rows.values():
+        r["fscore_gain"] = r["fscore"] - base  # F-score at 5 cm over the fused mesh's
     doc = {"data": str(args.rgbd), "frames": n, "input_frames": len(half), "voxel_size": args.voxel_size,
            "weights": str(weights), "grid_shape": list(grid.shape), "revealed_voxels": int(revealed.sum()),
            "seconds": round(time.perf_counter() - t0, 1), "rows": rows}
@@ -191,6 +206,16 @@ def main(argv=None) -> int:
         print(f"| {name} | {r['l1_revealed']:.3f} | {100 * r['accuracy']:.2f} | {100 * r['completeness']:.2f} | "
               f"{100 * r['chamfer']:.2f} | {100 * r['recall']:.1f}% | {100 * r['fscore']:.1f}% | "
               f"{100 * r['free_share']:.2f}% | {100 * r['dropped_share']:.2f}% |")
+    print("\nThe completed surface (the faces the input did not observe), against the whole scan:\n")
+    print("| method | completed m^2 | accuracy @5cm (confirmable) | confirmable | seen through | below the floor | "
+          "outside the room | F@5cm gain |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, r in rows.items():
+        if r.get("completed_area_m2"):
+            print(f"| {name} | {r['completed_area_m2']:.1f} | {100 * r['completed_accuracy']:.1f}% | "
+                  f"{100 * r['completed_confirmable']:.1f}% | {100 * r['completed_seen_free']:.2f}% | "
+                  f"{100 * r['completed_below_floor']:.1f}% | {100 * r['completed_outside_room']:.1f}% | "
+                  f"{100 * r['fscore_gain']:+.1f} |")
     if args.timing:
         t = doc["timing"]
         print(f"\nsc-reconstruct, all {n} frames at {args.voxel_size * 100:.1f} cm: {t['no-complete']['wall_s']} s "

@@ -73,3 +73,35 @@ def test_observed_free_share_counts_points_in_space_the_input_saw_free():
     points = np.array([[1.0, 0, 0], [1.1, 0, 0], [1.21, 0, 0], [1.3, 0, 0], [5.0, 0, 0]])
     assert observed_free_share(points, grid) == pytest.approx(2 / 5)  # voxels 0 and 2; 3 unseen, 5 m outside
     assert np.isnan(observed_free_share(np.zeros((0, 3)), grid))
+
+
+def test_completed_surface_scores_against_a_reference_floor():
+    """A reference that observed a floor (the plane y = 0) and the space over and under it, with
+    four completed points: on the floor, in the free space over it, under it, and outside."""
+    from complete.evaluation.metrics import completed_surface_scores
+    from reconstruct.types import VoxelGrid
+
+    vs = 0.1
+    origin = np.array([-1.0, -1.0, -1.0])
+    y = origin[1] + vs * np.arange(20)
+    tsdf = np.broadcast_to(np.clip(y / vs, -3, 3)[None, :, None], (20, 20, 20)).astype(np.float32)
+    grid = VoxelGrid(tsdf.copy(), np.ones((20, 20, 20), bool), vs, origin)
+    plane = np.array([[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]], np.float64)
+    faces = np.array([[0, 2, 1], [0, 3, 2]])
+    points = np.array([[0.2, 0.0, 0.3], [0.2, 0.5, 0.3], [0.2, -0.3, 0.3], [5.0, 0.0, 0.0]])
+    s = completed_surface_scores(points, plane, faces, grid, np.eye(4), threshold=0.05)
+    assert s["confirmable"] == 0.75  # the fourth lies outside what the reference observed
+    assert s["accuracy"] == pytest.approx(1 / 3)  # of the three it can judge, one lies on its surface
+    assert s["seen_free"] == 0.25 and s["below_floor"] == 0.25 and s["outside_room"] == 0.25
+    assert np.isnan(completed_surface_scores(np.zeros((0, 3)), plane, faces, grid, np.eye(4))["accuracy"])
+
+
+def test_completed_faces_are_those_of_completed_vertices_only():
+    from complete.evaluation.metrics import completed_faces
+    from viz.mesh import Mesh
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 1, 0]], np.float32)
+    f = np.array([[0, 1, 2], [1, 3, 2], [1, 4, 3]], np.int32)
+    mesh = Mesh(v, f, observed=np.array([1, 0, 0, 0, 0], bool))
+    np.testing.assert_array_equal(completed_faces(mesh), f[1:])  # the first touches an observed vertex
+    assert len(completed_faces(Mesh(v, f))) == 0  # a fused mesh has no completed surface
