@@ -69,8 +69,8 @@ def mesh_scores(mesh, ref, ref_points, input_points, grid, bounds) -> dict:
     """A mesh against the reference run ``ref`` (the whole scan): the mesh metrics, its share in the
     input's observed free space, the input surface it dropped, and where its completed surface lies
     (:func:`complete.evaluation.metrics.completed_surface_scores`, keys ``completed_*``)."""
-    from complete.evaluation.metrics import (MeshSums, completed_faces, completed_surface_scores, distance_sums,
-                                             mesh_area, observed_free_share)
+    from complete.evaluation.completed import completed_faces, completed_surface_scores
+    from complete.evaluation.metrics import MeshSums, distance_sums, mesh_area, observed_free_share
     from complete.evaluation.scoring import surface_samples
     from reconstruct.distance import surface_distance
 

@@ -120,56 +120,6 @@ def observed_free_share(points: np.ndarray, grid) -> float:
     return float(free.mean())
 
 
-def completed_faces(mesh) -> np.ndarray:
-    """The faces of a completed mesh that are completed surface: all three vertices ``observed`` 0
-    (:class:`viz.mesh.Mesh`; none for a mesh without the flag)."""
-    observed = getattr(mesh, "observed", None)
-    if observed is None:
-        return np.zeros((0, 3), np.int64)
-    return np.asarray(mesh.faces)[~np.asarray(observed, bool)[np.asarray(mesh.faces)].any(axis=1)]
-
-
-def completed_surface_scores(points: np.ndarray, ref_vertices: np.ndarray, ref_faces: np.ndarray, ref_grid,
-                             aligned_from_world: np.ndarray, threshold: float = 0.05) -> dict[str, float]:
-    """Where a completion's completed surface lies, against a reference scan of the same room.
-
-    ``points``: (N, 3) world samples of the completed surface (metres); the reference: its mesh and
-    its grid (a :class:`reconstruct.types.VoxelGrid`: what the whole scan observed), and the 4x4
-    transform to its gravity-aligned frame (y up, floor at y = 0). Returns shares of the points:
-
-    * ``accuracy``: within ``threshold`` of the reference mesh, of the points the reference can
-      confirm or refute (its voxel there is known); ``confirmable``: the share of those;
-    * ``seen_free``: in space the reference observed as free (:data:`FREE_VOXELS` or more in front
-      of its surface): surface that the whole scan saw through;
-    * ``below_floor``: more than ``threshold`` below its floor;
-    * ``outside_room``: more than ``threshold`` outside the box of the voxels it observed.
-
-    NaN for no points."""
-    from reconstruct.distance import surface_distance
-
-    keys = ("accuracy", "confirmable", "seen_free", "below_floor", "outside_room")
-    points = np.asarray(points, np.float64).reshape(-1, 3)
-    if len(points) == 0:
-        return {k: float("nan") for k in keys}
-    m = ref_grid.grid_from_world
-    ijk = np.rint(points @ m[:3, :3].T + m[:3, 3]).astype(np.int64)
-    inside = np.all((ijk >= 0) & (ijk < np.array(ref_grid.shape)), axis=1)
-    known, free = np.zeros(len(points), bool), np.zeros(len(points), bool)
-    i, j, k = ijk[inside].T
-    known[inside] = ref_grid.known[i, j, k]
-    free[inside] = ref_grid.known[i, j, k] & (ref_grid.tsdf[i, j, k] >= FREE_VOXELS)
-    near = surface_distance(ref_vertices, ref_faces, points) <= threshold
-    a = np.asarray(aligned_from_world, np.float64)
-    aligned = points @ a[:3, :3].T + a[:3, 3]
-    observed = ref_grid.voxel_to_world(np.argwhere(ref_grid.known))
-    room = observed @ a[:3, :3].T + a[:3, 3]
-    lo, hi = room.min(axis=0) - threshold, room.max(axis=0) + threshold
-    return {"accuracy": float(near[known].mean()) if known.any() else float("nan"),
-            "confirmable": float(known.mean()), "seen_free": float(free.mean()),
-            "below_floor": float((aligned[:, 1] < -threshold).mean()),
-            "outside_room": float(np.any((aligned < lo) | (aligned > hi), axis=1).mean())}
-
-
 def inside_box(points: np.ndarray, bounds) -> np.ndarray:
     """(N, 3) points -> (N,) bool: within the box ``bounds`` ((2, 3) min and max corner)."""
     lo, hi = np.asarray(bounds, np.float64)

@@ -78,7 +78,7 @@ def test_observed_free_share_counts_points_in_space_the_input_saw_free():
 def test_completed_surface_scores_against_a_reference_floor():
     """A reference that observed a floor (the plane y = 0) and the space over and under it, with
     four completed points: on the floor, in the free space over it, under it, and outside."""
-    from complete.evaluation.metrics import completed_surface_scores
+    from complete.evaluation.completed import completed_surface_scores
     from reconstruct.types import VoxelGrid
 
     vs = 0.1
@@ -97,7 +97,7 @@ def test_completed_surface_scores_against_a_reference_floor():
 
 
 def test_completed_faces_are_those_of_completed_vertices_only():
-    from complete.evaluation.metrics import completed_faces
+    from complete.evaluation.completed import completed_faces
     from viz.mesh import Mesh
 
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 1, 0]], np.float32)
