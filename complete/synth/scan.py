@@ -75,6 +75,15 @@ class SensorConfig:
     ``dark_luminance``."""
     transparent_dropout: float = 0.0
     """Chance that a pixel on glass or a screen (window and tv panes) returns nothing."""
+    projector_shadow: bool = False
+    """No return where the projector, ``focal_baseline`` to the camera's left, cannot light the
+    surface because something nearer is in the way (the shadows beside objects in structured-light
+    depth)."""
+    absorbing_share: float = 0.0
+    """Share of the scene's objects whose material hardly returns the sensor's light (black
+    fabric, glossy finishes), drawn per object from the scan's seed."""
+    absorbing_dropout: float = 0.0
+    """Chance that a pixel on such an object returns nothing."""
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -100,11 +109,25 @@ def depth_edges(depth: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray]
     return behind > 0, behind
 
 
+def projector_shadow(depth: np.ndarray, focal_baseline: float) -> np.ndarray:
+    """(H, W) bool pixels the projector cannot light: it sits ``focal_baseline`` (pixel metres) to
+    the camera's left, so a surface point seen at column x is lit along the disparity
+    d = focal_baseline / z, and a nearer point at column x' < x blocks it when d(x') - d(x) > x - x'."""
+    z = depth.astype(np.float64)
+    d = np.where(z > 0, focal_baseline / np.maximum(z, 1e-6), -np.inf)
+    x = np.arange(z.shape[1], dtype=np.float64)
+    reach = d + x  # how far to the right each pixel's projector ray reaches, in columns
+    before = np.maximum.accumulate(np.concatenate([np.full((z.shape[0], 1), -np.inf), reach[:, :-1]], axis=1), axis=1)
+    return (z > 0) & (before > reach + 0.5)
+
+
 def apply_sensor(depth: np.ndarray, cos_incidence: np.ndarray, config: SensorConfig, rng,
-                 luminance: np.ndarray | None = None, transparent: np.ndarray | None = None) -> np.ndarray:
+                 luminance: np.ndarray | None = None, transparent: np.ndarray | None = None,
+                 absorbing: np.ndarray | None = None) -> np.ndarray:
     """Exact z-depth (H, W) float32 metres -> what the sensor reports (0 = no reading).
     ``luminance``: (H, W) albedo luminance of the surface each pixel sees, and ``transparent``:
-    (H, W) bool pixels on glass or screens, for the sensor's dark and transparent dropouts."""
+    (H, W) bool pixels on glass or screens, and ``absorbing``: (H, W) bool pixels on objects that
+    hardly return light, for the sensor's dark, transparent and absorbing dropouts."""
     z = depth.astype(np.float64)
     extra_drop = np.zeros(z.shape)
     if config.edge_jump > 0 and (config.edge_dropout > 0 or config.flying_pixels > 0):
@@ -117,6 +140,10 @@ def apply_sensor(depth: np.ndarray, cos_incidence: np.ndarray, config: SensorCon
         extra_drop = np.maximum(extra_drop, config.dark_dropout * darkness)
     if transparent is not None and config.transparent_dropout > 0:
         extra_drop = np.where(transparent, np.maximum(extra_drop, config.transparent_dropout), extra_drop)
+    if absorbing is not None and config.absorbing_dropout > 0:
+        extra_drop = np.where(absorbing, np.maximum(extra_drop, config.absorbing_dropout), extra_drop)
+    if config.projector_shadow:
+        extra_drop = np.where(projector_shadow(depth, config.focal_baseline), 1.0, extra_drop)
     valid = (z >= config.min_range) & (z <= config.max_range)
     sd = config.noise_base + config.noise_quadratic * (z - 0.4) ** 2
     z = z + rng.standard_normal(z.shape) * sd
@@ -217,7 +244,8 @@ SCANS = {
     "handheld": ScanConfig(trajectory="walk", pose_noise_m=0.002, pose_noise_deg=0.05,
                            sensor=SensorConfig(max_range=4.0, grazing_start_deg=70.0, dropout=0.05, edge_jump=0.03,
                                                edge_dropout=0.7, flying_pixels=0.25, dark_luminance=0.3,
-                                               dark_dropout=0.7, transparent_dropout=0.9)),
+                                               dark_dropout=0.7, transparent_dropout=0.9, projector_shadow=True,
+                                               absorbing_share=0.2, absorbing_dropout=0.9)),
 }
 
 
@@ -255,6 +283,12 @@ class VirtualScan(Sequence):
                            if sensor.dark_luminance > 0 and sensor.dark_dropout > 0 else None)
         self._transparent = (np.isin(scene.labels, [CLASS_ID["window"], CLASS_ID["tv"]])
                              if sensor.transparent_dropout > 0 else None)
+        self._absorbing = None
+        if sensor.absorbing_share > 0 and sensor.absorbing_dropout > 0:
+            objects = np.random.default_rng(np.random.SeedSequence([self.seed, 0xAB5])).random(
+                int(scene.instances.max()) + 1 if len(scene.instances) else 0) < sensor.absorbing_share
+            structural = np.isin(scene.labels, list(STRUCTURAL))
+            self._absorbing = objects[scene.instances] & ~structural
 
     @property
     def raycaster(self):
@@ -273,7 +307,9 @@ class VirtualScan(Sequence):
         hit = np.maximum(buffers.triangle, 0)
         luminance = None if self._luminance is None else np.where(buffers.triangle >= 0, self._luminance[hit], 1.0)
         transparent = None if self._transparent is None else (buffers.triangle >= 0) & self._transparent[hit]
-        depth = apply_sensor(buffers.depth, buffers.cos_incidence, self.config.sensor, rng, luminance, transparent)
+        absorbing = None if self._absorbing is None else (buffers.triangle >= 0) & self._absorbing[hit]
+        depth = apply_sensor(buffers.depth, buffers.cos_incidence, self.config.sensor, rng, luminance, transparent,
+                             absorbing)
         # rendered from the true pose, fused with the tracked one (the same without pose noise)
         return RGBDFrame(buffers.color, depth, self.intrinsics, self.tracked[index],
                          name=f"scene-{self.seed}/frame-{index:03d}")

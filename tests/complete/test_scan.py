@@ -200,3 +200,28 @@ def test_an_unknown_trajectory_is_refused():
 
     with pytest.raises(InputError, match="unknown trajectory 'orbit'"):
         ScanConfig(trajectory="orbit")
+
+
+def test_the_projector_shadow_falls_beside_a_near_object_on_the_far_side():
+    from complete.synth.scan import projector_shadow
+
+    near_left = _step_image()  # the near plane left, the far one right: the projector is to the left
+    shadow = projector_shadow(near_left.astype(np.float64), 580.0 * 0.075)
+    width = 580.0 * 0.075 * (1 / 1.0 - 1 / 3.0)  # the disparity difference, pixels
+    cols = np.flatnonzero(shadow[0])
+    assert cols[0] == 50 and len(cols) == pytest.approx(width, abs=1.5) and (shadow == shadow[0]).all()
+    assert not projector_shadow(near_left[:, ::-1].astype(np.float64), 580.0 * 0.075).any()  # far side left: lit
+
+
+def test_absorbing_objects_lose_their_returns_and_walls_do_not(two_room_scan):
+    from complete.synth.scan import VirtualScan
+    from semantics.labels import STRUCTURAL
+
+    scene, scan = two_room_scan
+    config = replace(scan.config, sensor=replace(scan.config.sensor, absorbing_share=1.0, absorbing_dropout=1.0))
+    dark = VirtualScan(scene, scan.pose_list, config, scan.seed, raycaster=scan.raycaster)
+    buffers = scan.raycaster.cast(dark.intrinsics, scan.pose_list[0])
+    objects = (buffers.triangle >= 0) & ~np.isin(scene.labels[np.maximum(buffers.triangle, 0)], list(STRUCTURAL))
+    depth = dark[0].depth
+    assert objects.any() and (depth[objects] == 0).all()
+    assert (depth[~objects & (scan[0].depth > 0)] > 0).mean() > 0.95  # walls, floor, ceiling still return
