@@ -14,7 +14,7 @@ from reconstruct.runtime.errors import InputError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from complete.evaluation.scoring import MESH_DENSITY, MESH_THRESHOLD
+    from complete.evaluation.scoring import MESH_DENSITY, MESH_THRESHOLD, TARGETS
 
     p = argparse.ArgumentParser(
         prog="sc-eval",
@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="F-score threshold, metres (default %(default)s)")
     p.add_argument("--density", type=float, default=MESH_DENSITY, metavar="N",
                    help="mesh points sampled per square metre (default %(default)g)")
+    p.add_argument("--target", default="split", choices=TARGETS,
+                   help="split: the split's own target (the complete scan's, for sc-datagen --targets complete-scan; "
+                        "default); paper: the complete mesh's TDF, the paper's (the same for the paper's data)")
     p.add_argument("--force", action="store_true", help="overwrite an existing report")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     return p
@@ -44,7 +47,7 @@ def run(args) -> int:
         raise InputError(f"{args.pred}: no such folder (expected a prediction folder written by sc-predict)")
     check_new_outputs(*report_paths(prefix), force=args.force)
     t = time.perf_counter()
-    report = evaluate(args.pred, args.split_dir, density=args.density, threshold=args.threshold)
+    report = evaluate(args.pred, args.split_dir, density=args.density, threshold=args.threshold, target=args.target)
     json_path, md_path = write_report(report, prefix)
     l1 = report["l1"]
     mesh = report["mesh"]

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from complete.data.format import FORMAT_VERSION, MANIFEST, VOLUME_KEYS, key
+from complete.data.format import COMPLETE_SCAN_KEYS, FORMAT_VERSION, MANIFEST, VOLUME_KEYS, key
 from reconstruct.runtime.errors import InputError
 from reconstruct.types import VoxelGrid
 
@@ -60,12 +60,15 @@ class Split:
 
     def load(self, shard: dict, levels: int | None = None) -> dict:
         """The shard's volumes, origins and voxel sizes of its first ``levels`` levels (all), from
-        :attr:`level` on, keyed as levels 0, 1, ..."""
+        :attr:`level` on, keyed as levels 0, 1, ... (with the complete scan's targets, also their
+        known mask and the paper's target)."""
         names = list(VOLUME_KEYS) + ["origin", "voxel_size"]
-        wanted = {key(lv + self.level, n): key(lv, n) for lv in range(self.levels if levels is None else levels)
-                  for n in names}
+        count = self.levels if levels is None else levels
+        wanted = {key(lv + self.level, n): key(lv, n) for lv in range(count) for n in names}
+        optional = {key(lv + self.level, n): key(lv, n) for lv in range(count) for n in COMPLETE_SCAN_KEYS}
         path = self.root / shard["file"]
-        arrays = load_shard(path, list(wanted))
+        arrays = load_shard(path, list(wanted) + list(optional))
+        wanted.update({k: v for k, v in optional.items() if k in arrays})
         missing = sorted(set(wanted) - set(arrays))
         if missing:
             raise InputError(f"{path}: lacks {', '.join(missing)}; expected a format {FORMAT_VERSION} shard")

@@ -48,6 +48,8 @@ def report_markdown(report: dict) -> str:
              f"`{report['eval_commit'] or 'unknown'}`",
              f"- data: `{report['data']}` ({report['split']} split, seed {report['data_seed']}, "
              f"{report['scenes']} scenes)",
+             f"- target: `{report.get('target', 'split')}` (the data's targets: "
+             f"`{report.get('data_targets', 'paper')}`)",
              f"- mean seconds per scene: {_f(report['seconds_per_scene'], 2)}", ""]
     lines += ["## TDF L1", "",
               f"Mean absolute difference of the predicted and target TDF, in voxels, on the level-0 grid "

@@ -79,7 +79,7 @@ def complete_mesh(seed: int, config, arrays: dict, path) -> tuple[np.ndarray, np
     scene = generate_scene(int(seed), config)
     points = sample_surface(scene.vertices, scene.triangles, 10_000, seed=2)
     vs = float(arrays[key(0, "voxel_size")])
-    target = arrays[key(0, "target_tdf")]
+    target = arrays.get(key(0, "paper_tdf"), arrays[key(0, "target_tdf")])  # the distance to this very mesh
     ijk = np.rint((points - np.asarray(arrays[key(0, "origin")])) / vs).astype(np.int64)
     inside = np.all((ijk >= 0) & (ijk < np.array(target.shape)), axis=1)
     values = target[tuple(ijk[inside].T)].astype(np.float32)
@@ -107,10 +107,18 @@ def _semantics(confusions: dict) -> dict:
     return out
 
 
+#: What sc-eval scores against: the split's own target, or the paper's (the complete mesh's TDF).
+TARGETS = ("split", "paper")
+
+
 def evaluate(pred, data, density: float = MESH_DENSITY, threshold: float = MESH_THRESHOLD,
-             progress: bool | None = None) -> dict:
+             progress: bool | None = None, target: str = "split") -> dict:
     """Score the prediction folder ``pred`` against the split ``data``: the report that
-    :func:`write_report` writes (pooled and per-scene metrics; see the module docstring)."""
+    :func:`write_report` writes (pooled and per-scene metrics; see the module docstring).
+    ``target``: 'split', the split's own target (the complete scan's, for data made with
+    ``--targets complete-scan``), or 'paper', the complete mesh's TDF (the same for the paper's data)."""
+    if target not in TARGETS:
+        raise InputError(f"unknown target {target!r}; expected one of {', '.join(TARGETS)}")
     if not density > 0 or not threshold > 0:
         raise InputError(f"the mesh sampling density and threshold must be positive, got {density} and {threshold}")
     pred = Path(pred)
@@ -142,12 +150,13 @@ def evaluate(pred, data, density: float = MESH_DENSITY, threshold: float = MESH_
         arrays = split.load(shard, levels=1)
         voxel_size = float(arrays[key(0, "voxel_size")])
         known = arrays[key(0, "known")].astype(bool)
-        target = arrays[key(0, "target_tdf")].astype(np.float32)
-        target_labels = arrays[key(0, "target_labels")]
+        prefix = "paper" if target == "paper" and key(0, "paper_tdf") in arrays else "target"
+        target_tdf = arrays[key(0, f"{prefix}_tdf")].astype(np.float32)
+        target_labels = arrays[key(0, f"{prefix}_labels")]
         tdf, labels = read_scene_prediction(pred / name, known.shape)
-        l1 = pooled["l1"].add(tdf, target, known)
-        base = pooled["input_l1"].add(input_tdf(arrays[key(0, "input_tsdf")], known), target, known)
-        conf = semantic_confusions(labels, tdf, target_labels, target, known)
+        l1 = pooled["l1"].add(tdf, target_tdf, known)
+        base = pooled["input_l1"].add(input_tdf(arrays[key(0, "input_tsdf")], known), target_tdf, known)
+        conf = semantic_confusions(labels, tdf, target_labels, target_tdf, known)
         for n in SEMANTIC_SETS:
             pooled["confusions"][n] += conf[n]
         scene = {"seed": shard["seed"], "seconds": scenes_record.get(name, {}).get("seconds"),
@@ -163,7 +172,8 @@ def evaluate(pred, data, density: float = MESH_DENSITY, threshold: float = MESH_
         "method": record.get("method"), "description": record.get("description"), "weights": record.get("weights"),
         "commit": record.get("commit"), "eval_commit": git_commit(), "prediction": str(pred.resolve()),
         "data": str(split.root.resolve()), "data_seed": split.manifest.get("seed"),
-        "split": split.manifest.get("split"),
+        "split": split.manifest.get("split"), "target": target,
+        "data_targets": (split.manifest.get("config") or {}).get("targets", "paper"),
         "scenes": len(per_scene), "truncation_voxels": TRUNCATION, "surface_voxels": SURFACE_VOXELS,
         "voxel_size_m": voxel_size,
         "seconds_per_scene": _mean([s["seconds"] for s in per_scene.values()]),

@@ -207,3 +207,29 @@ def test_a_level_trains_on_the_complete_scan_targets(complete_scan_data, tmp_pat
     final = train(cfg, progress=False)
     assert [int(r["step"]) for r in read_log(tmp_path / "run" / "level2" / "log.csv")] == [1, 2]
     assert np.isfinite(final["last"]["loss"])
+
+
+def test_sc_eval_scores_complete_scan_data_against_either_target(complete_scan_data, tmp_path):
+    """Predictions of the uncompleted input on a complete-scan split: sc-eval scores them against
+    the split's own target and, with --target paper, against the paper's; the complete mesh that
+    the mesh metrics regenerate still matches the shard (through its paper target)."""
+    import json
+
+    from complete.cli.evaluate import main as eval_main
+    from complete.cli.predict import main as predict_main
+
+    split, pred = complete_scan_data / "val", tmp_path / "pred"
+    assert predict_main(["--split-dir", str(split), "--out-dir", str(pred), "--method", "input"]) == 0
+    reports = {}
+    for target in ("split", "paper"):
+        prefix = tmp_path / f"eval-{target}"
+        assert eval_main(["--pred", str(pred), "--split-dir", str(split), "--report", str(prefix),
+                          "--target", target]) == 0
+        reports[target] = json.loads(prefix.with_suffix(".json").read_text())
+    assert reports["split"]["target"] == "split" and reports["paper"]["target"] == "paper"
+    assert reports["split"]["data_targets"] == "complete-scan"
+    ours, paper = reports["split"]["l1"]["prediction"], reports["paper"]["l1"]["prediction"]
+    assert ours["entire"] != pytest.approx(paper["entire"], rel=1e-3)  # two different targets
+    # the input misses the faces no camera sees: nearer to the complete scan's target than to the paper's
+    assert ours["target_surface"] < paper["target_surface"]
+    assert reports["split"]["mesh"]["fscore"] == pytest.approx(reports["paper"]["mesh"]["fscore"])
