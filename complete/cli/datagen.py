@@ -20,7 +20,7 @@ log = logging.getLogger("sc-datagen")
 
 def build_parser() -> argparse.ArgumentParser:
     from complete.synth.datagen import SPLITS
-    from complete.synth.pairs import TARGETS
+    from complete.synth.pairs import GRID_EXTENTS, TARGETS
     from complete.synth.scan import SCANS
     from complete.synth.scene import PRESETS
 
@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="views: the paper's cameras, one per floor-plan region, and a Kinect-class sensor (default); "
                         "handheld: walking loops through a room or a few, tracking drift, returns lost or smeared at "
                         "depth edges and on dark surfaces, glass and screens")
+    p.add_argument("--grid-extent", default="scene", choices=GRID_EXTENTS,
+                   help="scene: the grids cover the whole scene (default); scan: only what lies within 2.5 m of the "
+                        "cameras' footprint, as a real scan's grid covers what was scanned (it may end mid-room)")
     p.add_argument("--targets", default="paper", choices=TARGETS,
                    help="paper: the TDF of the complete scene mesh (Dai et al. 2018; default); complete-scan: that of "
                         "the surfaces visible from the rooms' free space, with the voxels a complete scan knows and "
@@ -74,7 +77,7 @@ def run(args) -> int:
     from complete.synth.scan import SCANS
 
     scan = replace(SCANS[args.scan], sensor=replace(SCANS[args.scan].sensor))
-    config = replace(data_config(args.preset), targets=args.targets, scan=scan)
+    config = replace(data_config(args.preset), targets=args.targets, scan=scan, grid_extent=args.grid_extent)
     manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, config)
     counts = manifest["counts"]
     print(f"sc-datagen: {counts['scenes']} {args.split} scenes, {counts['frames']} frames, crops per level "

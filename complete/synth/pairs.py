@@ -48,6 +48,8 @@ class CropConfig:
 
 #: The training targets a dataset can hold (:attr:`DataConfig.targets`).
 TARGETS = ("paper", "complete-scan")
+#: What the grids of a scene cover (:attr:`DataConfig.grid_extent`).
+GRID_EXTENTS = ("scene", "scan")
 
 
 @dataclass
@@ -67,10 +69,18 @@ class DataConfig:
     (:mod:`complete.synth.visibility`), and the paper's target beside it."""
     visibility: VisibilityConfig = field(default_factory=VisibilityConfig)
     """Where the complete scan's viewpoints are (``targets='complete-scan'``)."""
+    grid_extent: str = "scene"
+    """'scene': the grids cover the whole scene; 'scan': only the floor plan within ``scan_reach``
+    of the scan's cameras, as a real scan's grid covers what was scanned, so that it may end
+    mid-room."""
+    scan_reach: float = 2.5
+    """With ``grid_extent='scan'``: metres around the cameras' footprint that the grids cover."""
 
     def __post_init__(self):
         if self.targets not in TARGETS:
             raise InputError(f"unknown targets {self.targets!r}; expected one of {', '.join(TARGETS)}")
+        if self.grid_extent not in GRID_EXTENTS:
+            raise InputError(f"unknown grid extent {self.grid_extent!r}; expected one of {', '.join(GRID_EXTENTS)}")
 
 
 def data_config(preset: str) -> DataConfig:
@@ -102,10 +112,17 @@ class ScenePair:
     """The paper's targets (the complete mesh's TDF) when ``targets`` are the complete scan's."""
 
 
-def grid_bounds(scene: SynthScene, padding: float) -> np.ndarray:
-    """(2, 3) corners that the scene's grids cover."""
+def grid_bounds(scene: SynthScene, padding: float, cameras: np.ndarray | None = None,
+                reach: float = 2.5) -> np.ndarray:
+    """(2, 3) corners that the scene's grids cover: the scene's bounds grown by ``padding``; with
+    ``cameras`` ((N, 3) positions), only the part of the floor plan within ``reach`` of them."""
     b = scene.bounds
-    return np.stack([b[0] - padding, b[1] + padding])
+    lo, hi = b[0] - padding, b[1] + padding
+    if cameras is not None and len(cameras):
+        c = np.asarray(cameras, np.float64)
+        lo[[0, 2]] = np.maximum(lo[[0, 2]], c[:, [0, 2]].min(axis=0) - reach)
+        hi[[0, 2]] = np.minimum(hi[[0, 2]], c[:, [0, 2]].max(axis=0) + reach)
+    return np.stack([lo, hi])
 
 
 def fuse_scan(frames: Iterable[RGBDFrame], bounds, config: FusionConfig) -> GridHierarchy:
@@ -169,7 +186,8 @@ def make_pair(seed: int, config: DataConfig | None = None, threads: int = 0) -> 
     frames = [scan[i] for i in range(len(scan))]
     timings["rendering"] = time.perf_counter() - t
     t = time.perf_counter()
-    grids = fuse_scan(frames, grid_bounds(scene, config.padding), config.fusion)
+    cameras = scan.poses[:, :3, 3] if config.grid_extent == "scan" and len(scan) else None
+    grids = fuse_scan(frames, grid_bounds(scene, config.padding, cameras, config.scan_reach), config.fusion)
     timings["fusion"] = time.perf_counter() - t
     t = time.perf_counter()
     targets = compute_targets(scene, grids, scan.raycaster)

@@ -150,3 +150,18 @@ def test_has_objects():
     assert not holds_object(labels, tdf)
     labels[1, 1, 1], tdf[1, 1, 1] = CLASS_ID["chair"], 0.5
     assert holds_object(labels, tdf)
+
+
+def test_a_scans_grid_covers_what_lies_near_its_cameras():
+    from complete.synth.pairs import grid_bounds
+    from complete.synth.scene import PRESETS, generate_scene
+
+    scene = generate_scene(5, PRESETS["large"])
+    whole = grid_bounds(scene, 0.2)
+    np.testing.assert_allclose(whole, scene.bounds + np.array([[-0.2], [0.2]]))
+    cameras = np.array([[scene.bounds[0][0] + 1.0, 1.5, scene.bounds[0][2] + 1.0]])
+    part = grid_bounds(scene, 0.2, cameras, reach=2.0)
+    np.testing.assert_allclose(part[0], whole[0])  # the cameras stand near the scene's low corner
+    np.testing.assert_allclose(part[1][[0, 2]], cameras[0][[0, 2]] + 2.0)  # and the grid ends 2 m past them
+    np.testing.assert_allclose(part[:, 1], whole[:, 1])  # full height
+    assert np.all(part[1][[0, 2]] < whole[1][[0, 2]])  # mid-apartment
