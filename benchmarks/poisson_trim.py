@@ -2,7 +2,7 @@
 
 For each of the first ``--scenes`` val scenes, the fused level-0 surface is reconstructed once by
 screened Poisson (:func:`complete.evaluation.baselines.poisson_reconstruct`, at the method's depth), then
-trimmed at each quantile of ``--trims`` (:meth:`complete.evaluate.PoissonSurface.trimmed`, clipped to
+trimmed at each quantile of ``--trims`` (:meth:`complete.evaluation.baselines.PoissonSurface.trimmed`, clipped to
 the grid) and scored as ``sc-eval`` scores a prediction: the TDF L1 over the four regions against
 the target, and the mesh of that TDF (:func:`complete.evaluation.methods.completion_mesh`) against the
 complete mesh at 5 cm, pooled over the scenes. The trim with the lowest entire-volume L1 is

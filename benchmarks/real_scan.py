@@ -69,7 +69,7 @@ def mesh_scores(mesh, ref, ref_points, input_points, grid, bounds) -> dict:
     """A mesh against the reference run ``ref`` (the whole scan): the mesh metrics, its share in the
     input's observed free space, the input surface it dropped, and where its completed surface lies
     (:func:`complete.evaluation.metrics.completed_surface_scores`, keys ``completed_*``)."""
-    from complete.evaluation.completed import completed_faces, completed_surface_scores
+    from complete.evaluation.completed import completed_faces, completed_surface_scores, hole_scores
     from complete.evaluation.metrics import MeshSums, distance_sums, mesh_area, observed_free_share
     from complete.evaluation.scoring import surface_samples
     from reconstruct.distance import surface_distance
@@ -90,6 +90,7 @@ def mesh_scores(mesh, ref, ref_points, input_points, grid, bounds) -> dict:
     scores = completed_surface_scores(samples, ref_mesh.vertices, ref_mesh.faces, ref.grids.finest,
                                       ref.grids.aligned_from_world, THRESHOLD)
     out.update({f"completed_{k}": v for k, v in scores.items()})
+    out.update({f"completed_{k}": v for k, v in hole_scores(mesh.vertices, completed).items()})
     return out
 
 
@@ -208,14 +209,14 @@ def main(argv=None) -> int:
               f"{100 * r['free_share']:.2f}% | {100 * r['dropped_share']:.2f}% |")
     print("\nThe completed surface (the faces the input did not observe), against the whole scan:\n")
     print("| method | completed m^2 | accuracy @5cm (confirmable) | confirmable | seen through | below the floor | "
-          "outside the room | F@5cm gain |")
-    print("|---|---|---|---|---|---|---|---|")
+          "outside the room | small holes per m^2 | F@5cm gain |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, r in rows.items():
         if r.get("completed_area_m2"):
             print(f"| {name} | {r['completed_area_m2']:.1f} | {100 * r['completed_accuracy']:.1f}% | "
                   f"{100 * r['completed_confirmable']:.1f}% | {100 * r['completed_seen_free']:.2f}% | "
                   f"{100 * r['completed_below_floor']:.1f}% | {100 * r['completed_outside_room']:.1f}% | "
-                  f"{100 * r['fscore_gain']:+.1f} |")
+                  f"{r['completed_small_holes_per_m2']:.2f} | {100 * r['fscore_gain']:+.1f} |")
     if args.timing:
         t = doc["timing"]
         print(f"\nsc-reconstruct, all {n} frames at {args.voxel_size * 100:.1f} cm: {t['no-complete']['wall_s']} s "

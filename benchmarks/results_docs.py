@@ -390,17 +390,18 @@ def real_scan_page(doc) -> str:
         crows.append([label, f(r["completed_area_m2"], 1), f(r["completed_accuracy"], percent=True),
                       f(r["completed_confirmable"], percent=True), f(r["completed_seen_free"], percent=True),
                       f(r["completed_below_floor"], percent=True), f(r["completed_outside_room"], percent=True),
-                      f"{100 * r['fscore_gain']:+.1f}"])
+                      f(r.get("completed_small_holes_per_m2"), 2), f"{100 * r['fscore_gain']:+.1f}"])
     if crows:
         body += ["", "## The completed surface", "",
                  "The faces of each output that the input did not observe, against the whole scan: its area; "
                  "its own accuracy, the share within the threshold of the whole scan's mesh of the points the "
                  "whole scan can confirm or refute (it observed their voxel), and that share of confirmable points; "
                  "the share in space the whole scan saw through (free, 1.5 voxels or more in front of its surface); "
-                 "below its floor and outside the box of what it observed, by more than the threshold; and the "
+                 "below its floor and outside the box of what it observed, by more than the threshold; its "
+                 "boundary loops of at most 12 edges (holes of a few voxels) per square metre; and the "
                  "F-score's gain over the uncompleted input's, in points.", ""]
         body += table(["method", "completed (m^2)", "own accuracy", "confirmable", "seen through", "below the floor",
-                       "outside the room", "F-score gain"], crows)
+                       "outside the room", "small holes per m^2", "F-score gain"], crows)
     timing = doc.get("timing")
     if timing:
         body += ["", "## Time", "", f"`sc-reconstruct` on all {doc['frames']} frames, run one after the other "

@@ -6,7 +6,8 @@ predictions for every shard of a split into a prediction folder (:mod:`.predicti
 (:mod:`.scoring`) and writes the report (:mod:`.report`).
 
 * :mod:`.metrics`: TDF L1 over the paper's regions, mesh accuracy, completeness and F-score;
-* :mod:`.completed`: where a completion's completed surface lies against a reference scan;
+* :mod:`.completed`: where a completion's completed surface lies against a reference scan, and
+  how broken it is (its holes);
 * :mod:`.methods`: the registry of methods that ``sc-predict --method`` runs (ours, the
   uncompleted input and the baselines);
 * :mod:`.baselines`: screened Poisson reconstruction and 3D-EPN-style block-wise completion.

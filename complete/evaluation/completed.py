@@ -59,3 +59,42 @@ def completed_surface_scores(points: np.ndarray, ref_vertices: np.ndarray, ref_f
             "confirmable": float(known.mean()), "seen_free": float(free.mean()),
             "below_floor": float((aligned[:, 1] < -threshold).mean()),
             "outside_room": float(np.any((aligned < lo) | (aligned > hi), axis=1).mean())}
+
+
+def boundary_loops(faces: np.ndarray) -> np.ndarray:
+    """(L,) edge counts of the boundary loops of a triangle mesh: the connected groups of edges
+    that only one face uses (the rims of its holes and of its outer border)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return np.zeros(0, np.int64)
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    rim = unique[counts == 1]
+    if len(rim) == 0:
+        return np.zeros(0, np.int64)
+    nodes, index = np.unique(rim, return_inverse=True)
+    index = index.reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(rim)), (index[:, 0], index[:, 1])), shape=(len(nodes), len(nodes)))
+    _, component = connected_components(graph, directed=False)
+    return np.bincount(component[index[:, 0]])
+
+
+def hole_scores(vertices: np.ndarray, faces: np.ndarray, small_edges: int = 12) -> dict[str, float]:
+    """How broken a completed surface is: its Euler characteristic (V - E + F of the faces'
+    vertices; a sheet with H holes has 1 - H) and its small boundary loops, those of at most
+    ``small_edges`` edges (holes of a few voxels, such as a lattice that follows the voxel groups
+    leaves), per square metre of surface."""
+    from complete.evaluation.metrics import mesh_area
+
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return {"euler": 0.0, "small_holes_per_m2": float("nan"), "loops": 0.0}
+    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    loops = boundary_loops(f)
+    area = mesh_area(np.asarray(vertices), f)
+    return {"euler": float(len(np.unique(f)) - len(edges) + len(f)),
+            "small_holes_per_m2": float((loops <= small_edges).sum() / area) if area > 0 else float("nan"),
+            "loops": float(len(loops))}

@@ -105,3 +105,29 @@ def test_completed_faces_are_those_of_completed_vertices_only():
     mesh = Mesh(v, f, observed=np.array([1, 0, 0, 0, 0], bool))
     np.testing.assert_array_equal(completed_faces(mesh), f[1:])  # the first touches an observed vertex
     assert len(completed_faces(Mesh(v, f))) == 0  # a fused mesh has no completed surface
+
+
+def _sheet_with_holes(n: int = 8, holes=((2, 2), (5, 5))):
+    """An n x n grid of unit squares in the plane z = 0, two triangles each, with the squares at
+    ``holes`` left out."""
+    v = np.array([[i, j, 0] for j in range(n + 1) for i in range(n + 1)], np.float64)
+    faces = []
+    for j in range(n):
+        for i in range(n):
+            if (i, j) in holes:
+                continue
+            a, b, c, d = j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i, (j + 1) * (n + 1) + i + 1
+            faces += [[a, b, d], [a, d, c]]
+    return v, np.array(faces)
+
+
+def test_boundary_loops_and_holes_of_a_sheet():
+    from complete.evaluation.completed import boundary_loops, hole_scores
+
+    v, f = _sheet_with_holes()
+    assert sorted(boundary_loops(f).tolist()) == [4, 4, 32]  # two one-square holes and the border
+    s = hole_scores(v, f, small_edges=12)
+    assert s["euler"] == 1 - 2  # a disc with two holes
+    assert s["loops"] == 3 and s["small_holes_per_m2"] == pytest.approx(2 / (64 - 2))
+    whole = hole_scores(*_sheet_with_holes(holes=()))
+    assert whole["euler"] == 1 and whole["small_holes_per_m2"] == 0
