@@ -72,10 +72,9 @@ def run(args) -> int:
         raise InputError("--scenes N is required (or --preview SEED)")
     from complete.synth.datagen import generate
     from complete.synth.pairs import data_config
-
-    t = time.perf_counter()
     from complete.synth.scan import SCANS
 
+    t = time.perf_counter()
     scan = replace(SCANS[args.scan], sensor=replace(SCANS[args.scan].sensor))
     config = replace(data_config(args.preset), targets=args.targets, scan=scan, grid_extent=args.grid_extent)
     manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, config)

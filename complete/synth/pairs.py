@@ -196,9 +196,9 @@ def make_pair(seed: int, config: DataConfig | None = None, threads: int = 0) -> 
         return ScenePair(int(seed), scene, scan, grids, targets, timings)
     t = time.perf_counter()
     raycaster = scan.raycaster
-    viewpoints = np.concatenate([free_space_viewpoints(scene, raycaster, config.visibility),
-                                 scan.poses[:, :3, 3].astype(np.float32)]) if len(scan) else \
-        free_space_viewpoints(scene, raycaster, config.visibility)
+    viewpoints = free_space_viewpoints(scene, raycaster, config.visibility)
+    if len(scan):  # what the scan's own cameras saw is visible too
+        viewpoints = np.concatenate([viewpoints, scan.poses[:, :3, 3].astype(np.float32)])
     visible = visible_triangles(scene, raycaster, viewpoints, config.visibility.rays)
     complete = tuple(Targets(v.tdf, v.labels, v.known) for v in visible_targets(scene, grids, raycaster, visible))
     timings["visibility"] = time.perf_counter() - t
