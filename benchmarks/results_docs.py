@@ -15,7 +15,7 @@ Besides the pages, two blocks in hand-written files are generated too, between t
 README.md and the figures of docs/model-card.md. ``tests/test_docs.py`` checks that the committed
 pages and blocks equal what this script writes.
 
-Only the standard library is used.
+Besides the standard library it reads only the package's label set (for the label rule's biases).
 """
 from __future__ import annotations
 
@@ -27,15 +27,15 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+from semantics.labels import CLASSES  # noqa: E402  (the class names by id, for the label rule's biases)
+
 RESULTS = REPO / "benchmarks" / "results"
 DOCS = REPO / "docs"
 PAGES_DIR = DOCS / "results"
 WEIGHTS = REPO / "complete" / "network" / "weights" / "cpu"
 #: Files with generated blocks, and the blocks each holds.
 BLOCK_FILES = {"headline": REPO / "README.md", "model-card": DOCS / "model-card.md"}
-#: The class names by id (semantics.labels.CLASSES), for the label rule's biases.
-CLASSES = ("empty", "bed", "ceiling", "chair", "floor", "furniture", "objects", "sofa", "table", "tv",
-           "wall", "window")
 NOT_RECORDED = "CPU not recorded"
 REGIONS = (("entire", "entire"), ("predicted_surface", "pred. surf."), ("target_surface", "target surf."),
            ("unknown", "unk. space"))

@@ -78,16 +78,18 @@ def summarise(frames: list[dict]) -> dict:
             "surface_m2": med([f["surface_m2"] for f in frames])}
 
 
-def unknown_share(frames) -> float:
-    """Fused at 4.7 cm without completion: the unobserved share of the observed voxels' box."""
-    from complete.pipeline import Pipeline, PipelineConfig
-
-    result = Pipeline(PipelineConfig(complete=False, progress=False)).run(frames)
-    known = result.grids.finest.known
+def unknown_share(known: np.ndarray) -> float:
+    """The unobserved share of the box of a fused grid's observed voxels."""
     idx = np.argwhere(known)
     lo, hi = idx.min(axis=0), idx.max(axis=0) + 1
-    box = known[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-    return float(1 - box.mean())
+    return float(1 - known[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]].mean())
+
+
+def fused_unknown_share(frames) -> float:
+    """Fused at 4.7 cm without completion: :func:`unknown_share` of the finest grid."""
+    from complete.pipeline import Pipeline, PipelineConfig
+
+    return unknown_share(Pipeline(PipelineConfig(complete=False, progress=False)).run(frames).grids.finest.known)
 
 
 def real_sequences() -> dict:
@@ -98,7 +100,7 @@ def real_sequences() -> dict:
     if holo.is_dir():
         frames = load_frames(holo)
         stats = [frame_stats(f.depth, f.intrinsics.fx, f.intrinsics.fy) for f in frames]
-        out["HoloLens 2 room"] = dict(summarise(stats), unknown_share=unknown_share(frames), sensor="HoloLens 2")
+        out["HoloLens 2 room"] = dict(summarise(stats), unknown_share=fused_unknown_share(frames), sensor="HoloLens 2")
     tum = SHARED / "tum_fr1xyz_pairs"
     if tum.is_dir():
         from PIL import Image
@@ -126,10 +128,7 @@ def virtual_sequences(scenes: int) -> dict:
             pair = make_pair(scene_seed(1, "val", index), replace(data_config("default"), scan=scan))
             k = pair.scan.intrinsics
             stats += [frame_stats(f.depth, k.fx, k.fy) for f in (pair.scan[i] for i in range(len(pair.scan)))]
-            known = pair.grids.finest.known
-            idx = np.argwhere(known)
-            lo, hi = idx.min(axis=0), idx.max(axis=0) + 1
-            unknown.append(float(1 - known[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]].mean()))
+            unknown.append(unknown_share(pair.grids.finest.known))
         out[f"virtual, {name}"] = dict(summarise(stats), unknown_share=float(np.median(unknown)), scenes=scenes,
                                        frames_per_scene=len(stats) / scenes)
     return out

@@ -75,8 +75,7 @@ def run(args) -> int:
     from complete.synth.scan import SCANS
 
     t = time.perf_counter()
-    scan = replace(SCANS[args.scan], sensor=replace(SCANS[args.scan].sensor))
-    config = replace(data_config(args.preset), targets=args.targets, scan=scan, grid_extent=args.grid_extent)
+    config = replace(data_config(args.preset), targets=args.targets, scan=SCANS[args.scan], grid_extent=args.grid_extent)
     manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, config)
     counts = manifest["counts"]
     print(f"sc-datagen: {counts['scenes']} {args.split} scenes, {counts['frames']} frames, crops per level "

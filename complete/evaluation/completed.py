@@ -61,17 +61,23 @@ def completed_surface_scores(points: np.ndarray, ref_vertices: np.ndarray, ref_f
             "outside_room": float(np.any((aligned < lo) | (aligned > hi), axis=1).mean())}
 
 
-def boundary_loops(faces: np.ndarray) -> np.ndarray:
+def _edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (E, 2) sorted vertex pairs of a triangle mesh's edges and how many faces use each."""
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    return np.unique(edges, axis=0, return_counts=True)
+
+
+def boundary_loops(faces: np.ndarray, edges: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(L,) edge counts of the boundary loops of a triangle mesh: the connected groups of edges
-    that only one face uses (the rims of its holes and of its outer border)."""
+    that only one face uses (the rims of its holes and of its outer border). ``edges``: the
+    mesh's :func:`_edge_counts`, when already at hand."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    f = np.asarray(faces, np.int64).reshape(-1, 3)
-    if len(f) == 0:
+    if len(np.asarray(faces).reshape(-1, 3)) == 0:
         return np.zeros(0, np.int64)
-    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    unique, counts = _edge_counts(faces) if edges is None else edges
     rim = unique[counts == 1]
     if len(rim) == 0:
         return np.zeros(0, np.int64)
@@ -92,9 +98,9 @@ def hole_scores(vertices: np.ndarray, faces: np.ndarray, small_edges: int = 12) 
     f = np.asarray(faces, np.int64).reshape(-1, 3)
     if len(f) == 0:
         return {"euler": 0.0, "small_holes_per_m2": float("nan"), "loops": 0.0}
-    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
-    loops = boundary_loops(f)
+    edges = _edge_counts(f)
+    loops = boundary_loops(f, edges)
     area = mesh_area(np.asarray(vertices), f)
-    return {"euler": float(len(np.unique(f)) - len(edges) + len(f)),
+    return {"euler": float(len(np.unique(f)) - len(edges[0]) + len(f)),
             "small_holes_per_m2": float((loops <= small_edges).sum() / area) if area > 0 else float("nan"),
             "loops": float(len(loops))}

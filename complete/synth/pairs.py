@@ -23,8 +23,8 @@ import numpy as np
 from complete.data.format import holds_object, holds_surface, window
 from complete.synth.scan import ScanConfig, VirtualScan, scan_scene
 from complete.synth.scene import PRESETS, SceneConfig, SynthScene, generate_scene
-from complete.synth.visibility import (VisibilityConfig, free_space_viewpoints, visible_targets,
-                                       visible_triangles)
+from complete.synth.visibility import (VisibilityConfig, complete_scan_known, free_space_viewpoints,
+                                       visible_surface, visible_triangles)
 from reconstruct.fusion import FusionConfig, children_within_truncation
 from reconstruct.runtime.errors import InputError
 from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy, RGBDFrame
@@ -147,8 +147,11 @@ def voxel_centres(grid, mask: np.ndarray | None = None) -> np.ndarray:
     return grid.voxel_to_world(ijk).astype(np.float32)
 
 
-def compute_targets(scene: SynthScene, grids: GridHierarchy, raycaster) -> tuple[Targets, ...]:
-    """TDF and nearest-surface labels at every level, finest first (like ``grids.levels``).
+def compute_targets(scene: SynthScene, grids: GridHierarchy, nearest) -> tuple[Targets, ...]:
+    """TDF and nearest-surface labels at every level, finest first (like ``grids.levels``), from
+    ``nearest``: (N, 3) points -> (N,) distance, metres, and (N,) index of the nearest triangle
+    (the whole scene's: ``SceneRaycaster.nearest_surface``; the visible ones':
+    :func:`complete.synth.visibility.visible_surface`).
 
     Levels are computed coarsest first, so that each queries only the voxels whose parent may lie
     within their truncation of a surface (``reconstruct.fusion.children_within_truncation``); the
@@ -163,7 +166,7 @@ def compute_targets(scene: SynthScene, grids: GridHierarchy, raycaster) -> tuple
         query = np.ones(grid.shape, bool) if parent is None else children_within_truncation(parent, vs)
         points = voxel_centres(grid, query)
         if len(points):
-            d, tri = raycaster.nearest_surface(points)
+            d, tri = nearest(points)
             distance[query], triangle[query] = d, tri
         tdf = np.minimum(distance / vs, TRUNCATION_VOXELS).astype(np.float32)
         labels = np.where(tdf < TRUNCATION_VOXELS, scene.labels[np.maximum(triangle, 0)], 0).astype(np.uint8)
@@ -190,7 +193,7 @@ def make_pair(seed: int, config: DataConfig | None = None, threads: int = 0) -> 
     grids = fuse_scan(frames, grid_bounds(scene, config.padding, cameras, config.scan_reach), config.fusion)
     timings["fusion"] = time.perf_counter() - t
     t = time.perf_counter()
-    targets = compute_targets(scene, grids, scan.raycaster)
+    targets = compute_targets(scene, grids, scan.raycaster.nearest_surface)
     timings["targets"] = time.perf_counter() - t
     if config.targets == "paper":
         return ScenePair(int(seed), scene, scan, grids, targets, timings)
@@ -200,9 +203,18 @@ def make_pair(seed: int, config: DataConfig | None = None, threads: int = 0) -> 
     if len(scan):  # what the scan's own cameras saw is visible too
         viewpoints = np.concatenate([viewpoints, scan.poses[:, :3, 3].astype(np.float32)])
     visible = visible_triangles(scene, raycaster, viewpoints, config.visibility.rays)
-    complete = tuple(Targets(v.tdf, v.labels, v.known) for v in visible_targets(scene, grids, raycaster, visible))
+    complete = complete_scan_targets(scene, grids, raycaster, visible)
     timings["visibility"] = time.perf_counter() - t
     return ScenePair(int(seed), scene, scan, grids, complete, timings, paper_targets=targets)
+
+
+def complete_scan_targets(scene: SynthScene, grids: GridHierarchy, raycaster, visible: np.ndarray) -> tuple[Targets, ...]:
+    """The complete scan's targets at every level, finest first: the TDF and labels of the
+    ``visible`` triangles alone, and the voxels the complete scan knows
+    (:mod:`complete.synth.visibility`)."""
+    targets = compute_targets(scene, grids, visible_surface(scene, visible, raycaster.threads))
+    return tuple(Targets(t.tdf, t.labels, complete_scan_known(scene, grid, raycaster, t.tdf))
+                 for t, grid in zip(targets, grids.levels))
 
 
 # -- crops -----------------------------------------------------------------------------------------

@@ -10,8 +10,9 @@ second floor under the real one, and the backs of walls. This module makes the t
   free space hits first, front face on. The points are a grid over the floor plan at a few heights
   (:class:`VisibilityConfig`), inside the rooms, clear of every surface and outside every solid;
   each casts rays uniformly over the sphere;
-* **targets** (:func:`visible_targets`): per level, the TDF of the visible triangles alone (voxels,
-  truncated at 3), the class of the nearest visible triangle, and a **known** mask: the voxels a
+* **targets** (:func:`complete.synth.pairs.complete_scan_targets`): per level, the TDF of the
+  visible triangles alone (:func:`visible_surface`; voxels, truncated at 3), the class of the
+  nearest visible triangle, and a **known** mask (:func:`complete_scan_known`): the voxels a
   complete scan would observe, the rooms' free space and the band of the truncation around the
   visible surface. Voxels deep inside walls, slabs and furniture, and those outside the apartment,
   are unknown: a loss should train them neither as surface nor as empty.
@@ -27,8 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reconstruct.distance import MeshDistance
-from reconstruct.fusion import children_within_truncation
-from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy
+from reconstruct.types import TRUNCATION_VOXELS
 
 #: Directions of the rays that decide whether a point is inside a solid: the 6 axes and the 8
 #: diagonals. The point is inside when most of them first hit a back face. A ray that leaves a
@@ -50,15 +50,6 @@ class VisibilityConfig:
     """A viewpoint is at least this far from every surface, metres."""
     rays: int = 2048
     """Rays per viewpoint, spread uniformly over the sphere."""
-
-
-@dataclass(frozen=True, eq=False)
-class VisibleTargets:
-    """The complete scan's targets on one level's grid."""
-
-    tdf: np.ndarray  #: (X, Y, Z) float32 unsigned distance to the visible surface, voxels, truncated at 3
-    labels: np.ndarray  #: (X, Y, Z) uint8 class of the nearest visible surface; 0 (empty) where tdf = 3
-    known: np.ndarray  #: (X, Y, Z) bool, voxels a complete scan observes (free space or near the surface)
 
 
 def sphere_directions(n: int) -> np.ndarray:
@@ -130,34 +121,25 @@ def visible_triangles(scene, raycaster, viewpoints: np.ndarray, rays: int = 2048
     return visible
 
 
-def visible_targets(scene, grids: GridHierarchy, raycaster, visible: np.ndarray) -> tuple[VisibleTargets, ...]:
-    """Per level, finest first (like ``grids.levels``): the TDF and labels of the ``visible``
-    triangles alone, and the voxels a complete scan knows (:class:`VisibleTargets`).
-
-    As :func:`complete.synth.pairs.compute_targets`, levels are computed coarsest first, and a
-    level queries only the voxels whose parent may lie within its truncation of the surface."""
+def visible_surface(scene, visible: np.ndarray, threads: int = 0):
+    """The closest-point query of the ``visible`` triangles alone: (N, 3) points -> (N,) distance
+    and (N,) index of the nearest visible triangle in the scene's triangles (-1 and infinity when
+    none is visible), for :func:`complete.synth.pairs.compute_targets`."""
     ids = np.flatnonzero(visible)
-    out = []
-    parent = None
-    distance_to = MeshDistance(scene.vertices, scene.triangles[ids], threads=raycaster.threads) if len(ids) else None
-    for grid in reversed(grids.levels):
-        vs = grid.voxel_size
-        distance = np.full(grid.shape, np.inf, np.float32)
-        triangle = np.full(grid.shape, -1, np.int64)
-        query = np.ones(grid.shape, bool) if parent is None else children_within_truncation(parent, vs)
-        if distance_to is not None and query.any():
-            d, tri = distance_to(grid.voxel_to_world(np.argwhere(query)).astype(np.float32))
-            distance[query], triangle[query] = d, ids[tri]
-        tdf = np.minimum(distance / vs, TRUNCATION_VOXELS).astype(np.float32)
-        labels = np.where(tdf < TRUNCATION_VOXELS, scene.labels[np.maximum(triangle, 0)], 0).astype(np.uint8)
-        out.append(VisibleTargets(tdf, labels, _known(scene, grid, raycaster, tdf)))
-        parent = distance
-    return tuple(reversed(out))
+    if len(ids) == 0:
+        return lambda points: (np.full(len(points), np.inf, np.float32), np.full(len(points), -1, np.int64))
+    distance_to = MeshDistance(scene.vertices, scene.triangles[ids], threads=threads)
+
+    def nearest(points):
+        d, tri = distance_to(points)
+        return d, ids[tri]
+
+    return nearest
 
 
-def _known(scene, grid, raycaster, tdf: np.ndarray) -> np.ndarray:
-    """The voxels a complete scan observes: within the truncation of the visible surface, or in
-    the rooms' free space (inside a room's footprint, between the floor and the ceiling, outside
+def complete_scan_known(scene, grid, raycaster, tdf: np.ndarray) -> np.ndarray:
+    """The voxels a complete scan observes, on ``grid`` with the visible surface's ``tdf``: within
+    the truncation of the visible surface, or in the rooms' free space (inside a room's footprint, between the floor and the ceiling, outside
     every solid)."""
     known = tdf < TRUNCATION_VOXELS
     ijk = np.argwhere(~known)

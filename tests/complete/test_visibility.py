@@ -8,8 +8,9 @@ import pytest
 from complete.synth.geometry import box
 from complete.synth.scan import make_raycaster
 from complete.synth.scene import Room, _SceneBuilder
+from complete.synth.pairs import complete_scan_targets
 from complete.synth.visibility import (VisibilityConfig, free_space_viewpoints, inside_solid, sphere_directions,
-                                       visible_targets, visible_triangles)
+                                       visible_triangles)
 from reconstruct.types import GridHierarchy, VoxelGrid
 from semantics.labels import CLASS_ID
 
@@ -95,7 +96,7 @@ def targets(room):
         shape = tuple(s // 2 ** lv for s in (30, 40, 30))  # a coarse voxel covers 2 x 2 x 2 fine ones
         levels.append(VoxelGrid(np.full(shape, -3, np.float32), np.zeros(shape, bool), vs, origin))
     grids = GridHierarchy(tuple(levels), np.eye(4))
-    return grids, visible_targets(scene, grids, raycaster, visible)
+    return grids, complete_scan_targets(scene, grids, raycaster, visible)
 
 
 def _at(grid, point):
