@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 APT_PACKAGES := libusb-1.0-0 libgomp1 libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: setup system venv demo test bench data weights ship ablations tables clean
+.PHONY: setup system venv demo test bench data data-procedural weights weights-procedural ship ablations tables clean
 
 system:
 	@if command -v apt-get >/dev/null 2>&1; then \
@@ -40,37 +40,55 @@ bench: setup
 	$(BIN)/python benchmarks/bench_completion.py
 	$(BIN)/python benchmarks/results_docs.py
 
-# The training data of the shipped weights: fixed seeds; the test split's seed (7) is used by
-# nothing else. Resumable: rerunning skips finished scenes.
-DATA ?= data
+# The training data, by fixed seeds; the test splits' seed (7) is used by nothing else. Resumable:
+# rerunning skips finished scenes. `data`: handheld scans with the targets of a complete scan, for the
+# shipped weights (the cpu recipe). `data-procedural`: the paper's views and targets, for the procedural
+# weights that cpu is fine-tuned from, the ablations and the paper's tables.
+DATA ?= data/scan
+SCAN := --scan handheld --targets complete-scan --grid-extent scan
 data: setup
-	$(BIN)/sc-datagen --out-dir $(DATA)/train --scenes 300 --seed 0 --split train --workers 2
-	$(BIN)/sc-datagen --out-dir $(DATA)/val --scenes 30 --seed 1 --split val --workers 2
-	$(BIN)/sc-datagen --out-dir $(DATA)/test --scenes 30 --seed 7 --split test --workers 2
+	$(BIN)/sc-datagen --out-dir $(DATA)/train --scenes 200 --seed 0 --split train --workers 2 $(SCAN)
+	$(BIN)/sc-datagen --out-dir $(DATA)/val --scenes 30 --seed 1 --split val --workers 2 $(SCAN)
+	$(BIN)/sc-datagen --out-dir $(DATA)/test --scenes 30 --seed 7 --split test --workers 2 $(SCAN)
 
-# The shipped weights' recipe (complete/training/recipes.py), every level coarsest first, then the
-# label rule. Resumable: rerunning continues each level from its last checkpoint and keeps finished ones.
+PROCEDURAL_DATA ?= data
+data-procedural: setup
+	$(BIN)/sc-datagen --out-dir $(PROCEDURAL_DATA)/train --scenes 300 --seed 0 --split train --workers 2
+	$(BIN)/sc-datagen --out-dir $(PROCEDURAL_DATA)/val --scenes 30 --seed 1 --split val --workers 2
+	$(BIN)/sc-datagen --out-dir $(PROCEDURAL_DATA)/test --scenes 30 --seed 7 --split test --workers 2
+
+# The shipped weights' recipe (complete/training/recipes.py): the shipped procedural weights fine-tuned,
+# every level coarsest first, then the label rule. Resumable: rerunning continues each level from its
+# last checkpoint and keeps finished ones. `weights-procedural` trains those from scratch (about 3 hours
+# on 2 cores); `INIT=runs/procedural make weights` then fine-tunes them instead of the shipped ones.
 RUN ?= runs/cpu
+INIT ?=
 weights: setup
-	$(BIN)/sc-train --recipe cpu --data $(DATA) --out-dir $(RUN) --resume
+	$(BIN)/sc-train --recipe cpu --data $(DATA) --out-dir $(RUN) --resume $(if $(INIT),--init $(INIT))
 
-# The weights the ablations read as coarser levels, and the ones the tables measure: those that ship
-# (`make ship` copies a run there; SHIPPED=runs/cpu measures a run before it ships).
+PROCEDURAL_RUN ?= runs/procedural
+weights-procedural: setup
+	$(BIN)/sc-train --recipe procedural --data $(PROCEDURAL_DATA) --out-dir $(PROCEDURAL_RUN) --resume
+
+# The weights the ablations read as coarser levels, and the ones the paper's tables measure: the
+# procedural weights that ship (PROCEDURAL=runs/procedural measures a run of them instead).
 SHIPPED ?= complete/network/weights/cpu
-# The ablations of the paper's Table 1: recipes that each train one level like the shipped one with one
-# thing changed (complete/training/recipes.py). Resumable like weights.
+PROCEDURAL ?= complete/network/weights/procedural
+# The ablations of the paper's Table 1: recipes that each train one level like the procedural one with
+# one thing changed (complete/training/recipes.py). Resumable like weights.
 ABLATIONS ?= runs/ablation
 ablations: setup
 	@for name in non-autoregressive probabilistic shared one-level; do \
-	  $(BIN)/sc-train --recipe ablation-$$name --data $(DATA) --out-dir $(ABLATIONS)/$$name --coarse $(SHIPPED) \
-	    --resume || exit 1; \
+	  $(BIN)/sc-train --recipe ablation-$$name --data $(PROCEDURAL_DATA) --out-dir $(ABLATIONS)/$$name \
+	    --coarse $(PROCEDURAL) --resume || exit 1; \
 	done
 
-# The paper's tables: every method and ablation on the held-out test split, plots and snapshots into
-# benchmarks/results/ (predictions and reports cached in runs/paper/), then the results pages in docs/.
+# The paper's tables: every method and ablation on the held-out procedural test split, plots and
+# snapshots into benchmarks/results/ (predictions and reports cached in runs/paper/), then the results
+# pages in docs/.
 tables: setup
 	$(BIN)/pip install -q -e ".[bench]"
-	PYOPENGL_PLATFORM=egl $(BIN)/python benchmarks/paper_tables.py --split-dir $(DATA)/test --weights $(SHIPPED) --ablations $(ABLATIONS)
+	PYOPENGL_PLATFORM=egl $(BIN)/python benchmarks/paper_tables.py --split-dir $(PROCEDURAL_DATA)/test --weights $(PROCEDURAL) --ablations $(ABLATIONS)
 	$(BIN)/python benchmarks/results_docs.py
 
 # Copy the trained run into the package: the weights that sc-reconstruct and Pipeline() use by default.

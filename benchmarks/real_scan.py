@@ -42,7 +42,7 @@ DENSITY = 1000.0
 THRESHOLD = 0.05
 
 
-def fuse(frames, voxel_size, weights=None, complete=False, surface="tdf"):
+def fuse(frames, voxel_size, weights=None, complete=False, surface="signed"):
     from complete.pipeline import Pipeline, PipelineConfig
     from reconstruct.fusion import FusionConfig
     from viz.mesh import MeshConfig
@@ -51,6 +51,28 @@ def fuse(frames, voxel_size, weights=None, complete=False, surface="tdf"):
     config = PipelineConfig(fusion=FusionConfig(voxel_size=voxel_size), complete=complete, weights=weights,
                             mesh=mesh)
     return Pipeline(config).run(frames)
+
+
+#: The rows of the network's completion: one completion, meshed as each option of sc-reconstruct would.
+OURS = ("ours (signed surface)", "ours (signed, unrestrained)", "ours (observed part only)", "ours (tdf surface)")
+
+
+def variants(run) -> dict:
+    """The meshes of :data:`OURS` from one completed run (default options): the default, the same with
+    ``--unrestrained --min-confidence 0``, the default's mesh without any completed surface (what
+    meshing the completed grid gives the observed surface alone), and ``--surface tdf``."""
+    from dataclasses import replace
+
+    from complete.restraint import RestraintConfig, restrain
+    from viz.mesh import MeshConfig, extract_completion_mesh
+
+    plain = replace(run.completion, allowed=None, confidence=None)
+    default = restrain(plain, run.config.restraint)
+    return {OURS[0]: run.mesh,
+            OURS[1]: extract_completion_mesh(restrain(plain, RestraintConfig(below_floor=False, behind_voxels=0)),
+                                             MeshConfig()),
+            OURS[2]: extract_completion_mesh(replace(default, allowed=np.zeros_like(default.allowed)), MeshConfig()),
+            OURS[3]: extract_completion_mesh(default, MeshConfig(completion_surface="tdf"))}
 
 
 def lookup(grid, source, values, fill):
@@ -157,8 +179,9 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     gt = fuse(frames, args.voxel_size)
     inp = fuse(half, args.voxel_size)
-    ours = {s: fuse(half, args.voxel_size, weights=str(weights), complete=True, surface=s) for s in ("tdf", "signed")}
-    grid = ours["tdf"].completion.grid
+    run = fuse(half, args.voxel_size, weights=str(weights), complete=True, surface="signed")
+    ours = variants(run)
+    grid = run.completion.grid
     gt_grid = gt.grids.finest
     gt_known = lookup(grid, gt_grid, gt_grid.known, False)
     gt_tdf = np.minimum(np.abs(lookup(grid, gt_grid, gt_grid.tsdf, np.float32(3.0))), 3.0)
@@ -173,15 +196,15 @@ def main(argv=None) -> int:
     input_points = surface_samples(inp.mesh.vertices, inp.mesh.faces, bounds, DENSITY, seed=2)
     rows = {"input (no completion)": {"l1_revealed": l1(input_tdf(grid.tsdf, grid.known)),
                                       **mesh_scores(inp.mesh, gt, ref_points, input_points, grid, bounds)}}
-    for surface, result in ours.items():
-        rows[f"ours ({surface} surface)"] = {"l1_revealed": l1(result.completion.tdf),
-                                             **mesh_scores(result.mesh, gt, ref_points, input_points, grid, bounds),
-                                             "seconds_per_level": [round(lv.seconds, 2) for lv in result.completion.levels]}
+    for name, mesh in ours.items():
+        rows[name] = {"l1_revealed": l1(run.completion.tdf),
+                      **mesh_scores(mesh, gt, ref_points, input_points, grid, bounds),
+                      "seconds_per_level": [round(lv.seconds, 2) for lv in run.completion.levels]}
     for name in args.methods:
         method = METHODS[name]
-        run = method.make(MethodOptions(weights=str(weights), mesh=False) if method.uses_weights
-                             else MethodOptions(mesh=False))
-        pred = run(shard_arrays(ours["tdf"].grids))
+        method_run = method.make(MethodOptions(weights=str(weights), mesh=False) if method.uses_weights
+                                 else MethodOptions(mesh=False))
+        pred = method_run(shard_arrays(run.grids))
         mesh = completion_mesh(pred.tdf, pred.labels, grid)
         rows[name] = {"l1_revealed": l1(pred.tdf), **mesh_scores(mesh, gt, ref_points, input_points, grid, bounds)}
     base = rows["input (no completion)"]["fscore"]

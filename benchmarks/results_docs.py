@@ -332,6 +332,8 @@ def paper_page(doc, md: str | None) -> str:
 # -- the real scan -------------------------------------------------------------------------------
 REAL_ROWS = (("input (no completion)", "input (no completion)"),
              ("ours (tdf surface)", "ours, TDF at iso 1 (`--surface tdf`)"),
+             ("ours (signed, unrestrained)", "ours, signed, unrestrained (`--unrestrained --min-confidence 0`)"),
+             ("ours (observed part only)", "ours, default without its completed surface"),
              ("ours (signed surface)", "ours, signed surface (default)"), ("poisson", "Poisson"))
 
 

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from complete.restraint import RestraintConfig, restrain
 from reconstruct.frame_warnings import FrameWarnings
 from reconstruct.fusion import FusionConfig, TSDFFusion
 from reconstruct.gravity import Alignment, estimate_alignment
@@ -86,6 +87,9 @@ class PipelineConfig:
     complete: bool = True
     """Complete the scan with the ScanComplete network (the weights of ``weights``); False
     reconstructs only. A ``completer`` given to :class:`Pipeline` is used whatever this says."""
+    restraint: RestraintConfig = field(default_factory=RestraintConfig)
+    """Where completed surface may stand: not below the scan's floor, not just behind observed
+    surfaces, only where the network is confident (:mod:`complete.restraint`)."""
     weights: str | None = None
     """Folder of ScanComplete weights (``level0-2.safetensors`` + ``.json``, as ``sc-train``
     writes); None: those that ship with the package (``complete.network.shipped.SHIPPED``). Missing,
@@ -417,7 +421,7 @@ class Pipeline:
         with _timed(timings, "export"):
             grids = fusion.export()
         with _timed(timings, "complete"):
-            completion = self.completer.complete(grids)
+            completion = restrain(self.completer.complete(grids), self.config.restraint)
         with _timed(timings, "mesh"):
             mesh = self._in_mesh_frame(extract_completion_mesh(completion, self.config.mesh), alignment)
         return _Meshed(mesh, fused_voxels, grids, completion)

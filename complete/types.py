@@ -37,11 +37,21 @@ class CompletionResult:
     grid: VoxelGrid  #: the input grid that was completed: frame, voxel size and origin
     iso_level: float = 1.0  #: the surface is extracted where the TDF crosses this value, voxels
     levels: tuple[LevelPrediction, ...] = ()  #: every predicted level, finest first (the finest is the above)
+    #: (X, Y, Z) float32 in [0, 1]: how sharply the prediction places a surface at each voxel
+    #: (:func:`complete.restraint.surface_confidence`, set by :func:`~complete.restraint.restrain`), or None
+    confidence: np.ndarray | None = None
+    #: (X, Y, Z) bool voxels where completed surface may stand (:func:`complete.restraint.restrain`);
+    #: None: everywhere. Meshing drops completed faces elsewhere; observed surface always stays.
+    allowed: np.ndarray | None = None
 
     def __post_init__(self):
         if self.tdf.shape != self.grid.shape or self.labels.shape != self.grid.shape:
             raise ValueError(f"tdf {self.tdf.shape} and labels {self.labels.shape} must match the "
                              f"grid's shape {self.grid.shape}")
+        for name in ("confidence", "allowed"):
+            value = getattr(self, name)
+            if value is not None and value.shape != self.grid.shape:
+                raise ValueError(f"{name} {value.shape} must match the grid's shape {self.grid.shape}")
 
 
 class Completer(Protocol):

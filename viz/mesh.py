@@ -31,6 +31,9 @@ class MeshConfig:
     """Only voxels fused from at least this many frames carry surface (Open3D's default, 3)."""
     min_component_faces: int = 200
     """Connected pieces with fewer faces are dropped as sensor noise (0 keeps everything)."""
+    min_completed_faces: int = 0
+    """Pieces of completed surface (the faces with a completed vertex, connected among themselves)
+    with fewer faces are dropped, whether or not they touch observed surface (0 keeps them)."""
     color: str = "rgb"
     """Vertex colours of a completed mesh: 'rgb' (the fused colour, carried from the nearest fused
     voxel into completed regions) or 'semantic' (``semantics.PALETTE`` by vertex label). A fused
@@ -433,6 +436,10 @@ def extract_completion_mesh(result, config: MeshConfig | None = None) -> Mesh:
     * ``colors``: ``config.color`` 'rgb', the fused colour of the voxel, or where it was never fused,
       that of the nearest fused voxel (:func:`carried_colors`; None when the grid has no colour);
       'semantic', the palette colour of the label.
+
+    Where ``result.allowed`` is set (:func:`complete.restraint.restrain`), the faces with a
+    completed vertex whose voxel it does not allow are dropped; then the pieces of completed
+    surface smaller than ``config.min_completed_faces``.
     """
     from skimage.measure import marching_cubes
 
@@ -449,6 +456,15 @@ def extract_completion_mesh(result, config: MeshConfig | None = None) -> Mesh:
     voxel = surface_voxel(vertices, closeness)
     labels = carried_labels(result.labels, voxel)
     observed = observed_surface(grid, config.min_weight)[voxel]
+    allowed = getattr(result, "allowed", None)
+    if allowed is not None:
+        # a completed vertex where the completion may not add surface drops every face it is on
+        barred = ~observed & ~np.asarray(allowed, bool)[voxel]
+        faces = faces[~barred[faces].any(axis=1)]
+    if config.min_completed_faces > 0:
+        completed = (~observed)[faces].any(axis=1)
+        kept = drop_small_components(faces[completed], len(vertices), config.min_completed_faces)
+        faces = np.concatenate([faces[~completed], kept])
     if config.color == "semantic":
         from semantics.palette import PALETTE
 

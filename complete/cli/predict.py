@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from reconstruct.runtime.commands import run_command
@@ -34,6 +35,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device for learned methods (cpu, cuda, cuda:N)")
     p.add_argument("--level", type=int, default=0, metavar="L",
                    help="hierarchy level to predict and evaluate (0 = 4.7 cm, default; 1 = 9.4 cm for the ablations)")
+    p.add_argument("--min-confidence", type=float, default=None, metavar="P",
+                   help="--method ours: keep completed surface in the mesh only where the prediction's confidence in "
+                        "it is at least P (default: sc-reconstruct's)")
+    p.add_argument("--unrestrained", action="store_true",
+                   help="--method ours: keep completed surface below the floor and just behind observed surfaces "
+                        "in the mesh too")
     p.add_argument("--force", action="store_true", help="write into a prediction folder that already holds files")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     return p
@@ -42,10 +49,16 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args) -> int:
     from complete.evaluation.methods import MethodOptions
     from complete.evaluation.predictions import produce
+    from complete.restraint import RestraintConfig
 
+    restraint = RestraintConfig()
+    if args.unrestrained:
+        restraint = replace(restraint, below_floor=False, behind_voxels=0)
+    if args.min_confidence is not None:
+        restraint = replace(restraint, min_confidence=args.min_confidence)
     t = time.perf_counter()
     record = produce(args.split_dir, args.out_dir, args.method,
-                     MethodOptions(args.weights, args.device, args.mesh, args.level), force=args.force)
+                     MethodOptions(args.weights, args.device, args.mesh, args.level, restraint), force=args.force)
     n = len(record["scenes"])
     print(f"sc-predict: {args.method} on {n} scenes in {time.perf_counter() - t:.1f} s "
           f"({record['seconds_total'] / max(n, 1):.2f} s per scene) -> {args.out_dir}", file=sys.stderr)

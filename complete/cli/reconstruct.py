@@ -29,6 +29,7 @@ log = logging.getLogger("sc-reconstruct")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from complete.restraint import RestraintConfig
     from reconstruct.readers import FORMATS
     from viz.mesh import COMPLETION_SURFACES, MESH_COLORS, MeshConfig
 
@@ -63,6 +64,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the completed surface to mesh: signed, the fused TSDF where the input saw the surface and "
                         "the predicted TDF signed by free space elsewhere (one surface, in place), or tdf, the "
                         "predicted TDF at 1 voxel (the paper's: a shell a voxel off either side; default %(default)s)")
+    p.add_argument("--min-confidence", type=float, default=None, metavar="P",
+                   help="keep completed surface only where the prediction's confidence in it (how sharply the finest "
+                        "and the next coarser level place a surface there) is at least P, in [0, 1] (default %s; 0 "
+                        "keeps all)" % RestraintConfig.min_confidence)
+    p.add_argument("--unrestrained", action="store_true",
+                   help="keep completed surface below the scan's floor and just behind observed surfaces too "
+                        "(default: dropped)")
     p.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
                    help="known gravity direction in the input's world frame (default: estimated)")
     p.add_argument("--aligned", action="store_true",
@@ -158,17 +166,23 @@ def pipeline_config(args):
     """The :class:`PipelineConfig` that the arguments ask for (grids fused for completion and
     ``--save-grids``; ``run`` turns them off when no weights ship)."""
     from complete.pipeline import PipelineConfig
+    from complete.restraint import RestraintConfig
     from reconstruct.fusion import FusionConfig
     from viz.mesh import MeshConfig
 
     max_depth = args.max_depth if args.max_depth is not None else FusionConfig.max_depth
     fusion = FusionConfig(voxel_size=args.voxel_size, max_depth=max_depth, device=args.device)
     complete = not args.no_complete
+    restraint = RestraintConfig()
+    if args.unrestrained:
+        restraint = replace(restraint, below_floor=False, behind_voxels=0)
+    if args.min_confidence is not None:
+        restraint = replace(restraint, min_confidence=args.min_confidence)
     return PipelineConfig(fusion=fusion, gravity=tuple(args.gravity) if args.gravity else None,
                           mesh_frame="aligned" if args.aligned else "world",
                           mesh=MeshConfig(color=args.color, completion_surface=args.surface),
                           grids=args.save_grids is not None or complete, complete=complete,
-                          weights=str(args.weights) if args.weights is not None else None)
+                          weights=str(args.weights) if args.weights is not None else None, restraint=restraint)
 
 
 def _frames(args):

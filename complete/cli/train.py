@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--val-crops", type=int, default=TrainConfig.val_crops, metavar="N")
     p.add_argument("--checkpoint-every", type=int, default=TrainConfig.checkpoint_every, metavar="N")
     p.add_argument("--coarse", type=Path, metavar="DIR", help="coarser levels' weights (default: the recipe's)")
+    p.add_argument("--init", type=Path, metavar="DIR",
+                   help="start each level from its weights in DIR (default: the recipe's; for cpu, the shipped "
+                        "procedural weights)")
     p.add_argument("--max-scenes", type=int, metavar="N", help="use at most N training scenes")
     s = p.add_argument_group("settings", "each replaces the recipe's value for every level trained")
     s.add_argument("--preset", choices=PRESETS, help="architecture")
@@ -78,6 +81,8 @@ def overrides_from_args(args) -> dict:
         out["val"] = str(args.val_dir)
     if args.coarse is not None:
         out["coarse"] = str(args.coarse)
+    if args.init is not None:
+        out["init"] = str(args.init)
     for name in ("preset", "steps", "batch", "seed", "full_height", "self_feed", "tdf_head"):
         if getattr(args, name) is not None:
             out[name] = getattr(args, name)

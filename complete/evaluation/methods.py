@@ -36,6 +36,7 @@ from complete.data.format import key
 from complete.data.splits import level_grid
 from complete.evaluation.baselines import BLOCK_VOXELS, POISSON_TRIM, complete_blockwise, poisson_tdf
 from complete.evaluation.metrics import input_tdf
+from complete.restraint import RestraintConfig, restrain
 from reconstruct.runtime.errors import InputError
 from reconstruct.types import VoxelGrid
 
@@ -65,6 +66,8 @@ class MethodOptions:
     """Also make the output mesh."""
     level: int = 0
     """The hierarchy level predicted (and evaluated): 0 = 4.7 cm; the split serves it as level 0."""
+    restraint: RestraintConfig = field(default_factory=RestraintConfig)
+    """Where the network's mesh may hold completed surface, as in the pipeline (:mod:`complete.restraint`)."""
 
 
 MethodRun = Callable[[dict], Prediction]
@@ -148,7 +151,14 @@ def _make_ours(options: MethodOptions) -> MethodRun:
         scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
         results = model.complete_levels(scans)
         tdf, labels = results[0].tdf, results[0].labels
-        mesh = completion_mesh(tdf, labels, level_grid(arrays, 0)) if options.mesh else None
+        mesh = None
+        if options.mesh:
+            from complete.types import CompletionResult, LevelPrediction
+            from viz.mesh import MeshConfig, extract_completion_mesh
+
+            levels = tuple(LevelPrediction(r.tdf, r.labels, level_grid(arrays, lv)) for lv, r in enumerate(results))
+            result = CompletionResult(tdf, labels, levels[0].grid, levels=levels)
+            mesh = extract_completion_mesh(restrain(result, options.restraint), MeshConfig())
         return Prediction(tdf, labels.astype(np.uint8), mesh,
                           {"level_seconds": [round(r.seconds, 3) for r in results]})
 

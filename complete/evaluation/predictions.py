@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -87,14 +88,15 @@ def produce(data, out, method: str = "ours", options: MethodOptions | None = Non
         if weights is None:
             raise InputError(f"--method {method} needs --weights DIR (a folder of level0-2.safetensors + .json as "
                              f"sc-train writes); no trained weights ship with this installation")
-    options = MethodOptions(weights, options.device, options.mesh, options.level)
+    options = replace(options, weights=weights)
     run = entry.make(options)  # loads the weights: bad ones fail before any scene is completed
     record = {
         "format_version": PREDICTION_FORMAT, "method": method, "description": entry.description,
         "weights": str(weights.resolve()) if weights is not None else None, "device": options.device,
         "commit": git_commit(), "data": str(split.root.resolve()), "data_seed": split.manifest.get("seed"),
         "split": split.manifest.get("split"), "data_code_version": split.manifest.get("code_version"),
-        "mesh": options.mesh, "level": options.level, "scenes": {},
+        "mesh": options.mesh, "level": options.level,
+        "restraint": asdict(options.restraint) if method == "ours" and options.mesh else None, "scenes": {},
     }
     with outputs_together():
         make_output_folder(out)

@@ -97,6 +97,23 @@ def report_markdown(report: dict) -> str:
                   f"| {method} | {_f(mesh['chamfer'], 4)} | {_f(mesh['accuracy'], 4)} | {_f(mesh['completeness'], 4)} "
                   f"| {_f(mesh['precision'], percent=True)} | {_f(mesh['recall'], percent=True)} "
                   f"| {_f(mesh['fscore'], percent=True)} |"]
+        base, done = mesh.get("input"), mesh.get("completed")
+        if base is not None:
+            lines.append(f"| input (fused surface) | {_f(base['chamfer'], 4)} | {_f(base['accuracy'], 4)} "
+                         f"| {_f(base['completeness'], 4)} | {_f(base['precision'], percent=True)} "
+                         f"| {_f(base['recall'], percent=True)} | {_f(base['fscore'], percent=True)} |")
+        if done is not None:
+            lines += ["", f"The completed surface (the output's faces that the input did not observe): its area; "
+                          f"its own accuracy, the share within {t_cm:g} cm of the complete mesh of its points that "
+                          f"the target knows; the shares in space the target knows as free, below the floor and "
+                          f"outside the box of what the target knows; and the F-score's gain over the input's "
+                          f"fused surface, in points.", "",
+                      "| completed (m^2) | own accuracy | known to the target | seen through | below the floor | "
+                      "outside the room | F-score gain |", "|---|---|---|---|---|---|---|",
+                      f"| {done['area_m2']:.1f} | {_f(done['accuracy'], percent=True)} "
+                      f"| {_f(done['confirmable'], percent=True)} | {_f(done['seen_free'], percent=True)} "
+                      f"| {_f(done['below_floor'], percent=True)} | {_f(done['outside_room'], percent=True)} "
+                      f"| {100 * mesh['fscore_gain']:+.1f} |"]
     head = ["scene", "seed", "L1 entire", "L1 unknown", "input L1 entire", "input L1 unknown", "vis acc. (%)",
             "int acc. (%)"] + (["Chamfer (m)", "F-score (%)"] if mesh is not None else []) + ["seconds"]
     lines += ["", "## Per scene", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

@@ -11,7 +11,13 @@ Metrics, pooled over all scenes by summing, then dividing, and per scene:
 * when the folder has meshes: accuracy, completeness, Chamfer distance, precision, recall and
   F-score at 5 cm against the **complete mesh**, the procedural scene's exact geometry regenerated
   from the shard's seed (:func:`complete_mesh`): points are sampled on both meshes, those inside
-  the level-0 grid's bounds kept, and each one's exact distance to the other mesh is measured.
+  the level-0 grid's bounds kept, and each one's exact distance to the other mesh is measured;
+  the same for the uncompleted input's fused surface, and the F-score's gain over it;
+* of the mesh's **completed surface** (its faces that the input did not observe;
+  :func:`complete.evaluation.completed.completed_surface_scores`): its area, its own accuracy (the
+  share within 5 cm of the complete mesh, of the points the split's target knows), the share in
+  space the target knows as free (the complete scan sees through it), below the floor and outside
+  the box of what the target knows.
 """
 from __future__ import annotations
 
@@ -21,13 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from complete.data.format import TRUNCATION, key
-from complete.data.splits import grid_bounds, read_split
+from complete.data.splits import grid_bounds, level_grid, read_split
 from complete.evaluation.metrics import (L1Pool, MeshSums, distance_sums, input_tdf, inside_box, l1_means, mesh_area,
                                          sample_surface)
 from complete.evaluation.predictions import (PREDICTION_JSON, git_commit, progress_bar, read_prediction_record,
                                              read_scene_prediction)
 from reconstruct.distance import surface_distance
 from reconstruct.runtime.errors import InputError
+from reconstruct.types import VoxelGrid
 from semantics.labels import NUM_CLASSES, SURFACE_VOXELS
 from semantics.metrics import SEMANTIC_SETS, semantic_confusions, summary
 
@@ -134,7 +141,7 @@ def evaluate(pred, data, density: float = MESH_DENSITY, threshold: float = MESH_
     scenes_record = record.get("scenes", {})
     pooled = {"l1": L1Pool(), "input_l1": L1Pool(), "confusions": {n: np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
                                                        for n in SEMANTIC_SETS},
-              "mesh": MeshSums(threshold)}
+              "mesh": MeshSums(threshold), "input_mesh": MeshSums(threshold), "completed": {}}
     for shard in split.shards:  # everything there before the long part starts
         entry = scenes_record.get(shard["file"], {})
         files = [pred / shard["file"]] + ([(pred / shard["file"]).with_suffix(".ply")]
@@ -163,10 +170,15 @@ def evaluate(pred, data, density: float = MESH_DENSITY, threshold: float = MESH_
                  "l1": l1_means(l1), "input_l1": l1_means(base),
                  "semantics": {n: summary(conf[n]) for n in SEMANTIC_SETS}}
         if with_mesh:
-            sums = _mesh_sums(pred, name, scenes_record.get(name, {}), shard["seed"], path, config, arrays,
-                              density, threshold)
+            sums, base_sums, completed = _mesh_sums(pred, name, scenes_record.get(name, {}), shard["seed"], path,
+                                                    config, arrays, density, threshold, prefix)
             pooled["mesh"] = pooled["mesh"] + sums
-            scene["mesh"] = dict(sums.metrics(), empty=bool(sums.empty))
+            pooled["input_mesh"] = pooled["input_mesh"] + base_sums
+            for k, v in completed.items():
+                pooled["completed"][k] = pooled["completed"].get(k, 0) + v
+            scene["mesh"] = dict(sums.metrics(), empty=bool(sums.empty),
+                                 fscore_gain=sums.metrics()["fscore"] - base_sums.metrics()["fscore"],
+                                 completed=_completed_means(completed))
         per_scene[name] = scene
     report = {
         "method": record.get("method"), "description": record.get("description"), "weights": record.get("weights"),
@@ -181,7 +193,10 @@ def evaluate(pred, data, density: float = MESH_DENSITY, threshold: float = MESH_
                "voxels": pooled["l1"].counts(), "input_voxels": pooled["input_l1"].counts()},
         "semantics": _semantics(pooled["confusions"]),
         "mesh": (dict(pooled["mesh"].metrics(), empty=pooled["mesh"].empty, density_per_m2=density,
-                      points_pred=pooled["mesh"].pred_points, points_ref=pooled["mesh"].ref_points)
+                      points_pred=pooled["mesh"].pred_points, points_ref=pooled["mesh"].ref_points,
+                      input=pooled["input_mesh"].metrics(),
+                      fscore_gain=pooled["mesh"].metrics()["fscore"] - pooled["input_mesh"].metrics()["fscore"],
+                      completed=_completed_means(pooled["completed"]))
                  if with_mesh else None),
         "per_scene": per_scene,
     }
@@ -194,9 +209,10 @@ def _mean(values):
 
 
 def _mesh_sums(pred: Path, name: str, entry: dict, seed: int, shard_path: Path, config, arrays: dict,
-               density: float, threshold: float) -> MeshSums:
+               density: float, threshold: float, prefix: str) -> tuple[MeshSums, MeshSums, dict]:
     """One scene's mesh metrics: points sampled on the output mesh and on the complete mesh, those
-    inside the level-0 grid's bounds, and each one's exact distance to the other mesh."""
+    inside the level-0 grid's bounds, and each one's exact distance to the other mesh; the same
+    for the input's fused surface; and the output's completed surface (:func:`_completed_counts`)."""
     ply = (pred / name).with_suffix(".ply")
     faces = entry.get("mesh_faces")
     if faces != 0 and not ply.is_file():
@@ -205,13 +221,72 @@ def _mesh_sums(pred: Path, name: str, entry: dict, seed: int, shard_path: Path, 
     bounds = grid_bounds(arrays)
     ref_vertices, ref_faces = complete_mesh(seed, config, arrays, shard_path)
     ref = surface_samples(ref_vertices, ref_faces, bounds, density, seed=1)
+    base = _input_sums(arrays, ref_vertices, ref_faces, ref, bounds, density, threshold)
     points = np.zeros((0, 3))
+    completed = _completed_counts(None, ref_vertices, ref_faces, arrays, prefix, bounds, density, threshold)
     if faces != 0:
         from viz.export import read_mesh
 
         mesh = read_mesh(ply)
         points = surface_samples(mesh.vertices, mesh.faces, bounds, density, seed=0)
+        completed = _completed_counts(mesh, ref_vertices, ref_faces, arrays, prefix, bounds, density, threshold)
+    if len(points) == 0:
+        return MeshSums(threshold, ref_points=len(ref), empty=1), base, completed
+    return (distance_sums(surface_distance(ref_vertices, ref_faces, points),
+                          surface_distance(mesh.vertices, mesh.faces, ref), threshold), base, completed)
+
+
+#: The completed-surface scores that sc-eval pools over scenes (weighted by their points).
+COMPLETED_KEYS = ("accuracy", "confirmable", "seen_free", "below_floor", "outside_room")
+
+
+def _input_sums(arrays: dict, ref_vertices, ref_faces, ref: np.ndarray, bounds, density: float,
+                threshold: float) -> MeshSums:
+    """The mesh metrics of the uncompleted input: its fused surface, as sc-reconstruct meshes a scan
+    without completion."""
+    from viz.mesh import MeshConfig, extract_mesh
+
+    mesh = extract_mesh(level_grid(arrays, 0), MeshConfig())
+    points = surface_samples(mesh.vertices, mesh.faces, bounds, density, seed=0) if len(mesh.faces) else np.zeros((0, 3))
     if len(points) == 0:
         return MeshSums(threshold, ref_points=len(ref), empty=1)
     return distance_sums(surface_distance(ref_vertices, ref_faces, points),
                          surface_distance(mesh.vertices, mesh.faces, ref), threshold)
+
+
+def _completed_counts(mesh, ref_vertices, ref_faces, arrays: dict, prefix: str, bounds, density: float,
+                      threshold: float) -> dict:
+    """The completed surface of ``mesh`` against the complete mesh and the split's target: its area,
+    its points, and the points behind each share of :data:`COMPLETED_KEYS` (accuracy: of the known ones)."""
+    from complete.evaluation.completed import completed_faces, completed_surface_scores
+
+    faces = completed_faces(mesh) if mesh is not None else np.zeros((0, 3), np.int64)
+    out = {"area_m2": float(mesh_area(mesh.vertices, faces)) if len(faces) else 0.0, "points": 0}
+    out.update({k: 0.0 for k in COMPLETED_KEYS})
+    if not len(faces):
+        return out
+    points = surface_samples(mesh.vertices, faces, bounds, density, seed=3)
+    if not len(points):
+        return out
+    grid = level_grid(arrays, 0)
+    tdf = arrays[key(0, f"{prefix}_tdf")].astype(np.float32)
+    known = (arrays[key(0, "target_known")].astype(bool) if prefix == "target" and key(0, "target_known") in arrays
+             else np.ones(tdf.shape, bool))
+    ref_grid = VoxelGrid(tdf, known, grid.voxel_size, grid.origin)  # unsigned: free where far from surface
+    scores = completed_surface_scores(points, ref_vertices, ref_faces, ref_grid, np.eye(4), threshold)
+    n = len(points)
+    out["points"] = n
+    for k in COMPLETED_KEYS:
+        share = scores[k] if np.isfinite(scores[k]) else 0.0
+        out[k] = share * n * (scores["confirmable"] if k == "accuracy" else 1.0)
+    return out
+
+
+def _completed_means(counts: dict) -> dict:
+    """Pooled counts of :func:`_completed_counts` -> the shares (accuracy among the known points)."""
+    n = counts["points"]
+    out = {"area_m2": counts["area_m2"], "points": n}
+    for k in COMPLETED_KEYS:
+        out[k] = (counts[k] / (counts["confirmable"] if k == "accuracy" else n)
+                  if n and (k != "accuracy" or counts["confirmable"]) else float("nan"))
+    return out

@@ -1,17 +1,27 @@
 """The ScanComplete weights that ship inside the package.
 
-They live in ``complete/network/weights/cpu/``: the ``cpu`` recipe's ``level0.safetensors`` +
-``level0.json`` to ``level2.*``, in the format of :mod:`complete.network.checkpoints`, installed with the package as package
-data (``[options.package_data]`` in setup.cfg). The folder is data, not a Python package. This
-module imports neither numpy nor torch, so that a run can learn that no weights ship without
-importing torch.
+They live in ``complete/network/weights/NAME/``, one folder per set: ``level0.safetensors`` +
+``level0.json`` to ``level2.*``, in the format of :mod:`complete.network.checkpoints`, installed
+with the package as package data (``[options.package_data]`` in setup.cfg). ``cpu`` (the ``cpu``
+recipe's) is what completion uses by default; ``procedural`` (the ``procedural`` recipe's: the
+paper's targets and views) is where ``cpu`` is fine-tuned from, and what the paper's tables
+measure. The folders are data, not Python packages. This module imports neither numpy nor torch,
+so that a run can learn that no weights ship without importing torch.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-#: The folder of the shipped weights (it may be missing or empty: no weights ship with this installation).
-SHIPPED = Path(__file__).resolve().parent / "weights" / "cpu"
+#: The folder of the shipped weights sets.
+WEIGHTS = Path(__file__).resolve().parent / "weights"
+
+#: The folder of the default weights (it may be missing or empty: no weights ship with this installation).
+SHIPPED = WEIGHTS / "cpu"
+
+
+def weights_folder(name: str) -> Path:
+    """The folder of the shipped weights set ``name`` (``cpu``: :data:`SHIPPED`)."""
+    return SHIPPED if name == "cpu" else WEIGHTS / name
 
 
 def shipped_weights() -> Path | None:

@@ -84,6 +84,12 @@ class SensorConfig:
     fabric, glossy finishes), drawn per object from the scan's seed."""
     absorbing_dropout: float = 0.0
     """Chance that a pixel on such an object returns nothing."""
+    patch_dropout: float = 0.0
+    """Share of each frame lost in smooth patches that no surface property explains (specular
+    highlights, sunlight, multipath, range ambiguity): where a coarse random field, drawn per frame,
+    falls below this quantile (0: none)."""
+    patch_cells: int = 6
+    """The random field of ``patch_dropout`` has this many cells across the image's width."""
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -121,6 +127,20 @@ def projector_shadow(depth: np.ndarray, focal_baseline: float) -> np.ndarray:
     return (z > 0) & (before > reach + 0.5)
 
 
+def dropout_patches(shape: tuple[int, int], share: float, cells: int, rng) -> np.ndarray:
+    """(H, W) bool: smooth patches covering ``share`` of the image, where a random field of
+    ``cells`` cells across the width, bilinearly interpolated, is below its ``share`` quantile."""
+    h, w = shape
+    ch = max(2, round(cells * h / w)) + 1
+    field = rng.standard_normal((ch, cells + 1))
+    ys, xs = np.linspace(0, ch - 1, h), np.linspace(0, cells, w)
+    y0, x0 = np.minimum(ys.astype(int), ch - 2), np.minimum(xs.astype(int), cells - 1)
+    fy, fx = (ys - y0)[:, None], (xs - x0)[None, :]
+    f = (field[y0][:, x0] * (1 - fy) * (1 - fx) + field[y0 + 1][:, x0] * fy * (1 - fx)
+         + field[y0][:, x0 + 1] * (1 - fy) * fx + field[y0 + 1][:, x0 + 1] * fy * fx)
+    return f < np.quantile(f, share)
+
+
 def apply_sensor(depth: np.ndarray, cos_incidence: np.ndarray, config: SensorConfig, rng,
                  luminance: np.ndarray | None = None, transparent: np.ndarray | None = None,
                  absorbing: np.ndarray | None = None) -> np.ndarray:
@@ -144,6 +164,9 @@ def apply_sensor(depth: np.ndarray, cos_incidence: np.ndarray, config: SensorCon
         extra_drop = np.where(absorbing, np.maximum(extra_drop, config.absorbing_dropout), extra_drop)
     if config.projector_shadow:
         extra_drop = np.where(projector_shadow(depth, config.focal_baseline), 1.0, extra_drop)
+    if config.patch_dropout > 0:
+        extra_drop = np.where(dropout_patches(z.shape, config.patch_dropout, config.patch_cells, rng), 1.0,
+                              extra_drop)
     valid = (z >= config.min_range) & (z <= config.max_range)
     sd = config.noise_base + config.noise_quadratic * (z - 0.4) ** 2
     z = z + rng.standard_normal(z.shape) * sd
@@ -245,7 +268,7 @@ SCANS = {
                            sensor=SensorConfig(max_range=4.0, grazing_start_deg=70.0, dropout=0.05, edge_jump=0.03,
                                                edge_dropout=0.7, flying_pixels=0.25, dark_luminance=0.3,
                                                dark_dropout=0.7, transparent_dropout=0.9, projector_shadow=True,
-                                               absorbing_share=0.2, absorbing_dropout=0.9)),
+                                               absorbing_share=0.2, absorbing_dropout=0.9, patch_dropout=0.15)),
 }
 
 

@@ -51,6 +51,9 @@ class TrainConfig:
     """Write a checkpoint every this many steps (and at the last)."""
     coarse: str | None = None
     """Folder with the coarser levels' weights (default: the run folder)."""
+    init: str | None = None
+    """Folder with weights of this level (``levelL.safetensors``) to start from: fine-tuning. None:
+    a seeded random initialisation."""
     hierarchy: bool = True
     """Condition on the coarser levels (False: this level alone, the '1 level' ablation)."""
     autoregressive: bool = True

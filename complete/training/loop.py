@@ -45,7 +45,7 @@ from complete.data.datasets import CropDataset, RandomCrops, SceneDataset
 from complete.data.format import TRUNCATION, encode_scan, key
 from complete.data.splits import load_shard, read_manifest
 from complete.evaluation.metrics import L1Pool, input_tdf
-from complete.network.checkpoints import level_files, load_checkpoint, save_checkpoint, save_level
+from complete.network.checkpoints import level_files, load_checkpoint, load_level, save_checkpoint, save_level
 from complete.network.level import LevelConfig, LevelNet, count_parameters
 from complete.network.numerics import Numerics, choose_numerics
 from complete.training.config import RUN_ONLY, TrainConfig
@@ -288,6 +288,12 @@ def build_model(cfg: TrainConfig, config: LevelConfig, device, ckpt: dict | None
     if ckpt is not None:
         net.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
+    elif cfg.init:
+        start, _ = load_level(cfg.init, cfg.level)
+        if start.config != net.config:
+            raise InputError(f"{cfg.init}: level {cfg.level}'s architecture differs from the one trained "
+                             f"(--init needs the same preset and settings)")
+        net.load_state_dict(start.state_dict())
     model = net
     if dist_info.world > 1:
         from torch.nn.parallel import DistributedDataParallel
@@ -401,13 +407,14 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
 def recipe_configs(recipe: Recipe, data, out, levels: list[int] | None = None, **overrides) -> list[TrainConfig]:
     """The :class:`TrainConfig` of each level that ``recipe`` trains (or of ``levels``), coarsest
     first: the recipe's settings, then ``overrides`` (TrainConfig fields) on top."""
-    from complete.network.shipped import SHIPPED
+    from complete.network.shipped import weights_folder
 
     order = recipe.order() if levels is None else sorted(levels, reverse=True)
-    coarse = str(SHIPPED) if recipe.coarse_from == "shipped" else None
+    coarse = str(weights_folder(recipe.coarse_from)) if recipe.coarse_from != "run" else None
+    init = str(weights_folder(recipe.init_from)) if recipe.init_from else None
     configs = []
     for level in order:
-        settings = dict(level_settings(recipe, level), coarse=coarse)
+        settings = dict(level_settings(recipe, level), coarse=coarse, init=init)
         settings.update(overrides)
         configs.append(TrainConfig(data=str(data), level=level, out=str(out), **settings))
     return configs

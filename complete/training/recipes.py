@@ -5,8 +5,11 @@ fits its label rule, and so reproduces the weights that ship with the package (f
 ``make data``). A recipe is recorded in the run it produced (``RUN/recipe.json``, and ``recipe`` in
 each level's settings).
 
-The ablations of the paper's Table 1 are recipes too: each trains one level like the ``cpu``
-recipe with one thing changed, conditioned on the shipped coarser levels.
+``procedural`` trains from scratch on the paper's data (its views and targets); ``cpu`` fine-tunes
+those weights on handheld scans with the targets of a complete scan.
+
+The ablations of the paper's Table 1 are recipes too: each trains one level like the
+``procedural`` recipe with one thing changed, conditioned on its shipped coarser levels.
 """
 from __future__ import annotations
 
@@ -61,7 +64,11 @@ class Recipe:
     """The data the recipe was made for: the ``sc-datagen`` commands (``make data``)."""
     coarse_from: str = "run"
     """Where the coarser levels' weights come from: 'run' (the levels trained before, in the run
-    folder) or 'shipped' (the weights that ship with the package: the ablations)."""
+    folder) or the name of a shipped weights set (:func:`complete.network.shipped.weights_folder`:
+    the ablations)."""
+    init_from: str = ""
+    """The shipped weights set each level starts from (fine-tuning; ``sc-train --init DIR`` starts
+    from a run instead); empty: a seeded random initialisation."""
 
     def order(self) -> list[int]:
         """The levels in training order: coarsest first."""
@@ -73,36 +80,58 @@ class Recipe:
         return d
 
 
-_CPU_DATA = ("sc-datagen --out-dir DATA/train --scenes 300 --seed 0 --split train; "
-             "sc-datagen --out-dir DATA/val --scenes 30 --seed 1 --split val")
+_PROCEDURAL_DATA = ("sc-datagen --out-dir DATA/train --scenes 300 --seed 0 --split train; "
+                    "sc-datagen --out-dir DATA/val --scenes 30 --seed 1 --split val")
 
-#: The shipped weights' recipe, sized for a 2-core CPU (its wall time: ``docs/model-card.md``).
-CPU = Recipe(
-    name="cpu",
-    description="the shipped weights: cpu architecture, 3 levels, self-feeding half of each batch, "
+#: From scratch on the paper's views and targets, sized for a 2-core CPU: the weights ``cpu`` is
+#: fine-tuned from and the paper's tables measure (wall time: ``docs/model-card.md``).
+PROCEDURAL = Recipe(
+    name="procedural",
+    description="the paper's data: cpu architecture, 3 levels from scratch, self-feeding half of each batch, "
                 "full-height crops at 4.7 cm, label rule fitted on 15 val scenes",
     levels={2: LevelRecipe(steps=2500, self_feed=0.5),
             1: LevelRecipe(steps=1500, self_feed=0.5),
             0: LevelRecipe(steps=1200, self_feed=0.5, full_height=True)},
+    data=_PROCEDURAL_DATA,
+)
+
+_SCAN = "--scan handheld --targets complete-scan --grid-extent scan"
+_CPU_DATA = (f"sc-datagen --out-dir DATA/train --scenes 200 --seed 0 --split train {_SCAN}; "
+             f"sc-datagen --out-dir DATA/val --scenes 30 --seed 1 --split val {_SCAN}")
+
+#: The shipped weights' recipe: ``procedural`` fine-tuned on handheld scans, against what a
+#: complete scan would show (wall time: ``docs/model-card.md``).
+CPU = Recipe(
+    name="cpu",
+    description="the shipped weights: procedural's fine-tuned on handheld scans with the targets of a complete "
+                "scan, 3 levels, self-feeding half of each batch, full-height crops at 4.7 cm, label rule "
+                "fitted on 15 val scenes",
+    levels={2: LevelRecipe(steps=400, self_feed=0.5),
+            1: LevelRecipe(steps=400, self_feed=0.5),
+            0: LevelRecipe(steps=400, self_feed=0.5, full_height=True)},
+    lr=3e-4,
+    lr_final=3e-5,
     data=_CPU_DATA,
+    init_from="procedural",
 )
 
 
 def _ablation(name: str, level: int, description: str, **changes) -> Recipe:
-    base = CPU.levels[level]
+    base = PROCEDURAL.levels[level]
     fields = asdict(base) | changes
     return Recipe(name=f"ablation-{name}", description=description, levels={level: LevelRecipe(**fields)},
-                  calibration_scenes=None, data=_CPU_DATA, coarse_from="shipped")
+                  calibration_scenes=None, data=_PROCEDURAL_DATA, coarse_from="procedural")
 
 
 #: Every named recipe.
 RECIPES: dict[str, Recipe] = {r.name: r for r in (
     CPU,
-    _ablation("non-autoregressive", 1, "level 1 of cpu, all voxel groups in one pass", autoregressive=False,
+    PROCEDURAL,
+    _ablation("non-autoregressive", 1, "level 1 of procedural, all voxel groups in one pass", autoregressive=False,
               self_feed=0.0),
-    _ablation("probabilistic", 1, "level 1 of cpu, the TDF as 32 bins", tdf_head="probabilistic"),
-    _ablation("shared", 1, "level 1 of cpu, one trunk for all voxel groups", group_weights="shared"),
-    _ablation("one-level", 0, "level 0 of cpu alone, not conditioned on coarser levels", hierarchy=False),
+    _ablation("probabilistic", 1, "level 1 of procedural, the TDF as 32 bins", tdf_head="probabilistic"),
+    _ablation("shared", 1, "level 1 of procedural, one trunk for all voxel groups", group_weights="shared"),
+    _ablation("one-level", 0, "level 0 of procedural alone, not conditioned on coarser levels", hierarchy=False),
 )}
 
 

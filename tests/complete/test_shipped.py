@@ -62,3 +62,39 @@ def test_sc_reconstruct_completes_the_hololens_scan_by_default(hololens_dir, out
     fused = json.loads((out_dir / "fused.ply.json").read_text())["stats"]
     assert completed["completion"]["weights"] == str(PACKAGE_WEIGHTS)
     assert completed["area_m2"] > fused["area_m2"] and completed["completed_area_m2"] > 0
+
+
+def test_the_shipped_weights_improve_the_hololens_room(hololens_dir):
+    """What a user needs from completion, on a real scan: half the HoloLens room's frames (every
+    other frame of the first half), completed with the shipped weights and the default options,
+    against the fusion of all 187 frames. The completed mesh's F-score at 5 cm is above the fused
+    mesh's, and at most 2% of its completed surface lies in space the whole scan saw through."""
+    from complete.evaluation.completed import completed_faces, completed_surface_scores
+    from complete.evaluation.metrics import distance_sums
+    from complete.evaluation.scoring import surface_samples
+    from complete.pipeline import Pipeline, PipelineConfig
+    from reconstruct.distance import surface_distance
+    from reconstruct.readers import load_frames
+
+    frames = load_frames(hololens_dir)
+    half = [frames[i] for i in range(0, len(frames) // 2, 2)]
+    whole = Pipeline(PipelineConfig(complete=False)).run(frames)
+    fused = Pipeline(PipelineConfig(complete=False)).run(half)
+    ours = Pipeline(PipelineConfig(weights=str(PACKAGE_WEIGHTS))).run(half)
+    ref = whole.mesh
+    lo, hi = ref.bounds
+    bounds = np.stack([lo - 0.05, hi + 0.05])
+    ref_points = surface_samples(ref.vertices, ref.faces, bounds, 1000.0, seed=1)
+
+    def fscore(mesh) -> float:
+        points = surface_samples(mesh.vertices, mesh.faces, bounds, 1000.0, seed=0)
+        return distance_sums(surface_distance(ref.vertices, ref.faces, points),
+                             surface_distance(mesh.vertices, mesh.faces, ref_points), 0.05).metrics()["fscore"]
+
+    assert fscore(ours.mesh) > fscore(fused.mesh)
+    completed = completed_faces(ours.mesh)
+    assert len(completed)
+    samples = surface_samples(ours.mesh.vertices, completed, bounds, 1000.0, seed=3)
+    scores = completed_surface_scores(samples, ref.vertices, ref.faces, whole.grids.finest,
+                                      whole.grids.aligned_from_world)
+    assert scores["seen_free"] <= 0.02

@@ -18,7 +18,7 @@ from complete.network.hierarchy import ScanComplete
 from complete.training.config import TrainConfig
 from complete.training.loop import full_height_crop, read_log, recipe_configs, train
 from complete.training.recipes import get_recipe
-from reconstruct.runtime.errors import CheckpointError
+from reconstruct.runtime.errors import CheckpointError, InputError
 from tests.conftest import PACKAGE_WEIGHTS
 
 TINY = dict(preset="tiny", batch=2, val_every=3, val_crops=2, checkpoint_every=3, crop=(16, 16, 16))
@@ -59,6 +59,25 @@ def test_weights_round_trip_bit_for_bit(coarse_run, tmp_path):
     assert ckpt["step"] == 6 and ckpt["format"] == "scancomplete-checkpoint"
     for k, v in net.state_dict().items():
         assert torch.equal(ckpt["model"][k], v), k
+
+
+def test_init_starts_a_level_from_other_weights(dataset, coarse_run, tmp_path):
+    """Fine-tuning: with ``init`` the level starts from those weights, not a random draw (one step
+    at a vanishing learning rate leaves them as they were)."""
+    start, _ = load_level(coarse_run[0], 2)
+    out = tmp_path / "tuned"
+    train(tiny_config(dataset[0], out, steps=1, lr=1e-30, lr_final=1e-30, init=str(coarse_run[0]), seed=5),
+          progress=False)
+    tuned, _ = load_level(out, 2)
+    for (k, a), (_, b) in zip(start.state_dict().items(), tuned.state_dict().items()):
+        assert torch.allclose(a, b, atol=1e-20), k
+    fresh = tmp_path / "fresh"
+    train(tiny_config(dataset[0], fresh, steps=1, lr=1e-30, lr_final=1e-30, seed=5), progress=False)
+    drawn, _ = load_level(fresh, 2)
+    assert not all(torch.equal(a, b) for a, b in zip(start.state_dict().values(), drawn.state_dict().values()))
+    with pytest.raises(InputError, match="architecture differs"):
+        train(tiny_config(dataset[0], tmp_path / "other", steps=1, init=str(coarse_run[0]), group_weights="shared"),
+              progress=False)
 
 
 def test_resume_continues_the_same_loss_curve(dataset, coarse_run, tmp_path):
@@ -195,25 +214,32 @@ def _cli_configs(*argv):
                           None if args.level is None else [args.level], **overrides_from_args(args))
 
 
-def test_the_cpu_recipe_is_what_the_shipped_weights_were_trained_with():
-    """Every setting that decides what a level learns, as the shipped levels' JSON records it."""
+@pytest.mark.parametrize("recipe", ["cpu", "procedural"])
+def test_each_shipped_recipe_is_what_its_weights_were_trained_with(recipe):
+    """Every setting that decides what a level learns, as the shipped levels' JSON records it (the
+    folder that ``init`` names by its set's name: a checkout's path differs from the trainer's)."""
+    from complete.network.shipped import weights_folder
     from complete.training.config import RUN_ONLY
 
-    configs = _cli_configs()  # sc-train's defaults: the cpu recipe, every level
+    folder = weights_folder(recipe)
+    configs = _cli_configs("--recipe", recipe)  # every level
     assert [c.level for c in configs] == [2, 1, 0]
     for cfg in configs:
-        shipped = json.loads((PACKAGE_WEIGHTS / f"level{cfg.level}.json").read_text())["info"]["train"]
+        shipped = json.loads((folder / f"level{cfg.level}.json").read_text())["info"]["train"]
         mine = asdict(cfg)
-        learned = [k for k in mine if k not in RUN_ONLY + ("data", "out")]
+        learned = [k for k in mine if k not in RUN_ONLY + ("data", "out", "init")]
         assert {k: mine[k] for k in learned} == {k: shipped.get(k, mine[k]) for k in learned}, cfg.level
         assert mine["steps"] == shipped["steps"]
-    assert get_recipe("cpu").calibration_scenes == json.loads(
-        (PACKAGE_WEIGHTS / "level0.json").read_text())["decode"]["fit"]["scenes"]
+        init = shipped.get("init")
+        assert (Path(init).name if init else None) == (Path(mine["init"]).name if mine["init"] else None)
+    assert get_recipe(recipe).calibration_scenes == json.loads(
+        (folder / "level0.json").read_text())["decode"]["fit"]["scenes"]
 
 
 def test_a_setting_on_the_command_line_replaces_the_recipes():
     (level0,) = _cli_configs("--level", "0")
-    assert level0.full_height and level0.self_feed == 0.5 and level0.steps == 1200 and level0.recipe == "cpu"
+    assert level0.full_height and level0.self_feed == 0.5 and level0.steps == 400 and level0.recipe == "cpu"
+    assert Path(level0.init).name == "procedural"  # cpu fine-tunes the procedural weights
     (level0,) = _cli_configs("--level", "0", "--no-full-height", "--steps", "7")
     assert not level0.full_height and level0.steps == 7 and level0.self_feed == 0.5
     assert not TrainConfig(data="d", level=0, out="o").full_height
@@ -221,10 +247,10 @@ def test_a_setting_on_the_command_line_replaces_the_recipes():
 
 def test_an_ablation_recipe_trains_one_level_on_the_shipped_coarser_levels():
     (cfg,) = _cli_configs("--recipe", "ablation-non-autoregressive")
-    assert cfg.level == 1 and not cfg.autoregressive and cfg.steps == 1500
+    assert cfg.level == 1 and not cfg.autoregressive and cfg.steps == 1500 and cfg.init is None
     from complete.network import shipped
 
-    assert Path(cfg.coarse) == shipped.SHIPPED  # the weights sc-reconstruct uses by default
+    assert Path(cfg.coarse) == shipped.weights_folder("procedural")  # the weights the paper's tables measure
 
 
 def test_a_recipe_without_the_level_asked_for_is_refused(capsys):
@@ -244,12 +270,12 @@ TINY_CLI = ["--preset", "tiny", "--steps", "2", "--batch", "1", "--crop", "16", 
 
 
 def test_a_recipe_trains_every_level_coarsest_first_then_its_label_rule(dataset, tmp_path, capsys):
-    """sc-train's default run: the cpu recipe's three levels (tiny here), each conditioned on the
-    ones before it, the label rule fitted on the validation split, the recipe recorded; rerun with
-    --resume, the finished levels are kept."""
+    """A recipe's run: the procedural recipe's three levels (tiny here; cpu's fine-tune the shipped
+    cpu-sized weights), each conditioned on the ones before it, the label rule fitted on the
+    validation split, the recipe recorded; rerun with --resume, the finished levels are kept."""
     root, _ = dataset
     out = tmp_path / "run"
-    assert main(["--data", str(root), "--out-dir", str(out), *TINY_CLI]) == 0
+    assert main(["--data", str(root), "--out-dir", str(out), "--recipe", "procedural", *TINY_CLI]) == 0
     assert [line.split(" (")[0] for line in capsys.readouterr().err.splitlines() if " steps" in line] == [
         "sc-train: level 2", "sc-train: level 1", "sc-train: level 0"]
     model = ScanComplete.load(out)
@@ -257,12 +283,12 @@ def test_a_recipe_trains_every_level_coarsest_first_then_its_label_rule(dataset,
     level0 = json.loads((out / "level0.json").read_text())
     assert level0["decode"]["fit"]["split"] == "val" and len(level0["decode"]["label_bias"]) == 12
     record = json.loads((out / "recipe.json").read_text())
-    assert record["recipe"]["name"] == "cpu" and list(record["levels"]) == ["2", "1", "0"]
+    assert record["recipe"]["name"] == "procedural" and list(record["levels"]) == ["2", "1", "0"]
     for level in range(3):
         train_doc = json.loads((out / f"level{level}.json").read_text())["info"]["train"]
-        assert train_doc["recipe"] == "cpu" and train_doc["steps"] == 2 and train_doc["preset"] == "tiny"
+        assert train_doc["recipe"] == "procedural" and train_doc["steps"] == 2 and train_doc["preset"] == "tiny"
         assert train_doc["self_feed"] == 0.5 and train_doc["full_height"] == (level == 0)  # the recipe's
     stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("level*.safetensors")}
-    assert main(["--data", str(root), "--out-dir", str(out), "--resume", *TINY_CLI]) == 0
+    assert main(["--data", str(root), "--out-dir", str(out), "--recipe", "procedural", "--resume", *TINY_CLI]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("level*.safetensors")} == stamps
     assert "steps" not in capsys.readouterr().err.replace("levels [2, 1, 0]", "")

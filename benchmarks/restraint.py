@@ -1,0 +1,245 @@
+"""Where a completion may add surface: the precision and recall of the completed surface as the
+confidence threshold rises (:mod:`complete.restraint`), on the HoloLens room and on a validation split.
+
+The network completes each scan once; each threshold of ``RestraintConfig.min_confidence`` (with
+the default rules: nothing below the floor, nothing just behind observed surfaces) then meshes it
+as ``sc-reconstruct`` would. Per threshold:
+
+* **precision**: the completed surface's own accuracy, the share within 5 cm of the reference of
+  its points that the reference can confirm or refute
+  (:func:`complete.evaluation.completed.completed_surface_scores`);
+* **recall**: of the reference's surface that the uncompleted input's mesh misses (points farther
+  than 5 cm from it), the share within 5 cm of the completed surface;
+* the completed area, the share of it that the reference saw through, and the F-score of the whole
+  mesh at 5 cm with its gain over the fused mesh's.
+
+The references: on ``../shared/data/hololens2_000``, as in ``benchmarks/real_scan.py``, the input is
+every other frame of the first half and the reference the fusion of all 187 frames (its mesh and
+grid); on the split (``--split-dir``, the validation split: thresholds are chosen there and on the
+HoloLens room, never on a test split), each scene's complete mesh and its target (the voxels the
+complete scan knows). Also the mesh without any completed surface (``observed only``): the part of
+the gain that comes from meshing the completion's grid rather than from the completion.
+
+    .venv/bin/python benchmarks/restraint.py --split-dir data/scan/val [--scenes 10] [--weights DIR]
+
+Writes benchmarks/results/restraint.json and restraint.png, and prints a Markdown table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+OUT = ROOT / "benchmarks" / "results" / "restraint.json"
+THRESHOLDS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+THRESHOLD_M = 0.05
+DENSITY = 1000.0
+
+
+class Pool:
+    """Counts of one threshold, summed over scenes."""
+
+    def __init__(self):
+        self.c = {k: 0.0 for k in ("points", "known", "near", "seen_free", "below", "outside", "missed", "found",
+                                   "area", "precise", "pred_points", "recalled", "ref_points", "base_precise",
+                                   "base_pred_points", "base_recalled")}
+
+    def add(self, **kw):
+        for k, v in kw.items():
+            self.c[k] += float(v)
+
+    def means(self) -> dict:
+        c = self.c
+
+        def div(a, b):
+            return a / b if b else float("nan")
+
+        def fscore(p, r):
+            return 2 * p * r / (p + r) if p + r else 0.0
+
+        f = fscore(div(c["precise"], c["pred_points"]), div(c["recalled"], c["ref_points"]))
+        base = fscore(div(c["base_precise"], c["base_pred_points"]), div(c["base_recalled"], c["ref_points"]))
+        return {"precision": div(c["near"], c["known"]), "recall": div(c["found"], c["missed"]),
+                "completed_m2": c["area"], "confirmable": div(c["known"], c["points"]),
+                "seen_free": div(c["seen_free"], c["points"]), "below_floor": div(c["below"], c["points"]),
+                "outside_room": div(c["outside"], c["points"]), "fscore": f, "fscore_gain": f - base}
+
+
+def score(pool: Pool, mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world, ref_points, missed, base_sums,
+          bounds):
+    """Add one mesh's counts to ``pool``: the whole mesh against the reference, and its completed surface."""
+    from complete.evaluation.completed import completed_faces, completed_surface_scores
+    from complete.evaluation.metrics import mesh_area
+    from complete.evaluation.scoring import surface_samples
+    from reconstruct.distance import surface_distance
+
+    points = surface_samples(mesh.vertices, mesh.faces, bounds, DENSITY, seed=0) if len(mesh.faces) else np.zeros((0, 3))
+    to_ref = surface_distance(ref_vertices, ref_faces, points) if len(points) else np.zeros(0)
+    to_mesh = surface_distance(mesh.vertices, mesh.faces, ref_points) if len(points) else np.full(len(ref_points), np.inf)
+    pool.add(precise=(to_ref < THRESHOLD_M).sum(), pred_points=len(points), recalled=(to_mesh < THRESHOLD_M).sum(),
+             ref_points=len(ref_points), base_precise=base_sums[0], base_pred_points=base_sums[1],
+             base_recalled=base_sums[2])
+    faces = completed_faces(mesh)
+    pool.add(missed=missed.sum())
+    if not len(faces):
+        return
+    samples = surface_samples(mesh.vertices, faces, bounds, DENSITY, seed=3)
+    if not len(samples):
+        return
+    s = completed_surface_scores(samples, ref_vertices, ref_faces, ref_grid, aligned_from_world, THRESHOLD_M)
+    n, known = len(samples), s["confirmable"] * len(samples)
+    found = surface_distance(mesh.vertices, faces, ref_points[missed]) < THRESHOLD_M if missed.any() else np.zeros(0)
+    pool.add(points=n, known=known, near=(s["accuracy"] * known if known else 0.0), seen_free=s["seen_free"] * n,
+             below=s["below_floor"] * n, outside=s["outside_room"] * n, found=found.sum(),
+             area=mesh_area(mesh.vertices, faces))
+
+
+def base_counts(input_mesh, ref_vertices, ref_faces, ref_points, bounds):
+    """The fused mesh's (precise points, points, recalled reference points) and the reference points it misses."""
+    from complete.evaluation.scoring import surface_samples
+    from reconstruct.distance import surface_distance
+
+    points = surface_samples(input_mesh.vertices, input_mesh.faces, bounds, DENSITY, seed=0)
+    precise = (surface_distance(ref_vertices, ref_faces, points) < THRESHOLD_M).sum()
+    missed = surface_distance(input_mesh.vertices, input_mesh.faces, ref_points) >= THRESHOLD_M
+    return (precise, len(points), (~missed).sum()), missed
+
+
+def sweep(pools: dict, completion, input_mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world, bounds):
+    """Every threshold (and 'observed only') of one completed scan into ``pools``."""
+    from complete.evaluation.scoring import surface_samples
+    from complete.restraint import RestraintConfig, restrain
+    from viz.mesh import MeshConfig, extract_completion_mesh
+
+    ref_points = surface_samples(ref_vertices, ref_faces, bounds, DENSITY, seed=1)
+    base, missed = base_counts(input_mesh, ref_vertices, ref_faces, ref_points, bounds)
+    plain = replace(completion, allowed=None, confidence=None)
+    for name in list(THRESHOLDS) + ["observed only"]:
+        cfg = RestraintConfig(min_confidence=name if name != "observed only" else 0.0)
+        result = restrain(plain, cfg)
+        if name == "observed only":
+            result = replace(result, allowed=np.zeros_like(result.allowed))
+        mesh = extract_completion_mesh(result, MeshConfig())
+        score(pools.setdefault(str(name), Pool()), mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world,
+              ref_points, missed, base, bounds)
+
+
+def hololens(weights) -> dict:
+    import real_scan as rs
+    from reconstruct.readers import load_frames
+
+    frames = load_frames(rs.DATA)
+    half = [frames[i] for i in range(0, len(frames) // 2, 2)]
+    gt = rs.fuse(frames, 0.047)
+    inp = rs.fuse(half, 0.047)
+    ours = rs.fuse(half, 0.047, weights=str(weights), complete=True, surface="signed")
+    lo, hi = gt.mesh.bounds
+    bounds = np.stack([lo - 0.05, hi + 0.05])
+    pools: dict = {}
+    sweep(pools, ours.completion, inp.mesh, gt.mesh.vertices, gt.mesh.faces, gt.grids.finest,
+          gt.grids.aligned_from_world, bounds)
+    return {k: p.means() for k, p in pools.items()}
+
+
+def split(split_dir: Path, scenes: int, weights) -> dict:
+    from complete.data.format import encode_scan, key
+    from complete.data.splits import grid_bounds, level_grid, read_split
+    from complete.evaluation.scoring import complete_mesh, scene_config
+    from complete.network.hierarchy import ScanComplete
+    from complete.types import CompletionResult, LevelPrediction
+    from reconstruct.types import VoxelGrid
+    from viz.mesh import MeshConfig, extract_mesh
+
+    data = read_split(split_dir, 0)
+    config = scene_config(data.manifest)
+    model = ScanComplete.load(weights)
+    pools: dict = {}
+    for shard in data.shards[:scenes]:
+        arrays = data.load(shard)
+        scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
+        results = model.complete_levels(scans)
+        levels = tuple(LevelPrediction(r.tdf, r.labels, level_grid(arrays, lv)) for lv, r in enumerate(results))
+        completion = CompletionResult(results[0].tdf, results[0].labels, levels[0].grid, levels=levels)
+        grid = levels[0].grid
+        ref_vertices, ref_faces = complete_mesh(shard["seed"], config, arrays, split_dir / shard["file"])
+        target = arrays[key(0, "target_tdf")].astype(np.float32)
+        known = (arrays[key(0, "target_known")].astype(bool) if key(0, "target_known") in arrays
+                 else np.ones(target.shape, bool))
+        ref_grid = VoxelGrid(target, known, grid.voxel_size, grid.origin)
+        sweep(pools, completion, extract_mesh(grid, MeshConfig()), ref_vertices, ref_faces, ref_grid, np.eye(4),
+              grid_bounds(arrays))
+    return {k: p.means() for k, p in pools.items()}
+
+
+def plot(doc: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.2), dpi=120)
+    for name, rows in doc["sets"].items():
+        pts = [(rows[str(t)]["recall"], rows[str(t)]["precision"], t) for t in THRESHOLDS
+               if np.isfinite(rows[str(t)]["precision"])]
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=name)
+        for r, p, t in pts:
+            ax.annotate(f"{t:g}", (r, p), textcoords="offset points", xytext=(4, 3), fontsize=7)
+    ax.axhline(0.5, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("recall of the surface the fused mesh misses (5 cm)")
+    ax.set_ylabel("own accuracy of the completed surface (5 cm)")
+    ax.set_title("completed surface by confidence threshold")
+    ax.set_xlim(left=0)
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--split-dir", type=Path, required=True, help="a validation split (never a test split)")
+    p.add_argument("--scenes", type=int, default=10, help="its first N scenes (default %(default)s)")
+    p.add_argument("--weights", type=Path, help="ScanComplete weights (default: the shipped ones)")
+    p.add_argument("--out", type=Path, default=OUT)
+    args = p.parse_args(argv)
+    from complete.network.numerics import cpu_description
+    from complete.network.shipped import shipped_weights
+
+    weights = args.weights or shipped_weights()
+    if weights is None:
+        print("restraint: no --weights and none ship with the package", file=sys.stderr)
+        return 2
+    manifest = json.loads((args.split_dir / "manifest.json").read_text())
+    if manifest.get("split") == "test":
+        print(f"restraint: {args.split_dir} is a test split; thresholds are chosen on validation data", file=sys.stderr)
+        return 2
+    t = time.perf_counter()
+    sets = {}
+    if (ROOT.parent / "shared" / "data" / "hololens2_000").is_dir():
+        sets["HoloLens room"] = hololens(weights)
+    sets[f"val split ({args.scenes} scenes)"] = split(args.split_dir, args.scenes, weights)
+    doc = {"weights": str(weights), "split": str(args.split_dir), "split_seed": manifest.get("seed"),
+           "scenes": args.scenes, "thresholds": list(THRESHOLDS), "threshold_m": THRESHOLD_M, "sets": sets,
+           "seconds": round(time.perf_counter() - t, 1), "machine": cpu_description()}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2, default=float))
+    plot(doc, args.out.with_suffix(".png"))
+    for name, rows in sets.items():
+        print(f"\n{name}\n\n| min confidence | own accuracy | recall of missed | completed m^2 | seen through | "
+              f"below floor | F@5cm | gain |\n|---|---|---|---|---|---|---|---|")
+        for k, r in rows.items():
+            print(f"| {k} | {r['precision']:.3f} | {r['recall']:.3f} | {r['completed_m2']:.1f} | {r['seen_free']:.3f} | "
+                  f"{r['below_floor']:.3f} | {r['fscore']:.4f} | {100 * r['fscore_gain']:+.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
