@@ -179,6 +179,22 @@ def split(split_dir: Path, scenes: int, weights) -> dict:
     return {k: p.means() for k, p in pools.items()}
 
 
+#: How the default threshold is chosen from the sets (HoloLens room and validation split together).
+RULE = ("the threshold with the largest mean F-score gain over the sets among those whose completed surface "
+        "is at least 50% accurate on every set (else the most accurate on average)")
+
+
+def choose(sets: dict) -> float:
+    """The threshold of :data:`RULE`."""
+    def mean(t, key):
+        return float(np.mean([rows[str(t)][key] for rows in sets.values()]))
+
+    good = [t for t in THRESHOLDS if all(rows[str(t)]["precision"] >= 0.5 for rows in sets.values())]
+    if good:
+        return max(good, key=lambda t: mean(t, "fscore_gain"))
+    return max(THRESHOLDS, key=lambda t: np.nan_to_num(mean(t, "precision"), nan=-1.0))
+
+
 def plot(doc: dict, path: Path) -> None:
     import matplotlib
 
@@ -228,10 +244,12 @@ def main(argv=None) -> int:
     sets[f"val split ({args.scenes} scenes)"] = split(args.split_dir, args.scenes, weights)
     doc = {"weights": str(weights), "split": str(args.split_dir), "split_seed": manifest.get("seed"),
            "scenes": args.scenes, "thresholds": list(THRESHOLDS), "threshold_m": THRESHOLD_M, "sets": sets,
-           "seconds": round(time.perf_counter() - t, 1), "machine": cpu_description()}
+           "chosen": choose(sets), "rule": RULE, "seconds": round(time.perf_counter() - t, 1),
+           "machine": cpu_description()}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2, default=float))
     plot(doc, args.out.with_suffix(".png"))
+    print(f"chosen: min_confidence {doc['chosen']} ({RULE})")
     for name, rows in sets.items():
         print(f"\n{name}\n\n| min confidence | own accuracy | recall of missed | completed m^2 | seen through | "
               f"below floor | F@5cm | gain |\n|---|---|---|---|---|---|---|---|")

@@ -423,6 +423,33 @@ def real_scan_page(doc) -> str:
     return page("A real scan: the HoloLens room", ["real_scan.json"], body)
 
 
+def restraint_page(doc) -> str:
+    body = [cpu_line(doc.get("machine")), "",
+            f"`benchmarks/restraint.py`: one completion of each scan with the weights `{data_path(doc['weights'])}`, "
+            "meshed with the default rules (nothing below the floor, nothing within 4 voxels behind an observed "
+            "surface) at each confidence threshold (`--min-confidence`), and the same mesh without any completed "
+            "surface (\"observed only\"). Precision: the completed surface's own accuracy, the share within "
+            f"{100 * doc['threshold_m']:.0f} cm of the reference of its points that the reference can confirm or "
+            "refute. Recall: of the reference's surface that the fused mesh misses, the share within "
+            f"{100 * doc['threshold_m']:.0f} cm of the completed surface. References: on the HoloLens room the fusion "
+            "of all 187 frames (the input: every other frame of the first half); on the validation split "
+            f"(`{data_path(doc['split'])}`, seed {doc['split_seed']}, the first {doc['scenes']} scenes) each scene's "
+            "complete mesh, and its target for what the complete scan knows. F-score: the whole mesh at "
+            f"{100 * doc['threshold_m']:.0f} cm, and its gain over the fused mesh's in points.", "",
+            image("restraint.png", "precision and recall of the completed surface by threshold"), ""]
+    for name, rows in doc["sets"].items():
+        body += [f"## {name}", ""]
+        trows = [[k, f(r["precision"], percent=True), f(r["recall"], percent=True), f(r["completed_m2"], 1),
+                  f(r["seen_free"], percent=True), f(r["below_floor"], percent=True), f(r["fscore"], percent=True),
+                  f"{100 * r['fscore_gain']:+.1f}"] for k, r in rows.items()]
+        body += table(["min confidence", "own accuracy", "recall of what the fused mesh misses", "completed (m^2)",
+                       "seen through", "below the floor", "F-score", "gain"], trows) + [""]
+    if doc.get("chosen") is not None:
+        body += [f"The default (`RestraintConfig.min_confidence`) is {doc['chosen']:g}: {doc['rule']}. No test "
+                 "split took part in the choice."]
+    return page("Where completed surface may stand", ["restraint.json"], body)
+
+
 # -- mesh extraction -----------------------------------------------------------------------------
 EXTRACTION_ROWS = (("input", "fused input (no completion)"), ("tdf", "TDF at iso 1 (the paper's)"),
                    ("signed", "signed (default)"))
@@ -615,6 +642,7 @@ PAGE_TITLES = {
     "seams.md": "Seams of block-wise completion",
     "poisson-trim.md": "The Poisson baseline's density trim, chosen on val",
     "scan-realism.md": "Virtual scans against real ones: valid pixels, depth noise, holes, coverage",
+    "restraint.md": "Where completed surface may stand: precision and recall by confidence threshold",
 }
 
 
@@ -625,7 +653,7 @@ def pages() -> dict[str, str]:
     docs = {name: load(name) for name in ("completion.json", "scale.json", "fusion.json", "datagen.json",
                                           "paper_tables.json", "real_scan.json", "extraction-oracle.json",
                                           "extraction-ours.json", "seams.json", "poisson-trim.json",
-                                          "scan_realism.json")}
+                                          "scan_realism.json", "restraint.json")}
     makers = {
         "completion.md": (completion_page, "completion.json"),
         "scale.md": (scale_page, "scale.json"),
@@ -636,6 +664,7 @@ def pages() -> dict[str, str]:
         "seams.md": (seams_page, "seams.json"),
         "poisson-trim.md": (poisson_page, "poisson-trim.json"),
         "scan-realism.md": (scan_realism_page, "scan_realism.json"),
+        "restraint.md": (restraint_page, "restraint.json"),
     }
     out = {}
     for name, (make, source) in makers.items():
