@@ -69,7 +69,8 @@ def variants(run) -> dict:
     plain = replace(run.completion, allowed=None, confidence=None)
     default = restrain(plain, run.config.restraint)
     return {OURS[0]: run.mesh,
-            OURS[1]: extract_completion_mesh(restrain(plain, RestraintConfig(below_floor=False, behind_voxels=0)),
+            OURS[1]: extract_completion_mesh(restrain(plain, RestraintConfig(min_confidence=0.0, below_floor=False,
+                                                                             behind_voxels=0, wall_height=0.0)),
                                              MeshConfig()),
             OURS[2]: extract_completion_mesh(replace(default, allowed=np.zeros_like(default.allowed)), MeshConfig()),
             OURS[3]: extract_completion_mesh(default, MeshConfig(completion_surface="tdf"))}
@@ -113,6 +114,7 @@ def mesh_scores(mesh, ref, ref_points, input_points, grid, bounds) -> dict:
                                       ref.grids.aligned_from_world, THRESHOLD)
     out.update({f"completed_{k}": v for k, v in scores.items()})
     out.update({f"completed_{k}": v for k, v in hole_scores(mesh.vertices, completed).items()})
+    out.update({f"mesh_{k}": v for k, v in hole_scores(mesh.vertices, mesh.faces).items()})
     return out
 
 

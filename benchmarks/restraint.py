@@ -27,6 +27,7 @@ Writes benchmarks/results/restraint.json and restraint.png, and prints a Markdow
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -242,7 +243,8 @@ def main(argv=None) -> int:
     if (ROOT.parent / "shared" / "data" / "hololens2_000").is_dir():
         sets["HoloLens room"] = hololens(weights)
     sets[f"val split ({args.scenes} scenes)"] = split(args.split_dir, args.scenes, weights)
-    doc = {"weights": str(weights), "split": str(args.split_dir), "split_seed": manifest.get("seed"),
+    digest = hashlib.sha256(b"".join((Path(weights) / f"level{lv}.safetensors").read_bytes() for lv in range(3)))
+    doc = {"weights": str(weights), "weights_sha256": digest.hexdigest(), "split": str(args.split_dir), "split_seed": manifest.get("seed"),
            "scenes": args.scenes, "thresholds": list(THRESHOLDS), "threshold_m": THRESHOLD_M, "sets": sets,
            "chosen": choose(sets), "rule": RULE, "seconds": round(time.perf_counter() - t, 1),
            "machine": cpu_description()}

@@ -377,13 +377,14 @@ def real_scan_page(doc) -> str:
             continue
         rows.append([label, f(r["l1_revealed"]), cm(r["accuracy"]), cm(r["completeness"]), cm(r["chamfer"]),
                      f(r["recall"], percent=True), f(r["fscore"], percent=True), f(r["free_share"], percent=True),
-                     f(r["dropped_share"], percent=True)])
+                     f(r["dropped_share"], percent=True), f(r.get("mesh_small_holes_per_m2"), 2)])
     body += table(["method", "L1 revealed space", "accuracy", "completeness", "Chamfer", "recall", "F-score",
-                   "in observed free space", "observed surface dropped"], rows)
+                   "in observed free space", "observed surface dropped", "small holes per m^2"], rows)
     body += ["", "\"In observed free space\": the share of the mesh's area whose nearest voxel the input observed "
              "as free. \"Dropped\": the share of the fused mesh's surface farther than a voxel from the output. "
              "The pseudo ground truth is a projective TSDF, and it has nothing to compare with where no frame "
-             "looked."]
+             "looked. \"Small holes\": the whole mesh's boundary loops of at most 12 edges (holes of a few voxels, "
+             "such as a lattice that follows the voxel groups leaves) per square metre of it."]
     crows = []
     for key, label in REAL_ROWS:
         r = doc["rows"].get(key)
@@ -399,9 +400,9 @@ def real_scan_page(doc) -> str:
                  "its own accuracy, the share within the threshold of the whole scan's mesh of the points the "
                  "whole scan can confirm or refute (it observed their voxel), and that share of confirmable points; "
                  "the share in space the whole scan saw through (free, 1.5 voxels or more in front of its surface); "
-                 "below its floor and outside the box of what it observed, by more than the threshold; its "
-                 "boundary loops of at most 12 edges (holes of a few voxels) per square metre; and the "
-                 "F-score's gain over the uncompleted input's, in points.", ""]
+                 "below its floor and outside the box of what it observed, by more than the threshold; its own "
+                 "boundary loops of at most 12 edges per square metre (the rims of small completed pieces count "
+                 "too); and the F-score's gain over the uncompleted input's, in points.", ""]
         body += table(["method", "completed (m^2)", "own accuracy", "confirmable", "seen through", "below the floor",
                        "outside the room", "small holes per m^2", "F-score gain"], crows)
     timing = doc.get("timing")
@@ -543,7 +544,7 @@ def headline_block(doc, completion) -> str:
     lines = table(["method"] + [REGIONS[i][1].replace("unk.", "unknown").replace("surf.", "surface") for i in shown],
                   [[label] + [l1_cells(rows.get(key))[i] for i in shown] for key, label in TABLE2])
     lines += ["", f"TDF L1 in voxels (lower is better) on the {doc['split']} split ({doc['scenes']} procedural scenes, "
-              f"seed {doc['data_seed']}), shipped weights; {cpu(doc.get('machine'))}."]
+              f"seed {doc['data_seed']}), the shipped procedural weights; {cpu(doc.get('machine'))}."]
     if completion:
         big = max(completion["sizes"], key=lambda s: s["shape"][0])
         lines += [f"The network completes {shape(big['shape'])} voxels, the largest of the paper's timing sizes, "
@@ -561,7 +562,7 @@ def semantic_class_average(md: str | None) -> str | None:
     return None
 
 
-def model_card_block(levels: list[dict], paper, md: str | None = None) -> str:
+def model_card_block(levels: list[dict], shipped, real) -> str:
     rows = []
     for lv in levels:
         info, cfg = lv["info"], lv["config"]
@@ -586,23 +587,42 @@ def model_card_block(levels: list[dict], paper, md: str | None = None) -> str:
                   f"(seed {fit['seed']}), class-average accuracy on visible voxels "
                   f"{fit['class_avg_accuracy_before']:.1%} before, {fit['class_avg_accuracy_after']:.1%} after (on "
                   "the scenes it was fitted on). Biases: " + ", ".join(bias) + "; the rest 0."]
-    if paper:
-        ours, inp, poisson = (paper["rows"].get(k) or {} for k in ("ours", "input", "poisson"))
-        if ours.get("l1") and inp.get("l1"):
-            o, i = ours["l1"], inp["l1"]
-            text = (f"Test split ({paper['scenes']} scenes, seed {paper['data_seed']}; {cpu(paper.get('machine'))}): "
-                    f"TDF L1 entire {o['entire']:.3f} against the uncompleted input's {i['entire']:.3f} "
-                    f"({o['entire'] / i['entire']:.2f}x), unknown space {o['unknown']:.3f} ({i['unknown']:.3f}), "
-                    f"target surface {o['target_surface']:.3f} ({i['target_surface']:.3f}), predicted surface "
-                    f"{o['predicted_surface']:.3f} ({i['predicted_surface']:.3f})")
-            if poisson.get("l1"):
-                text += f"; Poisson's entire L1 {poisson['l1']['entire']:.3f}"
-            vis = semantic_class_average(md)
-            if vis is not None:
-                text += f"; semantic class-average accuracy on visible voxels {vis}%"
-                if paper.get("paper", {}).get("semantic_vis_class_avg") is not None:
-                    text += f" (the paper's on SUNCG: {100 * paper['paper']['semantic_vis_class_avg']:.1f}%)"
-            lines += ["", text + "."]
+    if shipped:
+        rows = []
+        for name, e in shipped["splits"].items():
+            for target in ("split", "paper"):
+                r = e.get(target)
+                if r is None:
+                    continue
+                c = r.get("completed") or {}
+                rows.append([f"{e['split']} ({e['trajectory']} scans, seed {e['seed']}, {e['scenes']} scenes)",
+                             "the complete scan's" if target == "split" and e["targets"] == "complete-scan"
+                             else "the paper's (complete mesh)",
+                             f"{r['l1']['entire']:.3f} ({r['input_l1']['entire']:.3f}, "
+                             f"{r['l1']['entire'] / r['input_l1']['entire']:.2f}x)",
+                             f(r["semantic_vis_class_avg"], percent=True),
+                             f"{f(r['fscore'], percent=True)} ({100 * r['fscore_gain']:+.1f})" if r.get("fscore") is not None
+                             else "-",
+                             f(c.get("accuracy"), percent=True), f(c.get("seen_free"), percent=True),
+                             f(c.get("below_floor"), percent=True)])
+        lines += ["", f"Evaluated by `benchmarks/shipped_eval.py` ({cpu(shipped.get('machine'))}): `sc-predict` and "
+                  "`sc-eval` with meshes, on each split against its target (TDF L1 in voxels, entire volume, with "
+                  "the uncompleted input's and the ratio; against the complete scan's target on the voxels it knows), "
+                  "semantic class-average accuracy on visible voxels, the mesh's F-score at 5 cm against the complete "
+                  "mesh (its gain over the fused surface's, in points), and the completed surface's own accuracy and "
+                  "shares seen through by the target and below the floor.", ""]
+        lines += table(["split", "target", "TDF L1 (input, ratio)", "semantic acc. (vis)", "F-score (gain)",
+                        "completed: own accuracy", "seen through", "below floor"], rows)
+    if real:
+        r = real["rows"].get("ours (signed surface)") or {}
+        base = real["rows"].get("input (no completion)") or {}
+        if r:
+            lines += ["", f"The HoloLens room (`benchmarks/real_scan.py`, [results/real-scan.md](results/real-scan.md); "
+                      f"{cpu(real.get('machine'))}): F-score at 5 cm {r['fscore']:.1%} against the fused mesh's "
+                      f"{base.get('fscore', float('nan')):.1%}; {r['completed_area_m2']:.1f} m^2 of completed surface, "
+                      f"own accuracy {r['completed_accuracy']:.1%}, {r['completed_seen_free']:.1%} seen through, "
+                      f"{r['completed_below_floor']:.1%} below the floor, {r['completed_outside_room']:.1%} outside "
+                      "the room."]
     return "\n".join(lines) + "\n"
 
 
@@ -689,8 +709,7 @@ def blocks() -> dict[str, str]:
     if paper:
         out["headline"] = headline_block(paper, completion)
     if levels:
-        md_path = RESULTS / "paper_tables.md"
-        out["model-card"] = model_card_block(levels, paper, md_path.read_text() if md_path.is_file() else None)
+        out["model-card"] = model_card_block(levels, load("shipped.json"), load("real_scan.json"))
     return out
 
 

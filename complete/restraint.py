@@ -10,10 +10,12 @@ extraction follows the fused TSDF there). The rules (:class:`RestraintConfig`):
 * **below the floor**: nothing more than ``floor_margin`` voxels below the scan's floor, the lowest
   large upward-facing observed surface (:func:`floor_level`): no scanner sees the underside of a
   floor slab;
-* **behind observed surface**: nothing in the unobserved voxels within ``behind_voxels`` behind
-  a surface the scan observed, along the grid's six axis directions (the grid is gravity-aligned
-  with its walls facing the x and z axes): the back faces of walls and floor slabs, which no camera
-  inside the room sees;
+* **behind observed surface**: nothing within ``behind_voxels`` behind a surface the scan
+  observed, along the grid's six axis directions (the grid is gravity-aligned with its walls
+  facing the x and z axes): the back faces of walls and floor slabs, which no camera inside the
+  room sees; and nothing at any depth behind an observed wall (a vertical surface observed over
+  ``wall_height`` in its column), up to the next observed free space: the floor that a network
+  carries on through a wall;
 * **confidence**: nothing where the prediction is unsure of its surface
   (:func:`surface_confidence` below ``min_confidence``). A deterministic TDF head that cannot
   decide hedges between surface and empty: its TDF stays between 1 and 2 voxels where a sharp
@@ -37,22 +39,27 @@ from reconstruct.types import VoxelGrid
 class RestraintConfig:
     """Where completed surface may stand (see the module docstring)."""
 
-    min_confidence: float = 0.0
-    """Completed surface is kept where :func:`surface_confidence` is at least this (0: everywhere;
-    ``docs/results/restraint.md`` shows the choice)."""
+    min_confidence: float = 0.8
+    """Completed surface is kept where :func:`surface_confidence` is at least this (0: everywhere).
+    The default was chosen for the shipped weights on the HoloLens room and a validation split
+    (``benchmarks/restraint.py``; ``docs/results/restraint.md``)."""
     below_floor: bool = True
     """No completed surface below the scan's floor (:func:`floor_level`)."""
     floor_margin: float = 1.0
     """Voxels below the floor's surface voxel that completed surface may still reach."""
     behind_voxels: int = 4
     """Depth of the band behind observed surfaces where no completed surface stands, voxels (0: none)."""
+    wall_height: float = 0.8
+    """Behind an observed *wall*, no completed surface at any depth (up to the next observed free
+    space): a vertical observed surface that faces the room over at least this height, metres, in
+    its column (0: no such rule)."""
 
     def __post_init__(self):
         if not 0.0 <= self.min_confidence <= 1.0:
             raise InputError(f"min_confidence must be in [0, 1], got {self.min_confidence}")
-        if self.behind_voxels < 0 or self.floor_margin < 0:
-            raise InputError(f"behind_voxels and floor_margin must be at least 0, got {self.behind_voxels} "
-                             f"and {self.floor_margin}")
+        if self.behind_voxels < 0 or self.floor_margin < 0 or self.wall_height < 0:
+            raise InputError(f"behind_voxels, floor_margin and wall_height must be at least 0, got "
+                             f"{self.behind_voxels}, {self.floor_margin} and {self.wall_height}")
 
 
 def observed_surface_free(grid: VoxelGrid) -> tuple[np.ndarray, np.ndarray]:
@@ -100,15 +107,47 @@ SHARP_VOXELS = 1.5
 
 
 def surface_confidence(result) -> np.ndarray:
-    """(X, Y, Z) float32 in [0, 1] on the finest grid: how sharply both the finest level and the next
-    coarser one place a surface there, ``1 - TDF / 1.5`` (each in its own voxels, clipped to [0, 1];
-    the coarser level's voxel holds 2x2x2 of the finest), the smaller of the two."""
-    fine = np.clip(1.0 - np.asarray(result.tdf, np.float32) / SHARP_VOXELS, 0.0, 1.0)
-    if len(result.levels) < 2:
-        return fine
-    coarse = np.clip(1.0 - np.asarray(result.levels[1].tdf, np.float32) / SHARP_VOXELS, 0.0, 1.0)
-    index = [np.minimum(np.arange(n) // 2, m - 1) for n, m in zip(fine.shape, coarse.shape)]
-    return np.minimum(fine, coarse[np.ix_(*index)])
+    """(X, Y, Z) float32 in [0, 1] on the finest grid: how sharply the prediction places a surface
+    there, ``1 - TDF / 1.5`` clipped to [0, 1], the smaller of two readings: the finest level's
+    sharpest voxel in the voxel's 2x2x2 cell (one voxel of each of the 8 voxel groups, so that a
+    group that hedges does not punch a lattice of holes into a surface the others place) and the
+    next coarser level's voxel, which is that cell (each in its own voxels)."""
+    tdf = np.asarray(result.tdf, np.float32)
+    shape = tdf.shape
+    cells = tuple((n + 1) // 2 for n in shape)
+    padded = np.full(tuple(2 * c for c in cells), np.float32(3.0))
+    padded[: shape[0], : shape[1], : shape[2]] = tdf
+    sharpest = padded.reshape(cells[0], 2, cells[1], 2, cells[2], 2).min(axis=(1, 3, 5))
+    cell = np.clip(1.0 - sharpest / SHARP_VOXELS, 0.0, 1.0)
+    if len(result.levels) >= 2:
+        coarse = np.asarray(result.levels[1].tdf, np.float32)
+        reading = np.full(cells, np.float32(3.0))
+        common = tuple(slice(0, min(a, b)) for a, b in zip(cells, coarse.shape))
+        reading[common] = coarse[common]
+        cell = np.minimum(cell, np.clip(1.0 - reading / SHARP_VOXELS, 0.0, 1.0))
+    return cell.repeat(2, 0).repeat(2, 1).repeat(2, 2)[: shape[0], : shape[1], : shape[2]]
+
+
+def behind_walls(grid: VoxelGrid, height_m: float) -> np.ndarray:
+    """(X, Y, Z) bool voxels behind an observed wall, at any depth up to the next observed free voxel,
+    along the grid's horizontal axes (x and z). A wall voxel is an observed surface voxel that
+    observed free space faces along the axis, in a column (x, z) that holds at least ``height_m`` of
+    such voxels facing the same way."""
+    surface, free = observed_surface_free(grid)
+    tall = max(1, int(round(height_m / grid.voxel_size)))
+    behind = np.zeros(grid.shape, bool)
+    for axis in (0, 2):
+        for sign in (1, -1):
+            front = _shifted(free, axis, sign, 1) | _shifted(free, axis, sign, 2)
+            facing = surface & front
+            wall = facing & (facing.sum(axis=1, keepdims=True) >= tall)
+            # along the axis in the direction ``sign``: behind the last wall voxel with no free voxel since
+            flip = (lambda a: np.flip(a, axis)) if sign < 0 else (lambda a: a)
+            index = np.arange(grid.shape[axis]).reshape([-1 if a == axis else 1 for a in range(3)])
+            last_wall = np.maximum.accumulate(np.where(flip(wall), index, -1), axis=axis)
+            last_free = np.maximum.accumulate(np.where(flip(free), index, -1), axis=axis)
+            behind |= flip((last_wall > last_free) & (last_wall >= 0) & (last_wall < index))
+    return behind
 
 
 def restrain(result, config: RestraintConfig):
@@ -123,6 +162,8 @@ def restrain(result, config: RestraintConfig):
             allowed[:, : max(0, int(np.ceil(floor - config.floor_margin)))] = False
     if config.behind_voxels:
         allowed &= ~behind_observed(grid, config.behind_voxels)
+    if config.wall_height:
+        allowed &= ~behind_walls(grid, config.wall_height)
     confidence = surface_confidence(result) if result.confidence is None else result.confidence
     if config.min_confidence > 0:
         allowed &= confidence >= config.min_confidence

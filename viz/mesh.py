@@ -31,9 +31,10 @@ class MeshConfig:
     """Only voxels fused from at least this many frames carry surface (Open3D's default, 3)."""
     min_component_faces: int = 200
     """Connected pieces with fewer faces are dropped as sensor noise (0 keeps everything)."""
-    min_completed_faces: int = 0
+    min_completed_faces: int = 100
     """Pieces of completed surface (the faces with a completed vertex, connected among themselves)
-    with fewer faces are dropped, whether or not they touch observed surface (0 keeps them)."""
+    with fewer faces (about 0.1 m^2 at 4.7 cm) are dropped, whether or not they touch observed
+    surface: the specks a restrained completion leaves (0 keeps them)."""
     color: str = "rgb"
     """Vertex colours of a completed mesh: 'rgb' (the fused colour, carried from the nearest fused
     voxel into completed regions) or 'semantic' (``semantics.PALETTE`` by vertex label). A fused

@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--method ours: keep completed surface in the mesh only where the prediction's confidence in "
                         "it is at least P (default: sc-reconstruct's)")
     p.add_argument("--unrestrained", action="store_true",
-                   help="--method ours: keep completed surface below the floor and just behind observed surfaces "
+                   help="--method ours: keep completed surface below the floor and behind observed surfaces and walls "
                         "in the mesh too")
     p.add_argument("--force", action="store_true", help="write into a prediction folder that already holds files")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
@@ -53,7 +53,7 @@ def run(args) -> int:
 
     restraint = RestraintConfig()
     if args.unrestrained:
-        restraint = replace(restraint, below_floor=False, behind_voxels=0)
+        restraint = replace(restraint, below_floor=False, behind_voxels=0, wall_height=0.0)
     if args.min_confidence is not None:
         restraint = replace(restraint, min_confidence=args.min_confidence)
     t = time.perf_counter()

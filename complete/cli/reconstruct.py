@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "and the next coarser level place a surface there) is at least P, in [0, 1] (default %s; 0 "
                         "keeps all)" % RestraintConfig.min_confidence)
     p.add_argument("--unrestrained", action="store_true",
-                   help="keep completed surface below the scan's floor and just behind observed surfaces too "
+                   help="keep completed surface below the scan's floor and behind observed surfaces and walls too "
                         "(default: dropped)")
     p.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
                    help="known gravity direction in the input's world frame (default: estimated)")
@@ -175,7 +175,7 @@ def pipeline_config(args):
     complete = not args.no_complete
     restraint = RestraintConfig()
     if args.unrestrained:
-        restraint = replace(restraint, below_floor=False, behind_voxels=0)
+        restraint = replace(restraint, below_floor=False, behind_voxels=0, wall_height=0.0)
     if args.min_confidence is not None:
         restraint = replace(restraint, min_confidence=args.min_confidence)
     return PipelineConfig(fusion=fusion, gravity=tuple(args.gravity) if args.gravity else None,

@@ -5,7 +5,7 @@ Metrics, pooled over all scenes by summing, then dividing, and per scene:
 * TDF L1 in voxels on the level-0 grid, both TDFs truncated at 3 voxels, over the regions entire,
   predicted surface, target surface and unknown (:mod:`complete.evaluation.metrics`), for the
   prediction and for the uncompleted input (:func:`~complete.evaluation.metrics.input_tdf`) as a
-  reference;
+  reference; against the complete scan's target, on the voxels it knows;
 * semantic per-class accuracy and IoU with class averages on the vis and int voxel sets
   (:func:`semantics.metrics.semantic_masks`);
 * when the folder has meshes: accuracy, completeness, Chamfer distance, precision, recall and
@@ -161,8 +161,12 @@ def evaluate(pred, data, density: float = MESH_DENSITY, threshold: float = MESH_
         target_tdf = arrays[key(0, f"{prefix}_tdf")].astype(np.float32)
         target_labels = arrays[key(0, f"{prefix}_labels")]
         tdf, labels = read_scene_prediction(pred / name, known.shape)
-        l1 = pooled["l1"].add(tdf, target_tdf, known)
-        base = pooled["input_l1"].add(input_tdf(arrays[key(0, "input_tsdf")], known), target_tdf, known)
+        base_tdf = input_tdf(arrays[key(0, "input_tsdf")], known)
+        scored = np.ones(known.shape, bool)
+        if prefix == "target" and key(0, "target_known") in arrays:  # the complete scan's: where it knows
+            scored = arrays[key(0, "target_known")].astype(bool)
+        l1 = pooled["l1"].add(tdf[scored], target_tdf[scored], known[scored])
+        base = pooled["input_l1"].add(base_tdf[scored], target_tdf[scored], known[scored])
         conf = semantic_confusions(labels, tdf, target_labels, target_tdf, known)
         for n in SEMANTIC_SETS:
             pooled["confusions"][n] += conf[n]

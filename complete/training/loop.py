@@ -184,7 +184,8 @@ def learning_rate(cfg: TrainConfig, step: int) -> float:
 # -- validation --------------------------------------------------------------------------------------
 def validate(net: LevelNet, samples: list[dict], device, numerics: Numerics) -> dict:
     """Autoregressive inference on validation crops: L1 (entire, unknown) of the prediction and of
-    the uncompleted input, and the class-average semantic accuracy on target surface."""
+    the uncompleted input (on the voxels the target knows, for the complete scan's targets), and the
+    class-average semantic accuracy on target surface."""
     from complete.network.hierarchy import LevelRunner
     from semantics.metrics import confusion, summary
 
@@ -201,10 +202,14 @@ def validate(net: LevelNet, samples: list[dict], device, numerics: Numerics) -> 
         result = runner.run(scan, coarse)
         tdf, labels = result.tdf, result.labels
         target, tlab = s["target_tdf"].numpy()[0], s["target_labels"].numpy()
-        known = scan[1] > 0.5
-        ours.add(tdf, target, known)
-        base.add(input_tdf(scan[0] * TRUNCATION, known), target, known)
         conf = conf + confusion(labels, tlab, target < SURFACE_VOXELS)
+        known = scan[1] > 0.5
+        base_tdf = input_tdf(scan[0] * TRUNCATION, known)
+        if "target_known" in s:  # the complete scan's target: scored where it knows the answer
+            scored = s["target_known"].numpy().astype(bool)
+            tdf, target, known, base_tdf = tdf[scored], target[scored], known[scored], base_tdf[scored]
+        ours.add(tdf, target, known)
+        base.add(base_tdf, target, known)
     net.train()
     ours_l1, base_l1 = ours.means(), base.means()
     return {"val_l1": ours_l1["entire"], "val_l1_unknown": ours_l1["unknown"],

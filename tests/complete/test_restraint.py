@@ -3,7 +3,8 @@ floor's level, the band behind observed surfaces, the confidence, and the mesh t
 import numpy as np
 import pytest
 
-from complete.restraint import RestraintConfig, behind_observed, floor_level, restrain, surface_confidence
+from complete.restraint import (RestraintConfig, behind_observed, behind_walls, floor_level, restrain,
+                                surface_confidence)
 from complete.types import CompletionResult, LevelPrediction
 from reconstruct.runtime.errors import InputError
 from reconstruct.types import VoxelGrid
@@ -51,13 +52,37 @@ def test_behind_observed_is_the_band_under_the_floor():
     assert not behind_observed(floor_grid(), 0).any()
 
 
-def test_confidence_is_the_sharpness_of_both_levels():
+def wall_grid(wall: int = 12, height: int = SHAPE[1]) -> VoxelGrid:
+    """A wall at x index ``wall`` seen from x < wall over the lowest ``height`` voxels (above them,
+    open space seen through); unknown behind it."""
+    x = np.arange(SHAPE[0], dtype=np.float32)[:, None, None]
+    tsdf = np.broadcast_to(np.clip(wall - x, -3, 3), SHAPE).astype(np.float32).copy()
+    known = np.broadcast_to(x <= wall + 2, SHAPE).copy()
+    tsdf[:, height:] = 3.0
+    known[:, height:] = True
+    tsdf[~known] = -3.0
+    return VoxelGrid(tsdf, known, 0.05, np.zeros(3))
+
+
+def test_nothing_at_any_depth_behind_an_observed_wall():
+    behind = behind_walls(wall_grid(), 0.8)  # 16 voxels of 5 cm: the wall is just tall enough
+    assert behind[13:].all() and not behind[:13].any()
+    assert not behind_walls(wall_grid(height=10), 0.8).any()  # 50 cm observed: not a wall
+    assert not behind_walls(wall_grid(), 0.85).any()
+
+
+def test_confidence_is_the_sharpness_of_both_levels_per_cell():
     grid = floor_grid()
     result = slab_completion(grid)
     fine = surface_confidence(result)
-    assert fine[0, FLOOR, 0] == pytest.approx(1.0)
-    assert fine[0, FLOOR + 1, 0] == pytest.approx(1 - 1 / 1.5)
-    assert fine[0, FLOOR + 3, 0] == 0.0
+    # FLOOR is even: the cell of y = FLOOR, FLOOR + 1 holds the floor (TDF 0), the next one reads 2 at best
+    assert fine[0, FLOOR, 0] == pytest.approx(1.0) and fine[0, FLOOR + 1, 0] == pytest.approx(1.0)
+    assert fine[0, FLOOR + 2, 0] == 0.0
+    # one voxel group that hedges (TDF 1.2 on every odd x) leaves the floor's confidence whole: no lattice
+    hedged = result.tdf.copy()
+    hedged[1::2, FLOOR] = 1.2
+    patchy = surface_confidence(CompletionResult(hedged, result.labels, grid))
+    assert np.array_equal(patchy[:, FLOOR], fine[:, FLOOR])
     coarse_grid = VoxelGrid(np.zeros((12, 8, 12), np.float32), np.ones((12, 8, 12), bool), 0.1, np.zeros(3))
     unsure = LevelPrediction(np.full((12, 8, 12), 1.2, np.float32), np.zeros((12, 8, 12), np.uint8), coarse_grid)
     both = surface_confidence(CompletionResult(result.tdf, result.labels, grid,
@@ -67,17 +92,18 @@ def test_confidence_is_the_sharpness_of_both_levels():
 
 def test_restrain_bars_below_the_floor_and_keeps_observed_space():
     grid = floor_grid()
-    result = restrain(slab_completion(grid), RestraintConfig(behind_voxels=0))
+    result = restrain(slab_completion(grid), RestraintConfig(behind_voxels=0, min_confidence=0.0))
     assert not result.allowed[:, : FLOOR - 1].any()
     assert result.allowed[:, FLOOR - 1:].all()
     assert result.confidence is not None and result.confidence.shape == SHAPE
-    off = restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0))
+    off = restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0, min_confidence=0.0))
     assert off.allowed.all()
     sure = restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0, min_confidence=0.5))
     assert np.array_equal(sure.allowed, sure.confidence >= 0.5)
 
 
-@pytest.mark.parametrize("bad", [dict(min_confidence=1.5), dict(behind_voxels=-1), dict(floor_margin=-1.0)])
+@pytest.mark.parametrize("bad", [dict(min_confidence=1.5), dict(behind_voxels=-1), dict(floor_margin=-1.0),
+                                 dict(wall_height=-0.5)])
 def test_bad_restraint_settings_fail(bad):
     with pytest.raises(InputError):
         RestraintConfig(**bad)
@@ -88,11 +114,28 @@ def test_the_mesh_has_no_slab_underside_once_restrained():
 
     grid = floor_grid(known_from=FLOOR - 1)  # observed down to just behind the floor: the slab's underside is not
     config = MeshConfig(min_component_faces=0)
-    free = extract_completion_mesh(restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0)),
-                                   config)
+    free = extract_completion_mesh(restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0,
+                                                                                   min_confidence=0.0)), config)
     below = free.vertices[:, 1] < (FLOOR - 1.5) * grid.voxel_size
     assert below.any() and not free.observed[below].any()  # the completion meshes a second floor under the first
-    kept = extract_completion_mesh(restrain(slab_completion(grid), RestraintConfig()), config)
+    kept = extract_completion_mesh(restrain(slab_completion(grid), RestraintConfig(min_confidence=0.0)), config)
     assert len(kept.faces) and not (kept.vertices[:, 1] < (FLOOR - 1.5) * grid.voxel_size).any()
     assert kept.observed.all()  # the observed floor stays, whole
     assert len(kept.faces) >= 0.9 * (SHAPE[0] - 1) * (SHAPE[2] - 1) * 2
+
+
+def test_the_default_threshold_is_the_one_chosen_on_validation_data():
+    """RestraintConfig's default min_confidence is what benchmarks/restraint.py chose for the shipped
+    weights on the HoloLens room and the val split (its rule), and no test split took part."""
+    import json
+    from pathlib import Path
+
+    import hashlib
+
+    from tests.conftest import PACKAGE_WEIGHTS
+
+    doc = json.loads((Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "restraint.json").read_text())
+    assert RestraintConfig().min_confidence == doc["chosen"]
+    shipped = hashlib.sha256(b"".join((PACKAGE_WEIGHTS / f"level{lv}.safetensors").read_bytes() for lv in range(3)))
+    assert doc["weights_sha256"] == shipped.hexdigest()  # measured with the weights that ship
+    assert "test" not in Path(doc["split"]).name and set(doc["sets"]) >= {"HoloLens room"}

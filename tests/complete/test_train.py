@@ -218,10 +218,9 @@ def _cli_configs(*argv):
 def test_each_shipped_recipe_is_what_its_weights_were_trained_with(recipe):
     """Every setting that decides what a level learns, as the shipped levels' JSON records it (the
     folder that ``init`` names by its set's name: a checkout's path differs from the trainer's)."""
-    from complete.network.shipped import weights_folder
     from complete.training.config import RUN_ONLY
 
-    folder = weights_folder(recipe)
+    folder = PACKAGE_WEIGHTS.parent / recipe  # (the tests' SHIPPED points elsewhere: tests/conftest.py)
     configs = _cli_configs("--recipe", recipe)  # every level
     assert [c.level for c in configs] == [2, 1, 0]
     for cfg in configs:
