@@ -17,7 +17,7 @@ extraction follows the fused TSDF there). The rules (:class:`RestraintConfig`):
   ``wall_height`` in its column), up to the next observed free space: the floor that a network
   carries on through a wall;
 * **confidence**: nothing where the prediction is unsure of its surface
-  (:func:`surface_confidence` below ``min_confidence``). A deterministic TDF head that cannot
+  (:func:`surface_confidence` below ``min_confidence``, by cells, closed: :func:`sure_cells`). A deterministic TDF head that cannot
   decide hedges between surface and empty: its TDF stays between 1 and 2 voxels where a sharp
   prediction reaches 0, and the next coarser level disagrees. On the HoloLens room, completed
   vertices whose voxel's predicted TDF is below 0.25 voxels lie within 5 cm of the whole scan's
@@ -111,7 +111,8 @@ def surface_confidence(result) -> np.ndarray:
     there, ``1 - TDF / 1.5`` clipped to [0, 1], the smaller of two readings: the finest level's
     sharpest voxel in the voxel's 2x2x2 cell (one voxel of each of the 8 voxel groups, so that a
     group that hedges does not punch a lattice of holes into a surface the others place) and the
-    next coarser level's voxel, which is that cell (each in its own voxels)."""
+    next coarser level's voxel, which is that cell (each in its own voxels). It is constant over
+    each cell."""
     tdf = np.asarray(result.tdf, np.float32)
     shape = tdf.shape
     cells = tuple((n + 1) // 2 for n in shape)
@@ -150,6 +151,18 @@ def behind_walls(grid: VoxelGrid, height_m: float) -> np.ndarray:
     return behind
 
 
+def sure_cells(confidence: np.ndarray, threshold: float) -> np.ndarray:
+    """(X, Y, Z) bool: the 2x2x2 cells whose confidence reaches ``threshold``, closed (a 3x3x3
+    dilation, then erosion, of the cells): a confidence that wavers about the threshold from cell
+    to cell along a surface would otherwise keep every other cell of it, a lattice of holes."""
+    from scipy import ndimage
+
+    shape = confidence.shape
+    cells = np.asarray(confidence[::2, ::2, ::2]) >= threshold
+    closed = ndimage.binary_closing(np.pad(cells, 1), structure=np.ones((3, 3, 3), bool))[1:-1, 1:-1, 1:-1]
+    return closed.repeat(2, 0).repeat(2, 1).repeat(2, 2)[: shape[0], : shape[1], : shape[2]]
+
+
 def restrain(result, config: RestraintConfig):
     """``result`` (a :class:`~complete.types.CompletionResult`) with ``allowed`` set by ``config``'s
     rules on its grid (combined with any ``allowed`` it had) and ``confidence`` (its own, or
@@ -166,7 +179,7 @@ def restrain(result, config: RestraintConfig):
         allowed &= ~behind_walls(grid, config.wall_height)
     confidence = surface_confidence(result) if result.confidence is None else result.confidence
     if config.min_confidence > 0:
-        allowed &= confidence >= config.min_confidence
+        allowed &= sure_cells(confidence, config.min_confidence)
     return replace(result, allowed=allowed, confidence=confidence)
 
 

@@ -297,7 +297,8 @@ def build_model(cfg: TrainConfig, config: LevelConfig, device, ckpt: dict | None
         start, _ = load_level(cfg.init, cfg.level)
         if start.config != net.config:
             raise InputError(f"{cfg.init}: level {cfg.level}'s architecture differs from the one trained "
-                             f"(--init needs the same preset and settings)")
+                             f"(--init needs the same preset and settings; a recipe that trains from scratch, "
+                             f"such as --recipe procedural, needs none)")
         net.load_state_dict(start.state_dict())
     model = net
     if dist_info.world > 1:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from complete.restraint import (RestraintConfig, behind_observed, behind_walls, floor_level, restrain,
-                                surface_confidence)
+                                sure_cells, surface_confidence)
 from complete.types import CompletionResult, LevelPrediction
 from reconstruct.runtime.errors import InputError
 from reconstruct.types import VoxelGrid
@@ -88,6 +88,12 @@ def test_confidence_is_the_sharpness_of_both_levels_per_cell():
     both = surface_confidence(CompletionResult(result.tdf, result.labels, grid,
                                                levels=(LevelPrediction(result.tdf, result.labels, grid), unsure)))
     assert both.max() == pytest.approx(1 - 1.2 / 1.5, abs=1e-6)  # the coarser level's doubt caps it
+    # a confidence that wavers from cell to cell about the threshold keeps the surface whole, not every other cell
+    wavering = result.tdf.copy()
+    wavering[np.arange(SHAPE[0]) % 4 < 2, FLOOR] = 0.6  # every other cell along x reads 0.6 at best
+    raw = surface_confidence(CompletionResult(wavering, result.labels, grid))[:, FLOOR, 4]
+    assert (raw >= 0.8).any() and (raw < 0.8).any()
+    assert sure_cells(surface_confidence(CompletionResult(wavering, result.labels, grid)), 0.8)[2:-2, FLOOR, 2:-2].all()
 
 
 def test_restrain_bars_below_the_floor_and_keeps_observed_space():
@@ -99,7 +105,7 @@ def test_restrain_bars_below_the_floor_and_keeps_observed_space():
     off = restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0, min_confidence=0.0))
     assert off.allowed.all()
     sure = restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0, min_confidence=0.5))
-    assert np.array_equal(sure.allowed, sure.confidence >= 0.5)
+    assert np.array_equal(sure.allowed, sure_cells(sure.confidence, 0.5)) and not sure.allowed.all()
 
 
 @pytest.mark.parametrize("bad", [dict(min_confidence=1.5), dict(behind_voxels=-1), dict(floor_margin=-1.0),

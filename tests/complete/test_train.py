@@ -182,7 +182,7 @@ def test_two_process_ddp_training(dataset, tmp_path):
         pytest.skip(f"{torchrun} is absent")
     out = tmp_path / "ddp"
     cmd = [str(torchrun), "--nproc-per-node", "2", "--master-port", str(29500 + os.getpid() % 1000),
-           "-m", "complete.cli.train", "--data", str(dataset[0]), "--level", "2", "--preset", "tiny",
+           "-m", "complete.cli.train", "--data", str(dataset[0]), "--recipe", "procedural", "--level", "2", "--preset", "tiny",
            "--out-dir", str(out), "--steps", "2", "--batch", "1", "--crop", "16", "16", "16", "--val-crops", "1"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=Path(__file__).parents[2])

@@ -72,8 +72,8 @@ def test_completion_mesh_is_finished_like_the_fused_mesh():
     tdf[2:4, 2:4, 2:4] = 0.0  # a speck far from the sphere
     labels = np.full(grid.shape, 5, np.uint8)
     completion = CompletionResult(tdf, labels, grid)
-    everything = extract_completion_mesh(completion, MeshConfig(min_component_faces=0))
-    finished = extract_completion_mesh(completion)
+    everything = extract_completion_mesh(completion, MeshConfig(min_component_faces=0, min_completed_faces=0))
+    finished = extract_completion_mesh(completion, MeshConfig(min_completed_faces=0))
     speck = np.linalg.norm(everything.vertices - [0.1, 0.2, 0.3], axis=1) > 0.5
     assert speck.any() and 0 < len(finished.faces) < len(everything.faces)
     assert np.linalg.norm(finished.vertices - [0.1, 0.2, 0.3], axis=1).max() < 0.5
@@ -308,7 +308,8 @@ def test_observed_is_where_the_input_saw_the_surface(surface):
     tdf = ball.tdf.copy()
     tdf[26:29, 26:29, 26:29] = 0.0  # a speck in the fused half's free space (its TSDF reads 3 there)
     completion = type(ball)(tdf, ball.labels, ball.grid)
-    mesh = extract_completion_mesh(completion, MeshConfig(min_component_faces=0, completion_surface=surface))
+    mesh = extract_completion_mesh(completion, MeshConfig(min_component_faces=0, min_completed_faces=0,
+                                                          completion_surface=surface))
     x = _voxel_coords(mesh, completion.grid)
     speck = np.all(x > 24, axis=1)
     seen_side = (x[:, 0] >= BALL_N // 2 + 1) & ~speck
