@@ -595,7 +595,7 @@ def model_card_block(levels: list[dict], shipped, real) -> str:
                 if r is None:
                     continue
                 c = r.get("completed") or {}
-                rows.append([f"{e['split']} ({e['trajectory']} scans, seed {e['seed']}, {e['scenes']} scenes)",
+                rows.append([f"`{e['data']}` ({e['trajectory']} scans, seed {e['seed']}, {e['scenes']} scenes)",
                              "the complete scan's" if target == "split" and e["targets"] == "complete-scan"
                              else "the paper's (complete mesh)",
                              f"{r['l1']['entire']:.3f} ({r['input_l1']['entire']:.3f}, "
