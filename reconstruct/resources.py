@@ -11,7 +11,6 @@ scene, so both are known from the survey: its surface area sizes the pools
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ import numpy as np
 from reconstruct.fusion import FusionConfig, block_bytes, reserved_blocks
 from reconstruct.runtime.errors import InputError
 from reconstruct.runtime.memory import available_memory
+from reconstruct.runtime.outputs import check_writable
 
 log = logging.getLogger(__name__)
 
@@ -183,7 +183,7 @@ def check_output_space(needs: dict) -> None:
         folder = _existing_folder(Path(path))
         folders[folder] = folders.get(folder, 0) + int(size)
     for folder, size in folders.items():
-        _check_writable(folder)
+        check_writable(folder)
         needed = max(size, MIN_FREE_BYTES)
         free = shutil.disk_usage(folder).free
         if free < needed:
@@ -198,16 +198,3 @@ def _existing_folder(path: Path) -> Path:
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent
     return folder
-
-
-def _check_writable(folder: Path) -> None:
-    """Create and remove a file in ``folder``: permissions, read-only file systems and full inode
-    tables all show up here (``os.access`` does not see the latter two, nor applies to root)."""
-    import tempfile
-
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".sc-write-test-", dir=folder)
-    except OSError as err:
-        raise InputError(f"{folder}: cannot write the outputs here ({err.strerror or err})") from None
-    os.close(fd)
-    os.unlink(probe)

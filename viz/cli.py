@@ -119,7 +119,7 @@ def mesh_frame(mesh_path: Path, up: str | None) -> tuple[np.ndarray, str]:
 
 
 def run(args) -> int:
-    from reconstruct.runtime.outputs import write_json
+    from reconstruct.runtime.outputs import outputs_together, write_json
     from viz.export import read_mesh
     from viz.mesh import describe_mesh, mesh_stats
     from viz.render import RenderConfig, render_mesh, require_offscreen
@@ -143,10 +143,11 @@ def run(args) -> int:
         image = with_legend(image, config.background)
     seconds = time.perf_counter() - t
     stats = mesh_stats(mesh)
-    write_png(image, args.out)
-    write_json({"mesh": str(args.mesh), "image": str(args.out), "color": args.color, "frame": frame_source,
-                "aligned_from_world": aligned_from_world, "render": asdict(config), "stats": stats,
-                "seconds": round(seconds, 3)}, sidecar(args.out))
+    with outputs_together(replace=args.force):  # the image and its JSON: both or neither
+        write_png(image, args.out)
+        write_json({"mesh": str(args.mesh), "image": str(args.out), "color": args.color, "frame": frame_source,
+                    "aligned_from_world": aligned_from_world, "render": asdict(config), "stats": stats,
+                    "seconds": round(seconds, 3)}, sidecar(args.out))
     print(f"sc-render: {args.mesh.name}: {describe_mesh(stats)}; {args.view} view {size[0]}x{size[1]} "
           f"({frame_source}) in {seconds:.2f}s -> {args.out}", file=sys.stderr)
     return 0

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from reconstruct.runtime.errors import InputError
-from reconstruct.runtime.outputs import atomic_path, check_new_outputs, sidecar
+from reconstruct.runtime.outputs import atomic_path, check_outputs, sidecar
 from viz.render import RenderConfig, Renderer
 
 TITLE_INPUT = "Fused input"
@@ -105,7 +105,7 @@ def check_png_output(out: Path, force: bool, option: str = "--out") -> None:
     """An image output and its JSON: .png, in an existing folder, not there yet unless ``force``."""
     if out.suffix.lower() != ".png":
         raise InputError(f"{out}: {option} must be a .png file")
-    check_new_outputs(out, sidecar(out), force=force)
+    check_outputs([out, sidecar(out)], force=force)
 
 
 def write_png(image: np.ndarray, path) -> Path:

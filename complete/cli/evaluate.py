@@ -40,15 +40,16 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args) -> int:
     from complete.evaluation.report import report_paths, write_report
     from complete.evaluation.scoring import evaluate
-    from reconstruct.runtime.outputs import check_new_outputs
+    from reconstruct.runtime.outputs import check_outputs, outputs_together
 
     prefix = args.report if args.report is not None else args.pred / "eval"
     if args.report is None and not args.pred.is_dir():
         raise InputError(f"{args.pred}: no such folder (expected a prediction folder written by sc-predict)")
-    check_new_outputs(*report_paths(prefix), force=args.force)
+    check_outputs(report_paths(prefix), force=args.force)
     t = time.perf_counter()
     report = evaluate(args.pred, args.split_dir, density=args.density, threshold=args.threshold, target=args.target)
-    json_path, md_path = write_report(report, prefix)
+    with outputs_together(replace=args.force):
+        json_path, md_path = write_report(report, prefix)
     l1 = report["l1"]
     mesh = report["mesh"]
     tail = f", F-score {mesh['fscore']:.1%} at {mesh['threshold'] * 100:g} cm" if mesh is not None else ""

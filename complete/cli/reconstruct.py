@@ -23,7 +23,7 @@ from pathlib import Path
 from reconstruct.resources import check_output_space, output_bytes
 from reconstruct.runtime.commands import run_command
 from reconstruct.runtime.errors import InputError
-from reconstruct.runtime.outputs import check_new_outputs, sidecar
+from reconstruct.runtime.outputs import check_outputs, outputs_together, sidecar
 
 log = logging.getLogger("sc-reconstruct")
 
@@ -83,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "tinted) | semantic labels (the fused input alone when the run does not complete)")
     p.add_argument("--snapshot-view", default="persp", choices=("top", "persp"),
                    help="camera of --snapshot: bird's-eye (ceiling cut away) or three-quarter (default %(default)s)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing --out, --snapshot and their JSON")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite existing output files (--out, its JSON, --snapshot, the grid files); never a folder")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging: -v lists every frame of a folded warning, -vv for debug")
     return p
 
@@ -105,7 +106,8 @@ def run(args) -> int:
                          f"empty; the scan is too sparse or its depth too noisy")
     image = _snapshot(args, result)
     snapshot = (args.snapshot, image) if image is not None else None
-    record = result.write(args.out, sidecar(args.out), args.save_grids, snapshot)
+    with outputs_together(replace=args.force):  # a run that wrote these outputs meanwhile is not overwritten
+        record = result.write(args.out, sidecar(args.out), args.save_grids, snapshot)
     outputs = f"{args.out}" + (f", {args.snapshot}" if image is not None else "")
     print(f"sc-reconstruct: {result.summary(record['stats'])} -> {outputs} ({sidecar(args.out).name})",
           file=sys.stderr)
@@ -140,14 +142,10 @@ def _check_outputs(args) -> None:
     from viz.export import mesh_format
 
     mesh_format(args.out)
-    check_new_outputs(args.out, sidecar(args.out), force=args.force)
-    if args.snapshot is not None:
-        from viz.snapshot import check_png_output
-
-        check_png_output(args.snapshot, args.force, "--snapshot")
-    if args.save_grids is not None and args.save_grids.exists() and not args.save_grids.is_dir():
-        raise InputError(f"{args.save_grids}: --save-grids must be a folder, and this is a file")
-    check_output_space({path: 0 for path in _outputs(args)})  # writable, with MIN_FREE_BYTES free
+    if args.snapshot is not None and args.snapshot.suffix.lower() != ".png":
+        raise InputError(f"{args.snapshot}: --snapshot must be a .png file")
+    check_outputs(_outputs(args), folders=[args.save_grids] if args.save_grids is not None else [], force=args.force)
+    check_output_space({path: 0 for path in _outputs(args)})  # with MIN_FREE_BYTES free
 
 
 def _check_space(args, config, survey) -> None:

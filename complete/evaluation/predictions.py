@@ -25,7 +25,7 @@ from complete.data.format import TRUNCATION, key
 from complete.data.splits import read_split
 from complete.evaluation.methods import METHODS, MethodOptions, Prediction
 from reconstruct.runtime.errors import InputError
-from reconstruct.runtime.outputs import make_output_folder, outputs_together, write_json, write_npz
+from reconstruct.runtime.outputs import check_outputs, make_output_folder, outputs_together, write_json, write_npz
 from semantics.labels import NUM_CLASSES
 
 #: Version of the prediction folder's layout; folders of another version are refused.
@@ -76,10 +76,12 @@ def produce(data, out, method: str = "ours", options: MethodOptions | None = Non
     entry = METHODS[method]
     split = read_split(data, options.level)
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: --out-dir must be a folder, and this is a file")
     if out.is_dir() and any(out.iterdir()) and not force:
         raise InputError(f"{out}: already holds files; pass --force to overwrite the predictions there")
+    files = [out / shard["file"] for shard in split.shards]
+    if options.mesh:
+        files += [(out / shard["file"]).with_suffix(".ply") for shard in split.shards]
+    check_outputs(files + [out / PREDICTION_JSON], folders=[out], force=True)
     weights = None
     if entry.uses_weights:
         from complete.network.shipped import shipped_weights

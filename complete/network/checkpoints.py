@@ -20,7 +20,7 @@ import torch
 
 from complete.network.level import ARCH_VERSION, LevelConfig, LevelNet
 from reconstruct.runtime.errors import CheckpointError
-from reconstruct.runtime.outputs import atomic_path
+from reconstruct.runtime.outputs import atomic_path, outputs_together
 from semantics.labels import NUM_CLASSES
 
 WEIGHTS_FORMAT = "scancomplete-level-weights"
@@ -43,14 +43,15 @@ def save_level(net: LevelNet, folder, info: dict | None = None) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     tensors, meta = level_files(folder, net.config.level)
     state = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
-    with atomic_path(tensors) as tmp:
-        save_file(state, str(tmp), metadata={"format": WEIGHTS_FORMAT, "level": str(net.config.level)})
     doc = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "arch_version": ARCH_VERSION,
            "config": net.config.to_dict(), "info": info or {}}
     if net.label_bias is not None:
         doc["decode"] = {"label_bias": [float(b) for b in net.label_bias]}
-    with atomic_path(meta) as tmp:
-        Path(tmp).write_text(json.dumps(doc, indent=2))
+    with outputs_together():  # the weights and their JSON: both or neither
+        with atomic_path(tensors) as tmp:
+            save_file(state, str(tmp), metadata={"format": WEIGHTS_FORMAT, "level": str(net.config.level)})
+        with atomic_path(meta) as tmp:
+            Path(tmp).write_text(json.dumps(doc, indent=2))
     return tensors
 
 

@@ -37,7 +37,7 @@ import numpy as np
 from complete.data.format import FORMAT_VERSION, MANIFEST, pack_level
 from complete.synth.pairs import DataConfig, make_pair, sample_crops
 from reconstruct.runtime.errors import InputError
-from reconstruct.runtime.outputs import write_json, write_npz
+from reconstruct.runtime.outputs import check_outputs, write_json, write_npz
 from semantics.labels import CLASSES, NUM_CLASSES
 
 log = logging.getLogger(__name__)
@@ -180,8 +180,7 @@ def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers
         raise InputError(f"--scenes must be at least 1, got {scenes}")
     if workers < 1:
         raise InputError(f"--workers must be at least 1, got {workers}")
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: --out-dir must be a folder, and this is a file")
+    check_outputs([out / MANIFEST] + [out / shard_name(i) for i in range(scenes)], folders=[out], force=True)
     out.mkdir(parents=True, exist_ok=True)
     check_resume(out, split, base_seed, config)
     remove_stale_partials(out)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from reconstruct.runtime.errors import InputError
-from reconstruct.runtime.outputs import check_new_outputs
+from reconstruct.runtime.outputs import check_outputs
 
 
 def preview(seed: int, out: Path, preset: str = "default", force: bool = False) -> Path:
@@ -18,7 +18,7 @@ def preview(seed: int, out: Path, preset: str = "default", force: bool = False) 
 
     if out.suffix.lower() != ".png":
         raise InputError(f"{out}: --preview writes a PNG; expected a .png file name")
-    check_new_outputs(out, force=force)
+    check_outputs([out], force=force)
     require_offscreen()
     from complete.synth.pairs import data_config, make_pair
 

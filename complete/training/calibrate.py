@@ -123,7 +123,11 @@ def calibrate(weights, data, max_scenes: int | None = None, progress: bool | Non
     from complete.network.checkpoints import set_decode
     from complete.network.hierarchy import ScanComplete
 
+    from complete.network.checkpoints import level_files
+    from reconstruct.runtime.outputs import check_outputs
+
     split = read_split(data)
+    check_outputs([level_files(weights, 0)[1]], force=True)  # rewritten with the rule, at the end
     if split.manifest.get("split") == "test":
         raise InputError(f"{split.root}: is a test split; the decision rule is chosen on the validation split only")
     model = ScanComplete.load(weights)

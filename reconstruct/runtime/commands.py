@@ -13,7 +13,7 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
     """A console script's ``main``: parse ``argv``, set up logging (``-v``), call ``run(args)``,
     and turn the toolkit's errors into one line on stderr and an exit code: 2 for bad input (weights
     and checkpoints included), 3 for
-    a missing dependency, 1 for any other toolkit error or running out of memory, 130 when
+    a missing dependency, 1 for any other toolkit error, an unforeseen ``OSError`` or running out of memory, 130 when
     interrupted (SIGINT, Ctrl-C), 143 when terminated (SIGTERM)."""
     import logging
     import sys
@@ -32,6 +32,10 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
         return 3
     except ScanCompleteError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:  # what no check foresaw (a disk that fails mid-run): one line, not a traceback
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"{prog}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 1
     except MemoryError as err:
         print(f"{prog}: error: out of memory ({err or 'an allocation failed'}); use a larger voxel size or "

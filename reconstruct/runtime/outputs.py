@@ -1,10 +1,20 @@
 """Output helpers: every file the toolkit writes appears whole or not at all, and the files of one
-run appear together or not at all (:func:`outputs_together`)."""
+run appear together or not at all (:func:`outputs_together`).
+
+A command checks every path it will write before it reads its input (:func:`check_outputs`): a
+folder where a file goes, a file where a folder goes, a parent that is missing, not a folder or not
+writable, two outputs that are one file. It writes each file under a temporary name beside the
+final one (:func:`atomic_path`), flushed to disk, and publishes them all at the end of its
+:func:`outputs_together` block, holding a lock on each output folder: a file an output replaces is
+kept under a hidden name until every rename has succeeded, and put back if one fails. ``--force``
+replaces files only, never a folder.
+"""
 from __future__ import annotations
 
 import contextlib
 import contextvars
 import json
+import logging
 import os
 import signal
 from dataclasses import dataclass, field
@@ -13,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from reconstruct.runtime.errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -35,15 +47,19 @@ def atomic_path(path):
     path = Path(path)
     if not path.parent.is_dir():
         raise InputError(f"{path}: the output folder {path.parent} does not exist")
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, and a file goes here; give a file name (--force never replaces "
+                         "a folder)")
     tmp = path.with_name(f".{path.name}.partial-{os.getpid()}{path.suffix}")
     staged = _STAGED.get()
     done = False
     try:
         yield tmp
+        _flush(tmp)
         if staged is not None:
             staged.files.append((tmp, path))
         else:
-            os.replace(tmp, path)
+            publish([(tmp, path)])
         done = True
     except OSError as err:
         raise InputError(f"{path}: cannot write it ({err.strerror or err})") from None
@@ -53,11 +69,13 @@ def atomic_path(path):
 
 
 @contextlib.contextmanager
-def outputs_together():
+def outputs_together(replace: bool = True):
     """Files written through :func:`atomic_path` inside the block keep their temporary names until
-    the block completes, and are then renamed together (with SIGINT and SIGTERM held back, so an
-    interrupt cannot split them); if anything stops the block, they are removed, and so are the
-    folders that :func:`make_output_folder` created in it. A nested block joins the outer one."""
+    the block completes, and are then published together by :func:`publish` (with SIGINT and
+    SIGTERM held back, so an interrupt cannot split them); if anything stops the block, they are
+    removed, and so are the folders that :func:`make_output_folder` created in it. With ``replace``
+    False an output that appeared meanwhile (another run's) stops the block instead of being
+    replaced. A nested block joins the outer one."""
     if _STAGED.get() is not None:
         yield
         return
@@ -65,9 +83,7 @@ def outputs_together():
     token = _STAGED.set(staged)
     try:
         yield
-        with _signals_deferred():
-            for tmp, path in staged.files:
-                os.replace(tmp, path)
+        publish(staged.files, replace=replace)
         staged.files.clear()
         staged.folders.clear()
     finally:
@@ -77,6 +93,106 @@ def outputs_together():
         for folder in reversed(staged.folders):
             with contextlib.suppress(OSError):  # not empty: something else wrote there meanwhile
                 folder.rmdir()
+
+
+def publish(files: list[tuple[Path, Path]], replace: bool = True) -> None:
+    """Rename each ``(temporary, final)`` pair into place, all or none: under an exclusive lock on
+    every final folder (a second run publishing to the same outputs waits, so the set that stays
+    is one run's), with SIGINT and SIGTERM held back. A final file that exists is first linked (or
+    copied) to a hidden backup; if any step fails, the files already published are put back as
+    they were and the error is raised. ``replace`` False: an existing final file is an
+    :class:`InputError` (nothing is published)."""
+    if not files:
+        return
+    folders = sorted({Path(os.path.abspath(final)).parent for _, final in files})
+    with _signals_deferred(), _folders_locked(folders):
+        for _, final in files:
+            if final.is_dir():
+                raise InputError(f"{final}: is a folder, and a file goes here; give a file name (--force never "
+                                 "replaces a folder)")
+            if not replace and (final.exists() or final.is_symlink()):
+                raise InputError(f"{final}: already exists (written by another run meanwhile); pass --force to "
+                                 "overwrite it")
+        done: list[tuple[Path, Path | None]] = []
+        final = files[0][1]
+        try:
+            for tmp, final in files:
+                backup = _backup(final)
+                done.append((final, backup))
+                os.replace(tmp, final)
+        except OSError as err:
+            _restore(done)
+            raise InputError(f"{final}: cannot write it ({err.strerror or err}); the outputs are as they were "
+                             "before") from None
+        except BaseException:
+            _restore(done)
+            raise
+        for _, backup in done:
+            if backup is not None:
+                with contextlib.suppress(OSError):
+                    backup.unlink()
+
+
+def _backup(final: Path) -> Path | None:
+    """A hidden second name for the file at ``final`` (a hard link, or a copy where links are not
+    supported), or None when there is none to keep."""
+    if not (final.exists() or final.is_symlink()):
+        return None
+    backup = final.with_name(f".{final.name}.replaced-{os.getpid()}")
+    backup.unlink(missing_ok=True)
+    try:
+        os.link(final, backup, follow_symlinks=False)
+    except OSError:
+        import shutil
+
+        shutil.copy2(final, backup, follow_symlinks=False)
+    return backup
+
+
+def _restore(done: list[tuple[Path, Path | None]]) -> None:
+    """Undo the renames of :func:`publish` that happened, latest first: the replaced file back from
+    its backup, a new file removed. A step that fails is logged, and its backup kept."""
+    for final, backup in reversed(done):
+        try:
+            if backup is not None:
+                os.replace(backup, final)
+                backup.unlink(missing_ok=True)  # still there when the failed rename had left ``final`` as it was
+            else:
+                final.unlink(missing_ok=True)
+        except OSError as err:
+            log.error("%s: could not put the previous file back (%s); it is kept as %s", final,
+                      err.strerror or err, backup)
+
+
+@contextlib.contextmanager
+def _folders_locked(folders: list[Path]):
+    """An exclusive ``flock`` on each of ``folders`` (in a fixed order, so two runs cannot
+    deadlock), where the platform has one."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: publishing is still all or none, but not serialised
+        yield
+        return
+    fds = []
+    try:
+        for folder in folders:
+            fd = os.open(folder, os.O_RDONLY)
+            fds.append(fd)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        for fd in reversed(fds):
+            os.close(fd)  # releases the lock
+
+
+def _flush(path: Path) -> None:
+    """The written file's data on disk before it is renamed into place (a crash after the rename
+    then leaves the new file whole, not empty)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 @contextlib.contextmanager
@@ -125,14 +241,77 @@ def sidecar(path) -> Path:
     return path.with_name(path.name + ".json")
 
 
-def check_new_outputs(*paths, force: bool = False) -> None:
-    """Outputs about to be written: their folder exists, and none is there yet unless ``force``."""
-    first = Path(paths[0])
-    if not first.parent.is_dir():
-        raise InputError(f"{first}: the output folder {first.parent} does not exist")
-    for path in paths:
-        if Path(path).exists() and not force:
+def check_outputs(files=(), folders=(), force: bool = False) -> None:
+    """Every path a command will write, checked before it reads any input; raises an
+    :class:`InputError` naming the first path that is wrong. ``files``: the files, in folders that
+    exist or are among ``folders``; ``folders``: the folders the command creates where missing.
+    Wrong: a folder where a file goes, a file where a folder goes or that should hold an output, a
+    missing folder, a folder that cannot be written, an existing file without ``force``, and two
+    outputs that are one file (the same path, or links to one)."""
+    files, folders = [Path(f) for f in files], [Path(d) for d in folders]
+    made = {Path(os.path.abspath(d)) for d in folders}
+    for folder in folders:
+        if folder.exists() and not folder.is_dir():
+            raise InputError(f"{folder}: is a file, and a folder goes here; give a folder name (--force never "
+                             "replaces a file with a folder)")
+        _check_ancestors(folder)
+    for path in files:
+        if path.is_dir():
+            raise InputError(f"{path}: is a folder, and a file goes here; give a file name (--force never replaces "
+                             "a folder)")
+        parent = path.parent
+        if parent.exists() and not parent.is_dir():
+            raise InputError(f"{parent}: is a file, so {path.name} cannot be written inside it; give a folder")
+        if not parent.exists():
+            if Path(os.path.abspath(parent)) not in made:
+                raise InputError(f"{path}: the output folder {parent} does not exist")
+            _check_ancestors(parent)
+        if (path.exists() or path.is_symlink()) and not force:
             raise InputError(f"{path}: already exists; pass --force to overwrite it")
+    seen: dict = {}
+    for path in files:
+        for identity in _identities(path):
+            if identity in seen and seen[identity] != path:
+                raise InputError(f"{seen[identity]} and {path}: are one file; give each output a path of its own")
+            seen[identity] = path
+    for folder in sorted({_nearest_existing(p) for p in files + folders}):
+        check_writable(folder)
+
+
+def _check_ancestors(folder: Path) -> None:
+    """The nearest existing ancestor of ``folder`` is a folder (one to be created inside)."""
+    ancestor = _nearest_existing(folder)
+    if not ancestor.is_dir():
+        raise InputError(f"{ancestor}: is a file, so the folder {folder} cannot be created inside it")
+
+
+def _nearest_existing(path: Path) -> Path:
+    folder = Path(os.path.abspath(path)).parent if not Path(path).is_dir() else Path(os.path.abspath(path))
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return folder
+
+
+def _identities(path: Path) -> list:
+    """What makes two output paths one file: the resolved path, and the inode of an existing file."""
+    out = [("path", os.path.realpath(path))]
+    with contextlib.suppress(OSError):
+        st = os.stat(path)
+        out.append(("inode", st.st_dev, st.st_ino))
+    return out
+
+
+def check_writable(folder: Path) -> None:
+    """Create and remove a file in ``folder``: permissions, read-only file systems and full inode
+    tables all show up here (``os.access`` does not see the latter two, nor applies to root)."""
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".sc-write-test-", dir=folder)
+    except OSError as err:
+        raise InputError(f"{folder}: cannot write the outputs here ({err.strerror or err})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def write_json(data, path) -> Path:

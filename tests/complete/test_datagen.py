@@ -213,7 +213,7 @@ def test_cli_out_must_be_a_folder(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     assert main(["--out-dir", str(f), "--scenes", "1"]) == 2
-    assert "must be a folder" in capsys.readouterr().err
+    assert "is a file, and a folder goes here" in capsys.readouterr().err
 
 
 def test_preview_shows_the_scene_beside_its_scan(offscreen, tmp_path):

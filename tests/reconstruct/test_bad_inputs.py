@@ -37,6 +37,16 @@ ROWS_TESTED_ELSEWHERE = {
         "tests/complete/test_cli.py::test_damaged_shipped_weights_exit_2_before_fusion",
     "`--color semantic` on a run that does not complete":
         "tests/complete/test_cli.py::test_semantic_colour_without_a_completion_exits_2_before_fusion",
+    "An output that is a folder (`--out`, `--snapshot`), `--force` or not":
+        "tests/complete/test_output_paths.py::test_a_bad_output_path_exits_2_and_leaves_everything_as_it_was",
+    "`--save-grids` naming a file, or an output inside a file":
+        "tests/complete/test_output_paths.py::test_a_bad_output_path_exits_2_and_leaves_everything_as_it_was",
+    "Two outputs that are one file (a link)":
+        "tests/complete/test_output_paths.py::test_a_bad_output_path_exits_2_and_leaves_everything_as_it_was",
+    "A write or rename that fails while the outputs are published":
+        "tests/reconstruct/test_publish.py::test_a_failure_at_any_write_or_rename_leaves_the_folder_as_it_was",
+    "Another run writes the same outputs meanwhile":
+        "tests/reconstruct/test_publish.py::test_two_runs_on_the_same_outputs_leave_one_runs_set",
 }
 
 
