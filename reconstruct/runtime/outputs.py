@@ -246,8 +246,9 @@ def check_outputs(files=(), folders=(), force: bool = False) -> None:
     :class:`InputError` naming the first path that is wrong. ``files``: the files, in folders that
     exist or are among ``folders``; ``folders``: the folders the command creates where missing.
     Wrong: a folder where a file goes, a file where a folder goes or that should hold an output, a
-    missing folder, a folder that cannot be written, an existing file without ``force``, and two
-    outputs that are one file (the same path, or links to one)."""
+    missing folder, a folder that cannot be written, an existing file without ``force`` (and one
+    that is not a regular file, with it), and two outputs that are one file (the same path, or
+    links to one) or one path (a file and a folder)."""
     files, folders = [Path(f) for f in files], [Path(d) for d in folders]
     made = {Path(os.path.abspath(d)) for d in folders}
     for folder in folders:
@@ -266,8 +267,14 @@ def check_outputs(files=(), folders=(), force: bool = False) -> None:
             if Path(os.path.abspath(parent)) not in made:
                 raise InputError(f"{path}: the output folder {parent} does not exist")
             _check_ancestors(parent)
+        if path.exists() and not path.is_file():
+            raise InputError(f"{path}: is not a regular file (a device, pipe or socket); give the name of a file")
         if (path.exists() or path.is_symlink()) and not force:
             raise InputError(f"{path}: already exists; pass --force to overwrite it")
+        for folder in made:
+            if folder == Path(os.path.abspath(path)) or Path(os.path.abspath(path)) in folder.parents:
+                raise InputError(f"{path}: is both an output file and the output folder {folder} (or holds it); "
+                                 "give them different paths")
     seen: dict = {}
     for path in files:
         for identity in _identities(path):

@@ -176,3 +176,12 @@ def test_two_runs_on_the_same_outputs_leave_one_runs_set(tmp_path, scan_frames, 
     with np.load(out / "grids" / "level0.npz") as grid:
         assert int(grid["known"].sum()) == record["known_voxels"]
     assert not [p for p in out.rglob("*") if ".partial-" in p.name or ".replaced-" in p.name]
+
+
+def test_a_file_and_a_folder_on_one_path_or_a_special_file_are_refused(tmp_path):
+    with pytest.raises(InputError, match="is both an output file and the output folder"):
+        outputs.check_outputs([tmp_path / "g.ply", tmp_path / "g.ply" / "level0.npz"], folders=[tmp_path / "g.ply"])
+    os.mkfifo(tmp_path / "pipe.ply")
+    with pytest.raises(InputError, match="is not a regular file"):
+        outputs.check_outputs([tmp_path / "pipe.ply"], force=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe.ply"]
