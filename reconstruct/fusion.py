@@ -405,6 +405,12 @@ class TSDFFusion:
             levels.append(grid)
         return GridHierarchy(tuple(reversed(levels)), self.world_from_aligned.copy())
 
+    def export_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The min and max corner (aligned frame, metres) that :meth:`export` covers by default:
+        the fused surface plus padding. Another fusion exported with these ``bounds`` lands on the
+        same voxels."""
+        return self._export_corners(None, None)
+
     def _export_corners(self, surface: SurfaceSamples | None, bounds) -> tuple[np.ndarray, np.ndarray]:
         """The min and max corner, aligned frame, metres, that the grids cover: ``bounds`` (checked),
         else the fused surface (``surface``, or this fusion's own) plus ``padding``."""

@@ -1,6 +1,8 @@
-"""``sc-datagen``: procedural training data for ScanComplete, or a preview of one scene.
+"""``sc-datagen``: procedural training data for ScanComplete, self-supervised pairs from RGB-D
+sequences, or a preview of one scene.
 
     sc-datagen --out-dir DIR --scenes N --seed S --split train|val|test [--workers K] [--preset NAME]
+    sc-datagen --rgbd SEQ [SEQ ...] --out-dir DIR [--pairs N] [--keep P] [--segments K] [--seed S]
     sc-datagen --preview SEED --out preview.png
 """
 from __future__ import annotations
@@ -19,6 +21,7 @@ log = logging.getLogger("sc-datagen")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from complete.selfsup.pairs import PairConfig
     from complete.synth.datagen import SPLITS
     from complete.synth.pairs import GRID_EXTENTS, TARGETS
     from complete.synth.scan import SCANS
@@ -49,6 +52,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="paper: the TDF of the complete scene mesh (Dai et al. 2018; default); complete-scan: that of "
                         "the surfaces visible from the rooms' free space, with the voxels a complete scan knows and "
                         "the paper's target beside it")
+    r = p.add_argument_group("pairs from RGB-D sequences", "--rgbd: a training folder of self-supervised pairs "
+                             "(input: part of a sequence's frames fused; target: all of them), for sc-train --mix")
+    r.add_argument("--rgbd", type=Path, nargs="+", metavar="SEQ", help="RGB-D sequence folders (any sc-reconstruct "
+                   "layout)")
+    r.add_argument("--pairs", type=int, default=PairConfig.pairs, metavar="N",
+                   help="pairs per sequence (default %(default)s)")
+    r.add_argument("--keep", type=float, default=PairConfig.keep, metavar="P",
+                   help="share of the frames in a pair's input (default %(default)s)")
+    r.add_argument("--segments", type=int, default=PairConfig.segments, metavar="K",
+                   help="the input's frames as K runs of the trajectory (0: scattered; default %(default)s)")
+    r.add_argument("--stride", type=int, default=1, metavar="N", help="read every N-th frame (default 1)")
     p.add_argument("--preview", type=int, default=None, metavar="SEED",
                    help="render the scene of this seed and its partial scan side by side into --out (a PNG)")
     p.add_argument("--force", action="store_true", help="with --preview: overwrite an existing PNG")
@@ -68,6 +82,8 @@ def run(args) -> int:
         return 0
     if args.out_dir is None or args.out is not None:
         raise InputError("sc-datagen writes a split into --out-dir DIR (--out FILE is for --preview)")
+    if args.rgbd is not None:
+        return _pairs(args)
     if args.scenes is None:
         raise InputError("--scenes N is required (or --preview SEED)")
     from complete.synth.datagen import generate
@@ -80,6 +96,27 @@ def run(args) -> int:
     counts = manifest["counts"]
     print(f"sc-datagen: {counts['scenes']} {args.split} scenes, {counts['frames']} frames, crops per level "
           f"{counts['crops']} in {time.perf_counter() - t:.1f} s -> {args.out_dir}", file=sys.stderr)
+    return 0
+
+
+def _pairs(args) -> int:
+    """``--rgbd``: self-supervised pairs (:mod:`complete.selfsup.generate`)."""
+    from complete.pipeline import Pipeline, PipelineConfig
+    from complete.selfsup.generate import generate_pairs
+    from complete.selfsup.pairs import PairConfig
+    from reconstruct.readers import load_frames
+
+    if args.scenes is not None:
+        raise InputError("--rgbd makes --pairs N pairs of each sequence; --scenes is for procedural data")
+    config = PairConfig(keep=args.keep, segments=args.segments, pairs=args.pairs, seed=args.seed)
+    pipeline = Pipeline(PipelineConfig(complete=False))
+    t = time.perf_counter()
+    manifest = generate_pairs(args.out_dir, args.rgbd, lambda path: load_frames(path, stride=args.stride),
+                              lambda frames: pipeline.survey(frames).alignment.world_from_aligned, config,
+                              pipeline.config.fusion)
+    counts = manifest["counts"]
+    print(f"sc-datagen: {counts['scenes']} pairs of {len(args.rgbd)} sequence(s), crops per level {counts['crops']} "
+          f"in {time.perf_counter() - t:.1f} s -> {args.out_dir}", file=sys.stderr)
     return 0
 
 

@@ -50,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", type=Path, metavar="DIR",
                    help="start each level from its weights in DIR (default: the recipe's; for cpu, the shipped "
                         "procedural weights)")
+    p.add_argument("--mix", type=Path, metavar="DIR",
+                   help="a second training split mixed in for the recipe's share of the crops (default DATA/mix; cpu: "
+                        "the paper's procedural data, 40%%, from make data)")
     p.add_argument("--max-scenes", type=int, metavar="N", help="use at most N training scenes")
     s = p.add_argument_group("settings", "each replaces the recipe's value for every level trained")
     s.add_argument("--preset", choices=PRESETS, help="architecture")
@@ -68,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--shared-weights", action="store_true", default=None,
                    help="one trunk for all voxel groups, given the group index")
     s.add_argument("--tdf-head", choices=("deterministic", "probabilistic"))
+    s.add_argument("--mix-share", type=float, metavar="P", help="share of the crops drawn from --mix (0: none)")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -83,7 +87,9 @@ def overrides_from_args(args) -> dict:
         out["coarse"] = str(args.coarse)
     if args.init is not None:
         out["init"] = str(args.init)
-    for name in ("preset", "steps", "batch", "seed", "full_height", "self_feed", "tdf_head"):
+    if args.mix is not None:
+        out["mix"] = str(args.mix)
+    for name in ("preset", "steps", "batch", "seed", "full_height", "self_feed", "tdf_head", "mix_share"):
         if getattr(args, name) is not None:
             out[name] = getattr(args, name)
     if args.crop is not None:

@@ -54,6 +54,8 @@ def cut_sample(arrays: dict, level: int, start, size, coarse: tuple[np.ndarray, 
     if key(level, "target_known") in arrays:  # the complete scan's targets: a loss ignores the rest
         sample["target_known"] = torch.from_numpy(window(arrays[key(level, "target_known")], start, size,
                                                          FILL["target_known"]))
+    if "labeled" in arrays:  # set by the loader: False for a real scan's pair, whose labels are all empty
+        sample["labeled"] = torch.tensor(bool(arrays["labeled"]))
     if coarse is None and key(level + 1, "target_tdf") in arrays:
         coarse = arrays[key(level + 1, "target_tdf")], arrays[key(level + 1, "target_labels")]
     if coarse is not None:
@@ -178,14 +180,21 @@ class RandomCrops(Dataset):
     shift up by 0 to ``jitter_m`` metres (Dai et al. 2018: 0-0.1875 m), in whole voxels at this
     level, even ones below the coarsest level. Crops without surface (target TDF < 1 nowhere) are
     redrawn; with ``object_bias`` > 0 that share of crops is redrawn (up to 8 times) until it
-    holds a non-structural object.
+    holds a non-structural object. ``scene_weights``: the relative chance of each scene (default
+    uniform).
     """
 
     def __init__(self, scenes: list[dict], level: int, size, length: int, seed: int = 0,
                  coarse: list | None = None, jitter_m: float = 0.1875, object_bias: float = 0.5,
-                 coarsest: bool = False):
+                 coarsest: bool = False, scene_weights=None):
         if not scenes:
             raise InputError("RandomCrops needs at least one scene")
+        self.scene_p = None
+        if scene_weights is not None:
+            w = np.asarray(scene_weights, np.float64)
+            if w.shape != (len(scenes),) or (w < 0).any() or w.sum() <= 0:
+                raise InputError(f"RandomCrops: expected {len(scenes)} non-negative scene weights, got {w.shape}")
+            self.scene_p = w / w.sum()
         self.scenes, self.level, self.size = scenes, level, tuple(int(s) for s in size)
         if any(s % 2 for s in self.size):
             raise InputError(f"crop sizes must be even (voxel groups are 2x2x2 cells), got {self.size}")
@@ -214,7 +223,8 @@ class RandomCrops(Dataset):
         want_object = rng.random() < self.object_bias
         best = None
         for attempt in range(8):
-            s = int(rng.integers(len(self.scenes)))
+            s = int(rng.integers(len(self.scenes)) if self.scene_p is None
+                    else rng.choice(len(self.scenes), p=self.scene_p))
             scene = self.scenes[s]
             start = self._draw(rng, scene)
             tdf = window(scene[key(self.level, "target_tdf")], start, self.size, FILL["target_tdf"])

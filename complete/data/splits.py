@@ -13,6 +13,30 @@ from reconstruct.runtime.errors import InputError
 from reconstruct.types import VoxelGrid
 
 
+def read_meta(path) -> dict:
+    """A shard's metadata (reads only that member)."""
+    with np.load(path) as data:
+        return json.loads(str(data["meta"]))
+
+
+def code_version() -> str:
+    """The package version, plus the git commit when running from a checkout."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("scancomplete-toolkit")
+    except PackageNotFoundError:
+        v = "unknown"
+    head = Path(__file__).resolve().parents[2] / ".git"
+    try:
+        ref = (head / "HEAD").read_text().strip()
+        commit = (head / ref[5:]).read_text().strip() if ref.startswith("ref: ") else ref
+        v += f"+g{commit[:10]}"
+    except OSError:
+        pass
+    return v
+
+
 def read_manifest(root) -> dict:
     """The manifest of a dataset folder, checked for its format version."""
     path = Path(root) / MANIFEST

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from complete.data.format import FORMAT_VERSION, MANIFEST, pack_level
+from complete.data.splits import code_version, read_meta
 from complete.synth.pairs import DataConfig, make_pair, sample_crops
 from reconstruct.runtime.errors import InputError
 from reconstruct.runtime.outputs import check_outputs, write_json, write_npz
@@ -93,30 +94,6 @@ def generate_shard(job: ShardJob) -> dict:
     arrays["meta"] = np.array(json.dumps(meta))
     write_npz(arrays, Path(job.out) / shard_name(job.index))
     return meta
-
-
-def read_meta(path) -> dict:
-    """A shard's metadata (reads only that member)."""
-    with np.load(path) as data:
-        return json.loads(str(data["meta"]))
-
-
-def code_version() -> str:
-    """The package version, plus the git commit when running from a checkout."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        v = version("scancomplete-toolkit")
-    except PackageNotFoundError:
-        v = "unknown"
-    head = Path(__file__).resolve().parents[2] / ".git"
-    try:
-        ref = (head / "HEAD").read_text().strip()
-        commit = (head / ref[5:]).read_text().strip() if ref.startswith("ref: ") else ref
-        v += f"+g{commit[:10]}"
-    except OSError:
-        pass
-    return v
 
 
 def write_manifest(out, split: str, base_seed: int, scenes: int, config: DataConfig) -> dict:

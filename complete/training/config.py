@@ -41,6 +41,15 @@ class TrainConfig:
     """Share of crops redrawn until they hold a non-structural object."""
     semantic_weight: float = 1.0
     """Weight of the semantic cross entropy beside the TDF loss."""
+    gain_weight: float = 1.0
+    """Weight in the TDF loss of the target's surface voxels that the input did not observe (the
+    geometry a completion must add; SG-NN weights it up), against 1 for the others."""
+    mix: str | None = None
+    """A second training split (an ``sc-datagen`` folder) whose scenes join ``data``'s, for
+    ``mix_share`` of the crops (default ``DATA/mix``): the paper's procedural data beside handheld
+    scans, so that the weights keep what it taught."""
+    mix_share: float = 0.0
+    """Share of the crops drawn from ``mix``'s scenes (0: ``mix`` unused)."""
     val: str | None = None
     """Validation split folder (default ``DATA/val``)."""
     val_every: int = 250

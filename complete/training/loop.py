@@ -52,6 +52,7 @@ from complete.training.config import RUN_ONLY, TrainConfig
 from complete.training.loss import encode_targets, level_loss
 from complete.training.recipes import Recipe, level_settings
 from reconstruct.runtime.errors import CheckpointError, InputError
+from reconstruct.runtime.outputs import check_outputs, write_json
 from semantics.class_weights import class_weights
 from semantics.labels import SURFACE_VOXELS
 
@@ -73,6 +74,31 @@ def _split_folder(cfg: TrainConfig, split: str) -> Path:
     raise InputError(f"{root}: expected sc-datagen folders {root / split} (or --val-dir for validation)")
 
 
+def _mix_folder(cfg: TrainConfig) -> Path | None:
+    """The split mixed into the training data (``mix``, default ``DATA/mix``), or None
+    (``mix_share`` 0)."""
+    if not cfg.mix_share:
+        return None
+    if not 0 < cfg.mix_share < 1:
+        raise InputError(f"--mix-share must be in [0, 1), got {cfg.mix_share}")
+    root = Path(cfg.mix) if cfg.mix is not None else Path(cfg.data) / "mix"
+    folder = root / "train" if (root / "train" / "manifest.json").exists() else root
+    if not (folder / "manifest.json").exists():
+        raise InputError(f"{root}: expected the sc-datagen split mixed into {cfg.mix_share:.0%} of the crops (make "
+                         "data), found no manifest.json; give another with --mix DIR, or --mix-share 0")
+    return folder
+
+
+def _share_keys(scenes: list[dict], level: int) -> None:
+    """Give every scene the complete scan's known mask where some have one: a scene with the
+    paper's target knows every voxel."""
+    k = key(level, "target_known")
+    if any(k in s for s in scenes):
+        for s in scenes:
+            if k not in s:
+                s[k] = np.ones(s[key(level, "target_tdf")].shape, bool)
+
+
 def load_scenes(folder: Path, level: int, max_scenes: int | None = None,
                 with_coarser: int = 0) -> tuple[list[dict], list[str]]:
     """The whole-scene arrays of ``level`` (and the input volumes of the next ``with_coarser``
@@ -82,6 +108,7 @@ def load_scenes(folder: Path, level: int, max_scenes: int | None = None,
     scenes = []
     for i in range(n):
         arrays = ds.volumes(i, level)
+        arrays["labeled"] = np.bool_(ds.manifest["shards"][i].get("labels", True))  # a real scan's pair: False
         if with_coarser:
             keys = [key(lv, k) for lv in range(level + 1, level + 1 + with_coarser) for k in ("input_tsdf", "known")]
             arrays.update(load_shard(ds.root / ds.shards[i], keys))
@@ -142,6 +169,7 @@ class TrainingData:
     scenes: int  #: training scenes
     train_dir: Path
     manifest: dict  #: the training split's manifest
+    mix: dict | None = None  #: the split mixed in: folder, seed, scenes, share; None when none is
 
 
 def load_data(cfg: TrainConfig, config: LevelConfig, run_dir: Path, device, world: int) -> TrainingData:
@@ -151,9 +179,16 @@ def load_data(cfg: TrainConfig, config: LevelConfig, run_dir: Path, device, worl
     train_dir, val_dir = _split_folder(cfg, "train"), _split_folder(cfg, "val")
     manifest = read_manifest(train_dir)
     scenes, names = load_scenes(train_dir, cfg.level, cfg.max_scenes)
+    mix_dir, weights = _mix_folder(cfg), None
+    if mix_dir is not None:
+        mixed, mix_names = load_scenes(mix_dir, cfg.level, cfg.max_scenes)
+        _share_keys(scenes + mixed, cfg.level)
+        weights = ([(1 - cfg.mix_share) / len(scenes)] * len(scenes) + [cfg.mix_share / len(mixed)] * len(mixed))
+        log.info("level %d: %d scenes of %s mixed in for %.0f%% of the crops", cfg.level, len(mixed), mix_dir,
+                 100 * cfg.mix_share)
     size = tuple(cfg.crop or manifest["config"]["crops"]["sizes"][cfg.level])
     if cfg.full_height:
-        size = full_height_crop(size, scenes, cfg.level)
+        size = full_height_crop(size, scenes + (mixed if mix_dir is not None else []), cfg.level)
     val_ds = CropDataset(val_dir, cfg.level)
     coarse_train = None
     if config.coarse:
@@ -165,15 +200,22 @@ def load_data(cfg: TrainConfig, config: LevelConfig, run_dir: Path, device, worl
         full, _ = load_scenes(train_dir, cfg.level + 1, cfg.max_scenes, with_coarser=cfg.levels - cfg.level - 2)
         coarse_train = _coarse_cache(cfg, run_dir, "train", chain, full, names)
         del full
+        if mix_dir is not None:
+            full, _ = load_scenes(mix_dir, cfg.level + 1, cfg.max_scenes, with_coarser=cfg.levels - cfg.level - 2)
+            coarse_train = coarse_train + _coarse_cache(cfg, run_dir, "mix", chain, full, mix_names)
+            del full
         vscenes, vnames = load_scenes(val_dir, cfg.level + 1, None, with_coarser=cfg.levels - cfg.level - 2)
         val_ds.coarse = dict(zip(vnames, _coarse_cache(cfg, run_dir, "val", chain, vscenes, vnames)))
         del vscenes
     val_samples = [val_ds[i] for i in range(min(cfg.val_crops, len(val_ds)))]
     log.info("level %d: %d training scenes, %d validation crops, loaded in %.1f s", cfg.level, len(scenes),
              len(val_samples), time.perf_counter() - t0)
-    crops = RandomCrops(scenes, cfg.level, size, cfg.steps * cfg.batch * world, cfg.seed, coarse=coarse_train,
-                        jitter_m=cfg.jitter_m, object_bias=cfg.object_bias, coarsest=not config.coarse)
-    return TrainingData(crops, val_samples, size, len(scenes), train_dir, manifest)
+    crops = RandomCrops(scenes + (mixed if mix_dir is not None else []), cfg.level, size,
+                        cfg.steps * cfg.batch * world, cfg.seed, coarse=coarse_train, jitter_m=cfg.jitter_m,
+                        object_bias=cfg.object_bias, coarsest=not config.coarse, scene_weights=weights)
+    mix = None if mix_dir is None else {"folder": str(mix_dir), "seed": read_manifest(mix_dir).get("seed"),
+                                        "scenes": len(mixed), "share": cfg.mix_share}
+    return TrainingData(crops, val_samples, size, len(scenes), train_dir, manifest, mix)
 
 
 def learning_rate(cfg: TrainConfig, step: int) -> float:
@@ -322,10 +364,21 @@ def train_step(cfg: TrainConfig, m: _Model, batch: dict, weights: torch.Tensor, 
             with m.numerics.autocast(device):
                 own = m.net.own_predictions(batch["input"][:k], coarse_k)
             prev = torch.cat([own.to(prev.dtype), prev[k:]])
+        labeled = batch.get("labeled")
+        if labeled is not None and not bool(labeled[k:].all()):
+            # a real scan's pair has no labels: its earlier groups are fed their TDF and the network's own classes
+            idx = k + torch.nonzero(~labeled[k:]).squeeze(1)
+            with m.numerics.autocast(device):
+                own = m.net.own_predictions(batch["input"][idx], batch["coarse"][idx] if "coarse" in batch else None)
+            prev[idx, 1:] = own[:, 1:].to(prev.dtype)
     with m.numerics.autocast(device):
         out = m.model(batch["input"], batch.get("coarse"), prev)
+    geo_weight = None
+    if cfg.gain_weight != 1:  # the target's surface that the input did not observe
+        gained = (batch["target_tdf"][:, 0] < 1) & (batch["input"][:, 1] < 0.5)
+        geo_weight = 1 + (cfg.gain_weight - 1) * gained.float()
     loss, parts = level_loss(m.net, out, batch["target_tdf"], batch["target_labels"], weights, cfg.semantic_weight,
-                             batch.get("target_known"))
+                             batch.get("target_known"), batch.get("labeled"), geo_weight)
     m.optimizer.zero_grad(set_to_none=True)
     if m.scaler is not None:
         m.scaler.scale(loss).backward()
@@ -337,6 +390,15 @@ def train_step(cfg: TrainConfig, m: _Model, batch: dict, weights: torch.Tensor, 
     return {"loss": float(loss.detach()), **parts}
 
 
+def run_outputs(cfg: TrainConfig) -> tuple[list[Path], list[Path]]:
+    """The files and the folders that training ``cfg``'s level writes in its run folder."""
+    out = Path(cfg.out)
+    run_dir = out / f"level{cfg.level}"
+    files = [*level_files(out, cfg.level)] + [run_dir / name for name in (
+        "checkpoint.pt", "log.csv", "config.json", "coarse-train.npz", "coarse-val.npz", "coarse-mix.npz")]
+    return files, [out, run_dir]
+
+
 def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, on_step=None) -> dict:
     """Train level ``cfg.level``; returns the final record (also in ``RUN/levelL.json``).
     ``on_step(step)`` is called after each step (and its checkpoint, if one is due)."""
@@ -344,6 +406,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
 
     dist_info = _init_distributed(cfg.device)
     device, config = _check_config(cfg, dist_info)
+    check_outputs(*run_outputs(cfg), force=True)
     out = Path(cfg.out)
     run_dir = out / f"level{cfg.level}"
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -357,10 +420,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
     log_path = run_dir / "log.csv"
     if dist_info.main:
         _trim_log(log_path, start_step)
-        (run_dir / "config.json").write_text(json.dumps({"train": json.loads(json.dumps(asdict(cfg))),
-                                                         "level": config.to_dict(), "numerics": m.numerics.mode,
-                                                         "crop": list(data.size),
-                                                         "parameters": count_parameters(m.net)}, indent=2))
+        write_json({"train": json.loads(json.dumps(asdict(cfg))), "level": config.to_dict(),
+                    "numerics": m.numerics.mode, "crop": list(data.size), "parameters": count_parameters(m.net)},
+                   run_dir / "config.json")
     bar = tqdm(total=cfg.steps, initial=start_step, desc=f"sc-train level {cfg.level}", unit="step", file=sys.stderr,
                dynamic_ncols=True,
                disable=(not dist_info.main) or (not sys.stderr.isatty() if progress is None else not progress))
@@ -399,7 +461,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
     final = {"steps": cfg.steps, "seconds": round(seconds, 1), "numerics": m.numerics.mode, "crop": list(data.size),
              "parameters": count_parameters(m.net), "train": json.loads(json.dumps(asdict(cfg))),
              "data": {"train": str(data.train_dir), "train_seed": data.manifest.get("seed"), "scenes": data.scenes,
-                      "code_version": data.manifest.get("code_version")},
+                      "code_version": data.manifest.get("code_version"), "mix": data.mix},
              "validation": last_val, "last": record}
     if dist_info.main:
         save_level(m.net.cpu() if device.type != "cpu" else m.net, out, info=final)
@@ -443,13 +505,15 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
     label rule and level 0 was trained, fit it on the validation split (unless the weights carry
     one already). Writes ``RUN/recipe.json``; returns each trained level's final record."""
     from complete.network.checkpoints import read_level_json
-    from reconstruct.runtime.outputs import write_json
 
     if not configs:
         return {}
     out = Path(configs[0].out)
-    out.mkdir(parents=True, exist_ok=True)
     record_path = out / "recipe.json"
+    for cfg in configs:  # every level's outputs, before the first level trains
+        files, folders = run_outputs(cfg)
+        check_outputs(files + [record_path], folders, force=True)
+    out.mkdir(parents=True, exist_ok=True)
     levels = {}
     if record_path.exists():  # a run trained level by level: keep what the earlier levels recorded
         try:

@@ -6,7 +6,7 @@ fits its label rule, and so reproduces the weights that ship with the package (f
 each level's settings).
 
 ``procedural`` trains from scratch on the paper's data (its views and targets); ``cpu`` fine-tunes
-those weights on handheld scans with the targets of a complete scan.
+those weights on handheld scans with the targets of a complete scan, mixed with the paper's data.
 
 The ablations of the paper's Table 1 are recipes too: each trains one level like the
 ``procedural`` recipe with one thing changed, conditioned on its shipped coarser levels.
@@ -69,6 +69,10 @@ class Recipe:
     init_from: str = ""
     """The shipped weights set each level starts from (fine-tuning; ``sc-train --init DIR`` starts
     from a run instead); empty: a seeded random initialisation."""
+    mix_share: float = 0.0
+    """Share of the crops drawn from a second split (``DATA/mix``, or ``sc-train --mix DIR``); 0: none."""
+    mix_data: str = ""
+    """The data of that split: the ``sc-datagen`` commands (``make data-procedural``)."""
 
     def order(self) -> list[int]:
         """The levels in training order: coarsest first."""
@@ -96,16 +100,17 @@ PROCEDURAL = Recipe(
 )
 
 _SCAN = "--scan handheld --targets complete-scan --grid-extent scan"
-_CPU_DATA = (f"sc-datagen --out-dir DATA/train --scenes 200 --seed 0 --split train {_SCAN}; "
+_CPU_DATA = (f"sc-datagen --out-dir DATA/train --scenes 100 --seed 0 --split train {_SCAN}; "
              f"sc-datagen --out-dir DATA/val --scenes 30 --seed 1 --split val {_SCAN}")
 
 #: The shipped weights' recipe: ``procedural`` fine-tuned on handheld scans, against what a
-#: complete scan would show (wall time: ``docs/model-card.md``).
+#: complete scan would show, with the paper's data for 40% of the crops so that what it taught
+#: stays (wall time: ``docs/model-card.md``).
 CPU = Recipe(
     name="cpu",
     description="the shipped weights: procedural's fine-tuned on handheld scans with the targets of a complete "
-                "scan, 3 levels, self-feeding half of each batch, full-height crops at 4.7 cm, label rule "
-                "fitted on 15 val scenes",
+                "scan (60% of the crops) and the paper's data (40%, DATA/mix), 3 levels, self-feeding half of "
+                "each batch, full-height crops at 4.7 cm, label rule fitted on 15 val scenes",
     levels={2: LevelRecipe(steps=400, self_feed=0.5),
             1: LevelRecipe(steps=400, self_feed=0.5),
             0: LevelRecipe(steps=400, self_feed=0.5, full_height=True)},
@@ -113,6 +118,8 @@ CPU = Recipe(
     lr_final=3e-5,
     data=_CPU_DATA,
     init_from="procedural",
+    mix_share=0.4,
+    mix_data="sc-datagen --out-dir DATA/mix --scenes 60 --seed 0 --split train",
 )
 
 
@@ -147,4 +154,4 @@ def level_settings(recipe: Recipe, level: int) -> dict:
     if level not in recipe.levels:
         raise InputError(f"recipe {recipe.name!r} trains levels {recipe.order()}, not level {level}")
     return dict(asdict(recipe.levels[level]), preset=recipe.preset, batch=recipe.batch, lr=recipe.lr,
-                lr_final=recipe.lr_final, seed=recipe.seed, recipe=recipe.name)
+                lr_final=recipe.lr_final, seed=recipe.seed, mix_share=recipe.mix_share, recipe=recipe.name)

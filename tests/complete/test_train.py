@@ -208,6 +208,24 @@ def test_full_height_crops_span_the_tallest_scene():
     assert full_height_crop((32, 64, 32), scenes[:1], 1) == (32, 36, 32)
 
 
+def test_a_mixed_split_gives_its_share_of_the_crops(dataset, tmp_path):
+    """``mix_share`` of the crops come from the mixed-in split's scenes (here the test split's one
+    scene beside the two of train); the run records what it mixed in; without the split, one line."""
+    from complete.data.datasets import RandomCrops
+
+    scenes = [{key(2, "known"): np.zeros((8, 8, 8), bool), key(2, "voxel_size"): np.float32(0.188),
+               key(2, "target_tdf"): np.zeros((8, 8, 8), np.float16)} for _ in range(3)]
+    crops = RandomCrops(scenes, 2, (4, 4, 4), 2000, object_bias=0, coarsest=True, scene_weights=[0.35, 0.35, 0.3])
+    drawn = np.bincount([crops.start_of(i)[0] for i in range(len(crops))], minlength=3) / len(crops)
+    assert drawn == pytest.approx([0.35, 0.35, 0.3], abs=0.04)
+    root = dataset[0]
+    final = train(tiny_config(root, tmp_path / "run", steps=2, mix=str(root / "test"), mix_share=0.3), progress=False)
+    assert final["data"]["mix"] == {"folder": str(root / "test"), "seed": 5, "scenes": 1, "share": 0.3}
+    assert final["data"]["scenes"] == 2
+    with pytest.raises(InputError, match="--mix DIR"):
+        train(tiny_config(root, tmp_path / "none", steps=2, mix_share=0.3), progress=False)
+
+
 def _cli_configs(*argv):
     args = build_parser().parse_args(["--data", "d", "--out-dir", "o", *argv])
     return recipe_configs(get_recipe(args.recipe), args.data, args.out_dir,

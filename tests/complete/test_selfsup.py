@@ -1,0 +1,149 @@
+"""Self-supervised pairs from an RGB-D sequence (complete.selfsup): the input is part of the frames
+fused, the target all of them, on the same voxels; what the target never observed is unknown."""
+import numpy as np
+import pytest
+
+from complete.selfsup.pairs import PairConfig, fuse_sequence, fuse_subset, make_pairs, subset
+from reconstruct.fusion import FusionConfig, TSDFFusion
+
+
+@pytest.fixture(scope="module")
+def sequence(scan_frames):
+    """The 48 rendered frames of the demo room, fused whole (its floor is y = 0: no alignment)."""
+    return fuse_sequence(scan_frames, np.eye(4), FusionConfig(voxel_size=0.094))
+
+
+def test_subsets_are_seeded_runs_of_the_trajectory():
+    config = PairConfig(keep=0.35, segments=3, seed=4)
+    a = subset(100, config, 0)
+    assert np.array_equal(a, subset(100, config, 0)) and not np.array_equal(a, subset(100, config, 1))
+    assert len(a) == 35 and len(np.unique(a)) == 35 and a.min() >= 0 and a.max() < 100
+    assert np.count_nonzero(np.diff(a) > 1) <= 2  # three runs at most
+    scattered = subset(100, PairConfig(segments=0, seed=4), 0)
+    assert len(scattered) == 35 and np.count_nonzero(np.diff(scattered) > 1) > 5
+
+
+def test_the_target_is_the_whole_sequence_fused_and_the_input_part_of_it(sequence, scan_frames):
+    config = PairConfig(pairs=2, keep=0.3)
+    pairs = list(make_pairs(sequence, config))
+    assert [p[0] for p in pairs] == [0, 1]
+    alone = TSDFFusion(sequence.fusion_config, np.eye(4), carve=True)
+    for frame in scan_frames:
+        alone.integrate(frame)
+    whole = alone.export(bounds=alone.export_bounds())
+    for _, frames, arrays, meta in pairs:
+        assert len(frames) == round(0.3 * len(scan_frames)) and meta["labels"] is False
+        again = fuse_subset(sequence, frames)
+        for level, (grid, full) in enumerate(zip(again.levels, whole.levels)):
+            known, target_known = arrays[f"l{level}_known"], arrays[f"l{level}_target_known"]
+            assert known.shape == target_known.shape == full.shape  # one lattice
+            np.testing.assert_array_equal(target_known, full.known)
+            tdf = arrays[f"l{level}_target_tdf"].astype(np.float32)
+            expected = np.minimum(np.abs(full.tsdf[full.known]), 3)
+            np.testing.assert_allclose(tdf[full.known], expected, atol=2e-3)  # float16
+            assert np.all(tdf[~full.known] == 3)
+            np.testing.assert_array_equal(known, grid.known)
+            assert (known & ~target_known).mean() < 0.002  # what part of the frames saw, all of them saw
+            assert target_known.sum() > known.sum()  # and more
+            assert not arrays[f"l{level}_target_labels"].any()
+        gained = (arrays["l0_target_tdf"] < 1) & ~arrays["l0_known"]
+        assert gained.sum() > 0.1 * (arrays["l0_target_tdf"] < 1).sum()
+        assert len(arrays["l0_crops"]) == meta["crops"][0] > 0 and np.all(arrays["l0_crops"] % 2 == 0)
+
+
+def test_bad_pair_settings_are_refused():
+    from reconstruct.runtime.errors import InputError
+
+    with pytest.raises(InputError, match="keep must be in"):
+        PairConfig(keep=1.0)
+    with pytest.raises(InputError, match="pairs >= 1"):
+        PairConfig(pairs=0)
+
+
+def test_sc_datagen_makes_a_resumable_folder_of_pairs(tmp_path, scan_frames, capsys):
+    """``sc-datagen --rgbd``: one shard per pair, indexed by a manifest that training reads; a
+    rerun makes only what is missing; other settings on the same folder are refused."""
+    from complete.cli.datagen import main
+    from complete.data.datasets import SceneDataset
+    from tests.reconstruct.layouts import write_scan
+
+    scan = write_scan(tmp_path, scan_frames[::2])
+    out = tmp_path / "pairs"
+    args = ["--rgbd", str(scan), "--out-dir", str(out), "--pairs", "2", "--keep", "0.4"]
+    assert main(args) == 0
+    assert "2 pairs of 1 sequence(s)" in capsys.readouterr().err
+    data = SceneDataset(out)
+    assert data.shards == ["scene-000000.npz", "scene-000001.npz"]
+    volumes = data.volumes(1, 0)
+    assert volumes["l0_target_known"].sum() > volumes["l0_known"].sum() > 0
+    first = (out / "scene-000000.npz").stat().st_mtime_ns
+    (out / "scene-000001.npz").unlink()
+    assert main(args) == 0
+    assert (out / "scene-000000.npz").stat().st_mtime_ns == first and (out / "scene-000001.npz").exists()
+    assert main(args[:-1] + ["0.5"]) == 2
+    assert "other sequences or settings" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def pairs_folder(tmp_path_factory, scan_frames):
+    """Two pairs of the demo room's frames, as sc-datagen --rgbd writes them."""
+    from complete.cli.datagen import main
+    from tests.reconstruct.layouts import write_scan
+
+    root = tmp_path_factory.mktemp("pairs")
+    scan = write_scan(root, scan_frames[::2])
+    assert main(["--rgbd", str(scan), "--out-dir", str(root / "pairs"), "--pairs", "2"]) == 0
+    return root / "pairs"
+
+
+def test_the_loss_of_a_pair_ignores_what_the_scan_never_observed_and_its_labels(pairs_folder):
+    """A pair's crop: changing its target where the full scan observed nothing, or its labels
+    anywhere, leaves the loss as it was; without the mask and the flag it changes. The surface the
+    input lacks weighs ``geo_weight`` times the rest."""
+    import torch
+
+    from complete.data.datasets import RandomCrops
+    from complete.network.level import LevelNet, preset
+    from complete.training.loop import load_scenes
+    from complete.training.loss import level_loss
+    from semantics.class_weights import class_weights
+
+    scenes, _ = load_scenes(pairs_folder, 2)
+    sample = RandomCrops(scenes, 2, (16, 16, 16), 4, seed=1, object_bias=0, coarsest=True)[0]
+    assert not bool(sample["labeled"]) and not sample["target_known"].all()
+    torch.manual_seed(0)
+    net = LevelNet(preset("tiny", 2))
+    batch = {k: v[None] for k, v in sample.items()}
+    with torch.no_grad():
+        out = net(batch["input"], None, torch.zeros((1, 13) + tuple(batch["input"].shape[2:])))
+    weights = torch.from_numpy(class_weights())
+    known, labeled = batch["target_known"], batch["labeled"]
+    tdf, labels = batch["target_tdf"].clone(), batch["target_labels"].clone()
+    base, parts = level_loss(net, out, tdf, labels, weights, 1.0, known, labeled)
+    assert parts["sem"] == 0
+    tdf[0, 0][~known[0]] = 0.0
+    labels[0][:] = 5
+    moved, _ = level_loss(net, out, tdf, labels, weights, 1.0, known, labeled)
+    assert float(moved) == pytest.approx(float(base), rel=1e-6)
+    assert float(level_loss(net, out, tdf, labels, weights, 1.0, known)[0]) != pytest.approx(float(base), rel=1e-3)
+    assert float(level_loss(net, out, tdf, labels, weights, 1.0, None, labeled)[0]) != pytest.approx(
+        float(base), rel=1e-3)
+    tdf = batch["target_tdf"]
+    gained = (tdf[:, 0] < 1) & (batch["input"][:, 1] < 0.5) & known
+    assert gained.any()
+    heavier, _ = level_loss(net, out, tdf, labels, weights, 1.0, known, labeled, 1 + 2.0 * gained.float())
+    assert float(heavier) > float(base)
+
+
+def test_training_mixes_pairs_with_labelled_data(dataset, pairs_folder, tmp_path):
+    """A level trains on labelled procedural scenes with a real scan's pairs mixed in (no labels,
+    the unseen surface weighted up), and records both."""
+    from complete.training.config import TrainConfig
+    from complete.training.loop import train
+
+    cfg = TrainConfig(data=str(dataset[0]), level=2, out=str(tmp_path / "run"), steps=3, preset="tiny", batch=2,
+                      val_every=3, val_crops=1, checkpoint_every=3, crop=(16, 16, 16), mix=str(pairs_folder),
+                      mix_share=0.5, gain_weight=3.0, self_feed=0.5)
+    final = train(cfg, progress=False)
+    assert final["data"]["mix"]["scenes"] == 2 and final["train"]["gain_weight"] == 3.0
+    assert np.isfinite(final["last"]["loss"])
