@@ -94,6 +94,10 @@ class PipelineConfig:
     """Folder of ScanComplete weights (``level0-2.safetensors`` + ``.json``, as ``sc-train``
     writes); None: those that ship with the package (``complete.network.shipped.SHIPPED``). Missing,
     truncated or mismatched weights raise :class:`CheckpointError` before any frame is read."""
+    adapt: float = 0.0
+    """Seconds of per-scan adaptation before completing: the network fine-tuned on pairs cut from
+    this scan's own frames (:mod:`complete.adapt`); 0: none. Only a ScanComplete
+    completer adapts."""
 
 
 @dataclass(frozen=True)
@@ -126,6 +130,7 @@ class PipelineResult:
     completion: object | None = None  #: complete.CompletionResult, when a completer ran
     _grids: GridHierarchy | None = field(default=None, repr=False)
     weights: str | None = None  #: the folder of the network's weights, when a ScanComplete model completed
+    adaptation: dict | None = None  #: what per-scan adaptation did (``PipelineConfig.adapt``), when it ran
 
     @property
     def grids(self) -> GridHierarchy:
@@ -171,6 +176,7 @@ class PipelineResult:
             "alignment_method": self.alignment.method,
             "completed": self.completion is not None,
             **({"completion": self.completion_stats()} if self.completion is not None else {}),
+            **({"adaptation": self.adaptation} if self.adaptation is not None else {}),
             "seconds": {k: round(v, 3) for k, v in self.timings.items()},
         }
 
@@ -288,6 +294,7 @@ class Pipeline:
 
     def __init__(self, config: PipelineConfig | None = None, completer=None):
         self.config = config or PipelineConfig()
+        self.adaptation: dict | None = None  #: what the last run's adaptation did (PipelineConfig.adapt)
         self._completer = completer
         self._loaded = completer is not None
 
@@ -390,14 +397,17 @@ class Pipeline:
         with _timed(timings, "fuse"):
             fusion = self.fuse(frames, survey, warnings)
         warnings.report(len(frames))
-        step = self._complete if self.completer is not None else self._mesh_blocks
-        meshed = step(fusion, survey.alignment, timings)
+        if self.completer is not None:
+            meshed = self._complete(fusion, survey.alignment, timings, frames)
+        else:
+            meshed = self._mesh_blocks(fusion, survey.alignment, timings)
         log.info("mesh: %d vertices, %d faces", len(meshed.mesh.vertices), len(meshed.mesh.faces))
         # Only a result that can still export its grids keeps the fusion (see PipelineResult).
         export = fusion.export if cfg.grids and meshed.grids is None else None
         weights = getattr(self.completer, "source", None) if meshed.completion is not None else None
         return PipelineResult(meshed.mesh, survey.alignment, timings, fusion.frames_fused, cfg,
-                              meshed.fused_voxels, export, meshed.completion, meshed.grids, weights)
+                              meshed.fused_voxels, export, meshed.completion, meshed.grids, weights,
+                              self.adaptation if cfg.adapt > 0 else None)
 
     def check(self) -> None:
         """Loads the completer (:attr:`completer`) and checks the configuration against it: what
@@ -413,15 +423,26 @@ class Pipeline:
             raise InputError("mesh color 'semantic' colours the mesh by the completion's labels, but this run does not "
                              "complete (completion is off, or no weights ship with this installation); use color 'rgb'")
 
-    def _complete(self, fusion: TSDFFusion, alignment: Alignment, timings: dict) -> _Meshed:
-        """Export, completion, and the mesh of the completed grid."""
+    def _complete(self, fusion: TSDFFusion, alignment: Alignment, timings: dict, frames=()) -> _Meshed:
+        """Export, adaptation (``PipelineConfig.adapt``), completion, and the mesh of the completed grid."""
         from viz.mesh import extract_completion_mesh
 
         fused_voxels = fusion.fused_voxels(0)
         with _timed(timings, "export"):
             grids = fusion.export()
+        completer = self.completer
+        if self.config.adapt > 0:
+            from complete.adapt import AdaptConfig, adapt, scan_pairs
+
+            if not hasattr(completer, "nets"):
+                raise InputError("adapt needs the ScanComplete network as the completer")
+            with _timed(timings, "adapt"):
+                seq = scan_pairs(frames, grids, fusion.config, fusion.export_bounds())
+                completer, report = adapt(completer, seq, AdaptConfig(seconds=self.config.adapt),
+                                          progress=_show_progress(self.config.progress))
+            self.adaptation = report.as_dict()
         with _timed(timings, "complete"):
-            completion = restrain(self.completer.complete(grids), self.config.restraint)
+            completion = restrain(completer.complete(grids), self.config.restraint)
         with _timed(timings, "mesh"):
             mesh = self._in_mesh_frame(extract_completion_mesh(completion, self.config.mesh), alignment)
         return _Meshed(mesh, fused_voxels, grids, completion)

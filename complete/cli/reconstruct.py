@@ -83,6 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "tinted) | semantic labels (the fused input alone when the run does not complete)")
     p.add_argument("--snapshot-view", default="persp", choices=("top", "persp"),
                    help="camera of --snapshot: bird's-eye (ceiling cut away) or three-quarter (default %(default)s)")
+    p.add_argument("--adapt", type=float, default=0.0, metavar="SECONDS",
+                   help="first fine-tune the network on pairs cut from this scan's own frames for at most SECONDS "
+                        "(self-supervised; nothing else is used), then complete with it (default 0: off)")
     p.add_argument("--force", action="store_true",
                    help="overwrite existing output files (--out, its JSON, --snapshot, the grid files); never a folder")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging: -v lists every frame of a folded warning, -vv for debug")
@@ -124,6 +127,8 @@ def _check_args(args) -> None:
         require_offscreen()
     if args.stride < 1:
         raise InputError(f"--stride must be >= 1, got {args.stride}")
+    if not 0 <= args.adapt < float("inf"):
+        raise InputError(f"--adapt must be a number of seconds >= 0, got {args.adapt}")
     if args.depth_scale is not None and not 0 < args.depth_scale < float("inf"):
         raise InputError(f"--depth-scale must be a positive number of raw units per metre, got {args.depth_scale}")
 
@@ -180,7 +185,8 @@ def pipeline_config(args):
                           mesh_frame="aligned" if args.aligned else "world",
                           mesh=MeshConfig(color=args.color, completion_surface=args.surface),
                           grids=args.save_grids is not None or complete, complete=complete,
-                          weights=str(args.weights) if args.weights is not None else None, restraint=restraint)
+                          weights=str(args.weights) if args.weights is not None else None, restraint=restraint,
+                          adapt=args.adapt)
 
 
 def _frames(args):

@@ -147,3 +147,26 @@ def test_training_mixes_pairs_with_labelled_data(dataset, pairs_folder, tmp_path
     final = train(cfg, progress=False)
     assert final["data"]["mix"]["scenes"] == 2 and final["train"]["gain_weight"] == 3.0
     assert np.isfinite(final["last"]["loss"])
+
+
+def test_a_run_adapts_to_its_own_scan_within_its_budget(random_weights, scan_frames):
+    """``PipelineConfig.adapt``: the finest level is fine-tuned on pairs of the scan's own frames
+    for about the budget, the completion uses it, and the model given is left as it was."""
+    import time
+
+    import torch
+
+    from complete.network.hierarchy import ScanComplete
+    from complete.pipeline import Pipeline, PipelineConfig
+
+    model = ScanComplete.load(random_weights)
+    before = {k: v.clone() for k, v in model.nets[0].state_dict().items()}
+    pipeline = Pipeline(PipelineConfig(adapt=6.0, progress=False), completer=model)
+    t = time.perf_counter()
+    result = pipeline.run(scan_frames[::2])
+    assert result.completion is not None and "adapt" in result.timings
+    assert 4.0 <= result.timings["adapt"] <= 6.0 * 1.5  # about the budget (the machine may be busy)
+    report = pipeline.adaptation
+    assert report["steps"] >= 1 and report["pairs"] >= 1 and report["seconds_training"] > 0
+    assert all(torch.equal(v, model.nets[0].state_dict()[k]) for k, v in before.items())
+    assert time.perf_counter() - t < 60

@@ -363,12 +363,13 @@ def test_more_memory_than_available(tmp_path, scan_frames, out_dir, capsys, monk
 
 
 @row("An option out of range (`--stride 0`, `--depth-scale 0`, `--voxel-size 0.0001`, `--max-depth -1`, "
-     "`--min-confidence 1.5`)")
+     "`--min-confidence 1.5`, `--adapt -1`)")
 @pytest.mark.parametrize("option, value, match", [("--stride", "0", "--stride must be >= 1"),
                                                   ("--depth-scale", "0", "--depth-scale must be a positive"),
                                                   ("--voxel-size", "0.0001", "voxel_size must be between"),
                                                   ("--max-depth", "-1", "max_depth must be a positive"),
-                                                  ("--min-confidence", "1.5", "min_confidence must be in")])
+                                                  ("--min-confidence", "1.5", "min_confidence must be in"),
+                                                  ("--adapt", "-1", "--adapt must be a number of seconds")])
 def test_option_out_of_range(tmp_path, scan_frames, out_dir, capsys, option, value, match):
     root = write_scan(tmp_path, scan_frames[:2])
     fails_cleanly(capsys, cli(root, out_dir, option, value), out_dir, match)
