@@ -22,7 +22,7 @@ def test_import_contracts_are_kept():
     run = subprocess.run([linter, "--no-cache"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, f"lint-imports exited {run.returncode}:\n{run.stdout}{run.stderr}"
     assert "0 broken" in run.stdout, run.stdout
-    for contract in ("complete: cli > pipeline > training > evaluation > synth > network > data",
+    for contract in ("complete: cli > pipeline > adapt > training > evaluation > synth | selfsup > network > data",
                      "the network, data and training packages import neither Open3D nor pyrender",
                      "nothing imports a command-line entry point", "the commands are independent of each other"):
         assert contract in " ".join(run.stdout.split()), f"contract {contract!r} was not checked:\n{run.stdout}"
