@@ -45,7 +45,10 @@ def run(args) -> int:
     prefix = args.report if args.report is not None else args.pred / "eval"
     if args.report is None and not args.pred.is_dir():
         raise InputError(f"{args.pred}: no such folder (expected a prediction folder written by sc-predict)")
-    check_outputs(report_paths(prefix), force=args.force)
+    read = [args.pred / "prediction.json", args.split_dir / "manifest.json"]
+    if args.pred.is_dir():
+        read += sorted(args.pred.iterdir())
+    check_outputs(report_paths(prefix), force=args.force, inputs=read)
     t = time.perf_counter()
     report = evaluate(args.pred, args.split_dir, density=args.density, threshold=args.threshold, target=args.target)
     with outputs_together(replace=args.force):

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from complete.data.format import TRUNCATION, key
+from complete.data.format import MANIFEST, TRUNCATION, key
 from complete.data.splits import read_split
 from complete.evaluation.methods import METHODS, MethodOptions, Prediction
 from reconstruct.runtime.errors import InputError
@@ -81,7 +81,8 @@ def produce(data, out, method: str = "ours", options: MethodOptions | None = Non
     files = [out / shard["file"] for shard in split.shards]
     if options.mesh:
         files += [(out / shard["file"]).with_suffix(".ply") for shard in split.shards]
-    check_outputs(files + [out / PREDICTION_JSON], folders=[out], force=True)
+    check_outputs(files + [out / PREDICTION_JSON], folders=[out], force=True,
+                  inputs=[split.root / MANIFEST] + [split.root / shard["file"] for shard in split.shards])
     weights = None
     if entry.uses_weights:
         from complete.network.shipped import shipped_weights

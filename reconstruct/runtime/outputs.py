@@ -241,14 +241,15 @@ def sidecar(path) -> Path:
     return path.with_name(path.name + ".json")
 
 
-def check_outputs(files=(), folders=(), force: bool = False) -> None:
+def check_outputs(files=(), folders=(), force: bool = False, inputs=()) -> None:
     """Every path a command will write, checked before it reads any input; raises an
     :class:`InputError` naming the first path that is wrong. ``files``: the files, in folders that
     exist or are among ``folders``; ``folders``: the folders the command creates where missing.
     Wrong: a folder where a file goes, a file where a folder goes or that should hold an output, a
     missing folder, a folder that cannot be written, an existing file without ``force`` (and one
-    that is not a regular file, with it), and two outputs that are one file (the same path, or
-    links to one) or one path (a file and a folder)."""
+    that is not a regular file, with it), two outputs that are one file (the same path, or links
+    to one) or one path (a file and a folder), and an output that is one of ``inputs`` (the files
+    the command reads: ``--force`` never overwrites them)."""
     files, folders = [Path(f) for f in files], [Path(d) for d in folders]
     made = {Path(os.path.abspath(d)) for d in folders}
     for folder in folders:
@@ -275,6 +276,12 @@ def check_outputs(files=(), folders=(), force: bool = False) -> None:
             if folder == Path(os.path.abspath(path)) or Path(os.path.abspath(path)) in folder.parents:
                 raise InputError(f"{path}: is both an output file and the output folder {folder} (or holds it); "
                                  "give them different paths")
+    read = {identity: Path(p) for p in inputs for identity in _identities(Path(p))}
+    for path in files:
+        for identity in _identities(path):
+            if identity in read:
+                raise InputError(f"{path}: is {read[identity]}, which this command reads; write the output "
+                                 "elsewhere")
     seen: dict = {}
     for path in files:
         for identity in _identities(path):

@@ -20,6 +20,7 @@ KINDS = {
     "unwritable": "An output folder that cannot be written",
     "one-file": "Two outputs that are one file (a link)",
     "exists": "An output file that exists, without `--force`",
+    "input": "An output that is a file the command reads (`--force` or not)",  # test_predictions_never_overwrite...
 }
 
 
@@ -169,3 +170,17 @@ def test_the_table_names_every_kind():
     section = text.split("## Output paths", 1)[1]
     rows = [line.split("|")[1].strip() for line in section.splitlines() if line.startswith("| ") and "---" not in line]
     assert sorted(rows[1:]) == sorted(KINDS.values())  # after the header row
+
+
+def test_predictions_never_overwrite_the_split_they_read(inputs, tmp_path, capsys):
+    """``sc-predict --out-dir`` the split's own folder, with ``--force``: refused, the shards kept."""
+    import shutil
+
+    split = tmp_path / "split"
+    shutil.copytree(inputs["split"], split)
+    before = tree(split)
+    assert _main("sc-predict")(["--split-dir", str(split), "--out-dir", str(split), "--method", "input", "--no-mesh",
+                                "--force"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "which this command reads" in err[0], err
+    assert tree(split) == before

@@ -185,3 +185,13 @@ def test_a_file_and_a_folder_on_one_path_or_a_special_file_are_refused(tmp_path)
     with pytest.raises(InputError, match="is not a regular file"):
         outputs.check_outputs([tmp_path / "pipe.ply"], force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe.ply"]
+
+
+def test_an_output_that_is_an_input_is_refused_even_with_force(tmp_path):
+    (tmp_path / "split").mkdir()
+    shard = tmp_path / "split" / "scene-000000.npz"
+    shard.write_bytes(b"irreplaceable")
+    with pytest.raises(InputError, match="which this command reads"):
+        outputs.check_outputs([tmp_path / "split" / "scene-000000.npz"], folders=[tmp_path / "split"], force=True,
+                              inputs=[shard])
+    assert shard.read_bytes() == b"irreplaceable"
