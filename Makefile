@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 APT_PACKAGES := libusb-1.0-0 libgomp1 libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: setup system venv demo test bench data data-procedural weights weights-procedural ship ablations tables clean
+.PHONY: setup system venv demo test bench data data-procedural weights weights-procedural scans ship ablations tables clean
 
 system:
 	@if command -v apt-get >/dev/null 2>&1; then \
@@ -71,6 +71,16 @@ weights: setup
 PROCEDURAL_RUN ?= runs/procedural
 weights-procedural: setup
 	$(BIN)/sc-train --recipe procedural --data $(PROCEDURAL_DATA) --out-dir $(PROCEDURAL_RUN) --resume
+
+# Your own scans: self-supervised pairs of each RGB-D sequence in SCANS (8 each), then the shipped
+# weights' finest level fine-tuned on them with half of the crops from the labelled data of `make data`
+# (the scans recipe, 300 steps). Resumable. Then: sc-reconstruct --weights $(MINE) ...
+SCANS ?=
+MINE ?= runs/mine
+scans: setup
+	@test -n "$(SCANS)" || { echo 'give the RGB-D sequence folders: make scans SCANS="scan1 scan2 ..."'; exit 2; }
+	$(BIN)/sc-datagen --rgbd $(SCANS) --out-dir $(MINE)/pairs --pairs 8
+	$(BIN)/sc-train --recipe scans --data $(MINE)/pairs --mix $(DATA)/train --val-dir $(DATA)/val --out-dir $(MINE) --resume
 
 # The weights the ablations read as coarser levels, and the ones the paper's tables measure: the
 # procedural weights that ship (PROCEDURAL=runs/procedural measures a run of them instead).

@@ -530,6 +530,8 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
             log.info("level %d: done (%s)", cfg.level, level_files(out, cfg.level)[0])
             continue
         finals[cfg.level] = train(cfg, resume=resume, progress=progress)
+    if recipe.whole_model:
+        _copy_coarse_levels(configs)
     trained_finest = any(c.level == 0 for c in configs)
     if calibrate and trained_finest and recipe.calibration_scenes:
         from complete.training.calibrate import calibrate as fit_label_rule
@@ -538,6 +540,25 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
             cfg0 = next(c for c in configs if c.level == 0)
             fit_label_rule(out, _split_folder(cfg0, "val"), recipe.calibration_scenes, progress=progress)
     return finals
+
+
+def _copy_coarse_levels(configs: list[TrainConfig]) -> None:
+    """The coarser levels a run was conditioned on, copied beside the levels it trained (each file
+    whole, or not at all), so that the run folder is a whole model."""
+    import shutil
+
+    from complete.network.checkpoints import model_levels
+    from reconstruct.runtime.outputs import atomic_path, outputs_together
+
+    out, trained = Path(configs[0].out), {c.level for c in configs}
+    coarse = Path(next((c.coarse for c in configs if c.coarse), configs[0].out))
+    with outputs_together():
+        for level in model_levels(coarse):
+            if level in trained or level_files(out, level)[0].exists():
+                continue
+            for src, dst in zip(level_files(coarse, level), level_files(out, level)):
+                with atomic_path(dst) as tmp:
+                    shutil.copyfile(src, tmp)
 
 
 # -- logs and settings --------------------------------------------------------------------------------

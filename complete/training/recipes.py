@@ -37,6 +37,8 @@ class LevelRecipe:
     """'per-group' or 'shared' trunk weights across the voxel groups."""
     hierarchy: bool = True
     """Condition on the coarser levels' predictions."""
+    gain_weight: float = 1.0
+    """Weight of the target's surface that the input lacks, in the TDF loss."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,9 @@ class Recipe:
     """Share of the crops drawn from a second split (``DATA/mix``, or ``sc-train --mix DIR``); 0: none."""
     mix_data: str = ""
     """The data of that split: the ``sc-datagen`` commands (``make data-procedural``)."""
+    whole_model: bool = False
+    """Copy the coarser levels (``coarse_from``) into the run folder beside the levels trained,
+    so that it is a whole model (``sc-reconstruct --weights RUN``)."""
 
     def order(self) -> list[int]:
         """The levels in training order: coarsest first."""
@@ -123,6 +128,27 @@ CPU = Recipe(
 )
 
 
+#: Fine-tuning on a user's own scans: the shipped weights' finest level on self-supervised pairs of
+#: their RGB-D sequences (``sc-datagen --rgbd``), half of the crops from labelled data (``--mix``)
+#: so that the labels and what the procedural scenes taught stay; the coarser levels are the
+#: shipped ones.
+SCANS = Recipe(
+    name="scans",
+    description="your own scans: the shipped cpu weights' finest level fine-tuned on pairs of your RGB-D sequences "
+                "(sc-datagen --rgbd; the surface a pair's input lacks weighted 3x), half of the crops from labelled "
+                "data (--mix, e.g. data/scan/train), label rule refitted on 15 scenes of --val-dir",
+    levels={0: LevelRecipe(steps=300, self_feed=0.5, full_height=True, gain_weight=3.0)},
+    lr=1e-4,
+    lr_final=1e-5,
+    data="sc-datagen --rgbd SEQ [SEQ ...] --out-dir DATA --pairs 8",
+    coarse_from="cpu",
+    init_from="cpu",
+    mix_share=0.5,
+    mix_data="make data (data/scan/train), or any labelled sc-datagen split",
+    whole_model=True,
+)
+
+
 def _ablation(name: str, level: int, description: str, **changes) -> Recipe:
     base = PROCEDURAL.levels[level]
     fields = asdict(base) | changes
@@ -134,6 +160,7 @@ def _ablation(name: str, level: int, description: str, **changes) -> Recipe:
 RECIPES: dict[str, Recipe] = {r.name: r for r in (
     CPU,
     PROCEDURAL,
+    SCANS,
     _ablation("non-autoregressive", 1, "level 1 of procedural, all voxel groups in one pass", autoregressive=False,
               self_feed=0.0),
     _ablation("probabilistic", 1, "level 1 of procedural, the TDF as 32 bins", tdf_head="probabilistic"),

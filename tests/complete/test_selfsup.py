@@ -1,5 +1,7 @@
 """Self-supervised pairs from an RGB-D sequence (complete.selfsup): the input is part of the frames
 fused, the target all of them, on the same voxels; what the target never observed is unknown."""
+import json
+
 import numpy as np
 import pytest
 
@@ -170,3 +172,52 @@ def test_a_run_adapts_to_its_own_scan_within_its_budget(random_weights, scan_fra
     assert report["steps"] >= 1 and report["pairs"] >= 1 and report["seconds_training"] > 0
     assert all(torch.equal(v, model.nets[0].state_dict()[k]) for k, v in before.items())
     assert time.perf_counter() - t < 60
+
+
+def test_an_interrupted_adaptation_leaves_nothing(random_weights, scan_frames, tmp_path):
+    """Ctrl-C during ``--adapt``: exit 130, one line, and the output folder stays empty."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+    from tests.reconstruct.layouts import write_scan
+
+    scan = write_scan(tmp_path, scan_frames[::4])
+    out = tmp_path / "out"
+    out.mkdir()
+    args = ["--rgbd", str(scan), "--out", str(out / "m.ply"), "--weights", str(random_weights), "--adapt", "120"]
+    process = subprocess.Popen([sys.executable, "-m", "tests.reconstruct.interruptible", "adapt", *args], cwd=REPO,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "PYTHONPATH": str(REPO)})
+    try:
+        assert process.stdout.readline().strip() == "adapt", process.communicate(timeout=60)[1]
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=60)
+    finally:
+        process.kill()
+        process.wait()
+    assert process.returncode == 130, err
+    assert err.strip().splitlines()[-1].startswith("sc-reconstruct: interrupted"), err
+    assert list(out.iterdir()) == []
+
+
+def test_sc_train_fine_tunes_weights_on_pairs_into_a_whole_model(dataset, pairs_folder, random_weights, tmp_path,
+                                                                   capsys):
+    """``sc-train --recipe scans``: the finest level on pairs mixed with labelled data, from the
+    given weights; the run folder is a whole model that sc-reconstruct --weights loads."""
+    from complete.cli.train import main
+    from complete.network.hierarchy import ScanComplete
+
+    run = tmp_path / "mine"
+    assert main(["--recipe", "scans", "--data", str(pairs_folder), "--mix", str(dataset[0] / "train"), "--val-dir",
+                 str(dataset[0] / "val"), "--out-dir", str(run), "--init", str(random_weights), "--coarse",
+                 str(random_weights), "--preset", "tiny", "--steps", "2", "--batch", "2", "--crop", "16", "16", "16",
+                 "--val-crops", "1", "--val-every", "2", "--checkpoint-every", "2"]) == 0
+    capsys.readouterr()
+    model = ScanComplete.load(run)
+    assert model.levels == 3 and model.nets[0].label_bias is not None  # the label rule, refitted
+    info = json.loads((run / "level0.json").read_text())["info"]
+    assert info["data"]["mix"]["share"] == 0.5 and info["train"]["gain_weight"] == 3.0
+    assert (run / "level1.safetensors").read_bytes() == (random_weights / "level1.safetensors").read_bytes()

@@ -309,3 +309,13 @@ def test_a_recipe_trains_every_level_coarsest_first_then_its_label_rule(dataset,
     assert main(["--data", str(root), "--out-dir", str(out), "--recipe", "procedural", "--resume", *TINY_CLI]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("level*.safetensors")} == stamps
     assert "steps" not in capsys.readouterr().err.replace("levels [2, 1, 0]", "")
+
+
+def test_the_scans_recipe_fine_tunes_the_shipped_finest_level_on_pairs():
+    """``--recipe scans``: level 0 alone, from the shipped cpu weights and conditioned on their
+    coarser levels, with the unseen surface weighted up and half of the crops from labelled data."""
+    from complete.network import shipped
+
+    (cfg,) = _cli_configs("--recipe", "scans", "--mix", "data/scan/train")
+    assert cfg.level == 0 and cfg.gain_weight == 3.0 and cfg.mix_share == 0.5 and cfg.mix == "data/scan/train"
+    assert Path(cfg.init) == Path(cfg.coarse) == shipped.weights_folder("cpu")

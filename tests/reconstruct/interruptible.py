@@ -5,6 +5,7 @@ stage for real (test_signals.py).
 STAGE ``fuse``: after the first frame of the fusion stage is fused (the survey is done).
 STAGE ``write``: once the mesh's temporary file is written, before it is renamed (the grids,
 when asked for, are written already, under their temporary names).
+STAGE ``adapt``: after the first step of per-scan adaptation (``--adapt``).
 """
 import contextlib
 import sys
@@ -51,6 +52,17 @@ def main(stage: str, argv: list[str]) -> int:
                 _wait_here(stage)
 
         export.atomic_path = written_then_wait
+    elif stage == "adapt":
+        from complete import adapt
+
+        step = adapt._step
+
+        def step_then_wait(*args, **kwargs):
+            loss = step(*args, **kwargs)
+            _wait_here(stage)
+            return loss
+
+        adapt._step = step_then_wait
     else:
         raise SystemExit(f"unknown stage {stage!r}")
     return cli.main(argv)
