@@ -182,7 +182,8 @@ def split(split_dir: Path, scenes: int, weights) -> dict:
 
 #: How the default threshold is chosen from the sets (HoloLens room and validation split together).
 RULE = ("the threshold with the largest mean F-score gain over the sets among those whose completed surface "
-        "is at least 50% accurate on every set (else the most accurate on average)")
+        "is at least 50% accurate, at most 2% in space the reference saw through and at most 3% below the floor or "
+        "outside the room on every set (else the most accurate on average)")
 
 
 def choose(sets: dict) -> float:
@@ -190,7 +191,11 @@ def choose(sets: dict) -> float:
     def mean(t, key):
         return float(np.mean([rows[str(t)][key] for rows in sets.values()]))
 
-    good = [t for t in THRESHOLDS if all(rows[str(t)]["precision"] >= 0.5 for rows in sets.values())]
+    def sound(r: dict) -> bool:
+        return (r["precision"] >= 0.5 and r["seen_free"] <= 0.02
+                and r["below_floor"] + r["outside_room"] <= 0.03)
+
+    good = [t for t in THRESHOLDS if all(sound(rows[str(t)]) for rows in sets.values())]
     if good:
         return max(good, key=lambda t: mean(t, "fscore_gain"))
     return max(THRESHOLDS, key=lambda t: np.nan_to_num(mean(t, "precision"), nan=-1.0))
