@@ -25,7 +25,7 @@ import torch
 from complete.data.datasets import RandomCrops
 from complete.data.format import encode_scan, key
 from complete.selfsup.pairs import PairConfig, SequenceFusion, make_pairs
-from complete.training.loss import encode_targets, level_loss
+from complete.training.loss import encode_targets, gain_weights, level_loss
 from reconstruct.runtime.errors import InputError
 from semantics.class_weights import class_weights
 
@@ -150,9 +150,8 @@ def _step(net, optimizer, batch: dict, weights, k: int, gain_weight: float) -> f
     prev[:, 1:] = own[:, 1:]
     prev[:k] = own[:k]
     out = net(batch["input"], coarse, prev)
-    gained = (batch["target_tdf"][:, 0] < 1) & (batch["input"][:, 1] < 0.5)
     loss, _ = level_loss(net, out, batch["target_tdf"], batch["target_labels"], weights, 1.0, batch["target_known"],
-                         batch["labeled"], 1 + (gain_weight - 1) * gained.float())
+                         batch["labeled"], gain_weights(batch["target_tdf"], batch["input"], gain_weight))
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()

@@ -21,7 +21,7 @@ import numpy as np
 from reconstruct.fusion import FusionConfig, block_bytes, reserved_blocks
 from reconstruct.runtime.errors import InputError
 from reconstruct.runtime.memory import available_memory
-from reconstruct.runtime.outputs import check_writable
+from reconstruct.runtime.outputs import check_writable, existing_folder
 
 log = logging.getLogger(__name__)
 
@@ -180,7 +180,7 @@ def check_output_space(needs: dict) -> None:
     Raises :class:`InputError` naming the folder otherwise."""
     folders: dict[Path, int] = {}
     for path, size in needs.items():
-        folder = _existing_folder(Path(path))
+        folder = existing_folder(Path(path))
         folders[folder] = folders.get(folder, 0) + int(size)
     for folder, size in folders.items():
         check_writable(folder)
@@ -189,12 +189,3 @@ def check_output_space(needs: dict) -> None:
         if free < needed:
             raise InputError(f"{folder}: only {format_bytes(free)} free, and the outputs need about "
                              f"{format_bytes(needed)}; free some space or write elsewhere")
-
-
-def _existing_folder(path: Path) -> Path:
-    """The folder that will hold ``path``: its parent, or the nearest existing ancestor when the
-    parent is created on writing (``--save-grids DIR``)."""
-    folder = path.parent
-    while not folder.exists() and folder != folder.parent:
-        folder = folder.parent
-    return folder

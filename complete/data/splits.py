@@ -10,7 +10,14 @@ import numpy as np
 
 from complete.data.format import COMPLETE_SCAN_KEYS, FORMAT_VERSION, MANIFEST, VOLUME_KEYS, key
 from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.outputs import write_json
 from reconstruct.types import VoxelGrid
+from semantics.labels import CLASSES, NUM_CLASSES
+
+
+def shard_name(index: int) -> str:
+    """The file of scene (or pair) ``index`` in a dataset folder."""
+    return f"scene-{index:06d}.npz"
 
 
 def read_meta(path) -> dict:
@@ -35,6 +42,39 @@ def code_version() -> str:
     except OSError:
         pass
     return v
+
+
+def recorded_manifest(out) -> dict | None:
+    """The manifest already in a folder being generated into, or None when there is none (what a
+    rerun checks its settings against before it adds scenes)."""
+    path = Path(out) / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"{path}: not a readable manifest ({err}); remove it to re-index the folder") from None
+
+
+def write_index(out, scenes: int, split: str, seed, config: dict, levels: int) -> dict:
+    """Index the finished shards among the first ``scenes`` of ``out`` into its manifest (their
+    metadata, counts and summed class histograms, with ``config`` as the folder's settings);
+    returns the manifest."""
+    out = Path(out)
+    shards = [read_meta(out / shard_name(i)) for i in range(scenes) if (out / shard_name(i)).exists()]
+    histogram = np.zeros((levels, NUM_CLASSES), np.int64)
+    for s in shards:
+        histogram += np.asarray(s["class_histogram"], np.int64)
+    manifest = {
+        "format_version": FORMAT_VERSION, "code_version": code_version(), "split": split, "seed": seed,
+        "scenes_requested": scenes, "config": config,
+        "counts": {"scenes": len(shards), "frames": sum(s["frames"] for s in shards),
+                   "crops": [sum(s["crops"][lv] for s in shards) for lv in range(levels)]},
+        "class_histogram": {f"level{lv}": dict(zip(CLASSES, histogram[lv].tolist())) for lv in range(levels)},
+        "shards": shards,
+    }
+    write_json(manifest, out / MANIFEST)
+    return manifest
 
 
 def read_manifest(root) -> dict:

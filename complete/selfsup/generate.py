@@ -18,19 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from complete.data.format import FORMAT_VERSION, MANIFEST
-from complete.data.splits import code_version, read_meta
+from complete.data.format import MANIFEST
+from complete.data.splits import recorded_manifest, shard_name, write_index
 from complete.selfsup.pairs import PairConfig, fuse_sequence, make_pairs
 from reconstruct.fusion import FusionConfig
 from reconstruct.runtime.errors import InputError
-from reconstruct.runtime.outputs import check_outputs, write_json, write_npz
-from semantics.labels import CLASSES, NUM_CLASSES
+from reconstruct.runtime.outputs import check_outputs, write_npz
+from semantics.labels import NUM_CLASSES
 
 log = logging.getLogger(__name__)
-
-
-def shard_name(index: int) -> str:
-    return f"scene-{index:06d}.npz"
 
 
 def folder_config(sequences: Sequence[Path], config: PairConfig, fusion: FusionConfig) -> dict:
@@ -83,28 +79,11 @@ def generate_pairs(out, sequences: Sequence[Path], load: Callable, align: Callab
 
 def write_manifest(out: Path, total: int, config: dict) -> dict:
     """Index the finished pairs in ``out``."""
-    shards = [read_meta(out / shard_name(i)) for i in range(total) if (out / shard_name(i)).exists()]
-    levels = config["fusion"]["levels"]
-    manifest = {
-        "format_version": FORMAT_VERSION, "code_version": code_version(), "split": "train",
-        "seed": config["pairs"]["seed"], "scenes_requested": total, "config": config,
-        "counts": {"scenes": len(shards), "frames": sum(s["frames"] for s in shards),
-                   "crops": [sum(s["crops"][lv] for s in shards) for lv in range(levels)]},
-        "class_histogram": {f"level{lv}": dict.fromkeys(CLASSES, 0) for lv in range(levels)},
-        "shards": shards,
-    }
-    write_json(manifest, out / MANIFEST)
-    return manifest
+    return write_index(out, total, "train", config["pairs"]["seed"], config, config["fusion"]["levels"])
 
 
 def _check_resume(out: Path, wanted: dict) -> None:
-    path = out / MANIFEST
-    if not path.exists():
-        return
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise InputError(f"{path}: not a readable manifest ({err}); remove it to re-index the folder") from None
-    if old.get("config") != wanted:
+    old = recorded_manifest(out)
+    if old is not None and old.get("config") != wanted:
         raise InputError(f"{out}: holds pairs made from other sequences or settings; use another --out-dir, or the "
                          "same sequences and settings to resume")

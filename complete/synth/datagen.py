@@ -34,12 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
-from complete.data.format import FORMAT_VERSION, MANIFEST, pack_level
-from complete.data.splits import code_version, read_meta
+from complete.data.format import MANIFEST, pack_level
+from complete.data.splits import recorded_manifest, shard_name, write_index
 from complete.synth.pairs import DataConfig, make_pair, sample_crops
 from reconstruct.runtime.errors import InputError
-from reconstruct.runtime.outputs import check_outputs, write_json, write_npz
-from semantics.labels import CLASSES, NUM_CLASSES
+from reconstruct.runtime.outputs import check_outputs, write_npz
+from semantics.labels import NUM_CLASSES
 
 log = logging.getLogger(__name__)
 
@@ -52,10 +52,6 @@ def scene_seed(base_seed: int, split: str, index: int) -> int:
         raise InputError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
     state = np.random.SeedSequence([int(base_seed), SPLITS.index(split), int(index)]).generate_state(1)
     return int(state[0])
-
-
-def shard_name(index: int) -> str:
-    return f"scene-{index:06d}.npz"
 
 
 @dataclass(frozen=True)
@@ -98,22 +94,7 @@ def generate_shard(job: ShardJob) -> dict:
 
 def write_manifest(out, split: str, base_seed: int, scenes: int, config: DataConfig) -> dict:
     """Index every finished shard in ``out`` into ``out/manifest.json``; returns the manifest."""
-    out = Path(out)
-    shards = [read_meta(out / shard_name(i)) for i in range(scenes) if (out / shard_name(i)).exists()]
-    levels = config.fusion.levels
-    histogram = np.zeros((levels, NUM_CLASSES), np.int64)
-    for s in shards:
-        histogram += np.asarray(s["class_histogram"], np.int64)
-    manifest = {
-        "format_version": FORMAT_VERSION, "code_version": code_version(), "split": split, "seed": base_seed,
-        "scenes_requested": scenes, "config": asdict(config),
-        "counts": {"scenes": len(shards), "frames": sum(s["frames"] for s in shards),
-                   "crops": [sum(s["crops"][lv] for s in shards) for lv in range(levels)]},
-        "class_histogram": {f"level{lv}": dict(zip(CLASSES, histogram[lv].tolist())) for lv in range(levels)},
-        "shards": shards,
-    }
-    write_json(manifest, out / MANIFEST)
-    return manifest
+    return write_index(out, scenes, split, base_seed, asdict(config), config.fusion.levels)
 
 
 def _with_defaults(recorded: dict, defaults: dict) -> dict:
@@ -130,13 +111,9 @@ def _with_defaults(recorded: dict, defaults: dict) -> dict:
 
 def check_resume(out: Path, split: str, base_seed: int, config: DataConfig) -> None:
     """Refuse to add scenes to a folder generated with another split, seed or config."""
-    path = out / MANIFEST
-    if not path.exists():
+    old = recorded_manifest(out)
+    if old is None:
         return
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise InputError(f"{path}: not a readable manifest ({err}); remove it to re-index the folder") from None
     new_config = json.loads(json.dumps(asdict(config)))
     if isinstance(old.get("config"), dict):  # settings newer than the folder's manifest: their defaults
         old = dict(old, config=_with_defaults(old["config"], json.loads(json.dumps(asdict(DataConfig())))))

@@ -49,7 +49,7 @@ from complete.network.checkpoints import level_files, load_checkpoint, load_leve
 from complete.network.level import LevelConfig, LevelNet, count_parameters
 from complete.network.numerics import Numerics, choose_numerics
 from complete.training.config import RUN_ONLY, TrainConfig
-from complete.training.loss import encode_targets, level_loss
+from complete.training.loss import encode_targets, gain_weights, level_loss
 from complete.training.recipes import Recipe, level_settings
 from reconstruct.runtime.errors import CheckpointError, InputError
 from reconstruct.runtime.outputs import check_outputs, write_json
@@ -179,7 +179,7 @@ def load_data(cfg: TrainConfig, config: LevelConfig, run_dir: Path, device, worl
     train_dir, val_dir = _split_folder(cfg, "train"), _split_folder(cfg, "val")
     manifest = read_manifest(train_dir)
     scenes, names = load_scenes(train_dir, cfg.level, cfg.max_scenes)
-    mix_dir, weights = _mix_folder(cfg), None
+    mix_dir, weights, mixed = _mix_folder(cfg), None, []
     if mix_dir is not None:
         mixed, mix_names = load_scenes(mix_dir, cfg.level, cfg.max_scenes)
         _share_keys(scenes + mixed, cfg.level)
@@ -188,7 +188,7 @@ def load_data(cfg: TrainConfig, config: LevelConfig, run_dir: Path, device, worl
                  100 * cfg.mix_share)
     size = tuple(cfg.crop or manifest["config"]["crops"]["sizes"][cfg.level])
     if cfg.full_height:
-        size = full_height_crop(size, scenes + (mixed if mix_dir is not None else []), cfg.level)
+        size = full_height_crop(size, scenes + mixed, cfg.level)
     val_ds = CropDataset(val_dir, cfg.level)
     coarse_train = None
     if config.coarse:
@@ -210,7 +210,7 @@ def load_data(cfg: TrainConfig, config: LevelConfig, run_dir: Path, device, worl
     val_samples = [val_ds[i] for i in range(min(cfg.val_crops, len(val_ds)))]
     log.info("level %d: %d training scenes, %d validation crops, loaded in %.1f s", cfg.level, len(scenes),
              len(val_samples), time.perf_counter() - t0)
-    crops = RandomCrops(scenes + (mixed if mix_dir is not None else []), cfg.level, size,
+    crops = RandomCrops(scenes + mixed, cfg.level, size,
                         cfg.steps * cfg.batch * world, cfg.seed, coarse=coarse_train, jitter_m=cfg.jitter_m,
                         object_bias=cfg.object_bias, coarsest=not config.coarse, scene_weights=weights)
     mix = None if mix_dir is None else {"folder": str(mix_dir), "seed": read_manifest(mix_dir).get("seed"),
@@ -373,12 +373,9 @@ def train_step(cfg: TrainConfig, m: _Model, batch: dict, weights: torch.Tensor, 
             prev[idx, 1:] = own[:, 1:].to(prev.dtype)
     with m.numerics.autocast(device):
         out = m.model(batch["input"], batch.get("coarse"), prev)
-    geo_weight = None
-    if cfg.gain_weight != 1:  # the target's surface that the input did not observe
-        gained = (batch["target_tdf"][:, 0] < 1) & (batch["input"][:, 1] < 0.5)
-        geo_weight = 1 + (cfg.gain_weight - 1) * gained.float()
     loss, parts = level_loss(m.net, out, batch["target_tdf"], batch["target_labels"], weights, cfg.semantic_weight,
-                             batch.get("target_known"), batch.get("labeled"), geo_weight)
+                             batch.get("target_known"), batch.get("labeled"),
+                             gain_weights(batch["target_tdf"], batch["input"], cfg.gain_weight))
     m.optimizer.zero_grad(set_to_none=True)
     if m.scaler is not None:
         m.scaler.scale(loss).backward()

@@ -19,6 +19,16 @@ def encode_targets(tdf: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     return encode_prediction_t(tdf[:, 0], labels)
 
 
+def gain_weights(tdf: torch.Tensor, scan: torch.Tensor, gain_weight: float) -> torch.Tensor | None:
+    """Per-voxel TDF-loss weights (B, X, Y, Z): ``gain_weight`` on the target's surface (TDF below
+    1 voxel) that the input scan (B, 2, X, Y, Z; channel 1 known) did not observe, 1 elsewhere;
+    None when ``gain_weight`` is 1."""
+    if gain_weight == 1:
+        return None
+    gained = (tdf[:, 0] < 1) & (scan[:, 1] < 0.5)
+    return 1 + (gain_weight - 1) * gained.float()
+
+
 def level_loss(net: LevelNet, out, tdf: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor,
                semantic_weight: float, known: torch.Tensor | None = None, labeled: torch.Tensor | None = None,
                geo_weight: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:

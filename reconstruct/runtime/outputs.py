@@ -300,7 +300,15 @@ def _check_ancestors(folder: Path) -> None:
 
 
 def _nearest_existing(path: Path) -> Path:
-    folder = Path(os.path.abspath(path)).parent if not Path(path).is_dir() else Path(os.path.abspath(path))
+    """The existing folder that is ``path`` or, nearest, above it (absolute)."""
+    path = Path(os.path.abspath(path))
+    return path if path.is_dir() else existing_folder(path)
+
+
+def existing_folder(path: Path) -> Path:
+    """The folder that will hold the file ``path``: its parent, or the nearest existing ancestor
+    when the parent is created on writing (``--save-grids DIR``)."""
+    folder = Path(path).parent
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent
     return folder

@@ -8,7 +8,8 @@ import torch
 
 from complete.cli.datagen import main
 from complete.data.format import FORMAT_VERSION, encode_grid, encode_scan, key
-from complete.synth.datagen import generate, read_meta, scene_seed, shard_name
+from complete.data.splits import read_meta, shard_name
+from complete.synth.datagen import generate, scene_seed
 from reconstruct.runtime.errors import InputError
 from semantics.labels import CLASSES
 from tests.complete.conftest import small_config
