@@ -43,6 +43,7 @@ from complete.restraint import RestraintConfig, restrain
 from reconstruct.frame_warnings import FrameWarnings
 from reconstruct.fusion import FusionConfig, TSDFFusion
 from reconstruct.gravity import Alignment, estimate_alignment
+from reconstruct.poses import POSE_SOURCES, TrackingConfig, Trajectory, estimate_trajectory, with_trajectory
 from reconstruct.grid_files import save_grid
 from reconstruct.resources import MemoryEstimate, check_memory, estimate_memory
 from reconstruct.runtime.errors import CheckpointError, InputError
@@ -66,6 +67,12 @@ class PipelineConfig:
 
     fusion: FusionConfig = field(default_factory=FusionConfig)
     """TSDF fusion and grid export."""
+    poses: str = "file"
+    """Camera poses: 'file', the frames' own (the layout's pose files); 'estimate', tracked from the
+    frames' colour and depth before the survey (:mod:`reconstruct.poses`; frames that cannot be
+    tracked are dropped)."""
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    """How poses are estimated with ``poses='estimate'`` (its ``max_depth`` follows the fusion's)."""
     gravity: tuple[float, float, float] | None = None
     """Known gravity direction in the input's world frame (pointing down); estimated if None."""
     mesh_frame: str = "world"
@@ -131,6 +138,7 @@ class PipelineResult:
     _grids: GridHierarchy | None = field(default=None, repr=False)
     weights: str | None = None  #: the folder of the network's weights, when a ScanComplete model completed
     adaptation: dict | None = None  #: what per-scan adaptation did (``PipelineConfig.adapt``), when it ran
+    trajectory: Trajectory | None = None  #: the camera poses fused (given or estimated), one per frame kept
 
     @property
     def grids(self) -> GridHierarchy:
@@ -177,6 +185,7 @@ class PipelineResult:
             "completed": self.completion is not None,
             **({"completion": self.completion_stats()} if self.completion is not None else {}),
             **({"adaptation": self.adaptation} if self.adaptation is not None else {}),
+            **({"poses": self.trajectory.as_dict()} if self.trajectory is not None else {}),
             "seconds": {k: round(v, 3) for k, v in self.timings.items()},
         }
 
@@ -235,10 +244,12 @@ class PipelineResult:
                       "classes": np.array(CLASSES)}
         return out
 
-    def write(self, mesh_path, json_path, grids_folder=None, snapshot=None) -> dict:
+    def write(self, mesh_path, json_path, grids_folder=None, snapshot=None, poses_path=None) -> dict:
         """The one save path, of :meth:`save` and ``sc-reconstruct``: the grids into
         ``grids_folder`` (when given), the mesh at ``mesh_path``, the snapshot (a ``(path, (H, W, 3)
-        uint8 image)`` pair, when given), then :meth:`record` at ``json_path``; returns that record.
+        uint8 image)`` pair, when given), the camera poses fused at ``poses_path`` (when given;
+        :func:`reconstruct.poses.write_trajectory`), then :meth:`record` at ``json_path``; returns
+        that record.
 
         Each file is written under a temporary name, and they are renamed together once all are
         complete (:func:`reconstruct.runtime.outputs.outputs_together`): an error or an interrupt leaves none of
@@ -258,6 +269,12 @@ class PipelineResult:
                     from viz.snapshot import write_png
 
                     write_png(snapshot[1], snapshot[0])
+                if poses_path is not None:
+                    from reconstruct.poses import write_trajectory
+
+                    if self.trajectory is None:
+                        raise InputError("this run recorded no camera poses to write")
+                    write_trajectory(self.trajectory, poses_path)
             record = self.record(mesh_path, snapshot[0] if snapshot is not None else None)
             write_json(record, json_path)
         return record
@@ -389,6 +406,18 @@ class Pipeline:
         warnings = getattr(frames, "warnings", None) or FrameWarnings()
         warnings.clear()
         timings: dict[str, float] = {}
+        given = len(frames)
+        if cfg.poses == "estimate":
+            with _timed(timings, "poses"):
+                trajectory = estimate_trajectory(frames, replace(cfg.tracking, max_depth=cfg.fusion.max_depth),
+                                                 warnings, progress=_show_progress(cfg.progress))
+            frames = with_trajectory(frames, trajectory)
+        elif not getattr(frames, "has_poses", True):
+            missing = next(r.depth_path for r in frames.records if r.pose is None)
+            raise InputError(f"{missing}: has no camera pose in its layout; estimate the poses from the frames "
+                             f"(PipelineConfig(poses='estimate'), sc-reconstruct --poses estimate)")
+        else:
+            trajectory = Trajectory.given(frames)
         with _timed(timings, "survey"):
             survey = self.survey(frames, warnings)
         estimate = check_memory(lambda v: self.estimate(survey, v), cfg.fusion.voxel_size, cfg.fusion.max_depth)
@@ -396,7 +425,7 @@ class Pipeline:
             before_fusion(survey, estimate)
         with _timed(timings, "fuse"):
             fusion = self.fuse(frames, survey, warnings)
-        warnings.report(len(frames))
+        warnings.report(given)
         if self.completer is not None:
             meshed = self._complete(fusion, survey.alignment, timings, frames)
         else:
@@ -407,12 +436,14 @@ class Pipeline:
         weights = getattr(self.completer, "source", None) if meshed.completion is not None else None
         return PipelineResult(meshed.mesh, survey.alignment, timings, fusion.frames_fused, cfg,
                               meshed.fused_voxels, export, meshed.completion, meshed.grids, weights,
-                              self.adaptation if cfg.adapt > 0 else None)
+                              self.adaptation if cfg.adapt > 0 else None, trajectory)
 
     def check(self) -> None:
         """Loads the completer (:attr:`completer`) and checks the configuration against it: what
         :meth:`run` does before it reads any frame."""
         cfg = self.config
+        if cfg.poses not in POSE_SOURCES:
+            raise InputError(f"poses must be one of {', '.join(POSE_SOURCES)}, got {cfg.poses!r}")
         if cfg.mesh_frame not in ("world", "aligned"):
             raise InputError(f"mesh_frame must be 'world' or 'aligned', got {cfg.mesh_frame!r}")
         completing = self.completer is not None

@@ -17,6 +17,11 @@ Supported layouts (``format=``):
 ``dvmvs``   DeepVideoMVS: ``images/``, ``depth/``, ``poses.txt`` (a flattened 4x4
             camera-to-world per line), ``K.txt``; depth in mm
 ========== ==================================================================================
+
+A layout's pose files (``groundtruth.txt``, ``.pose.txt``, ``pose/``, the ``.log``, ``poses.txt``)
+may be missing when the poses are to be estimated (``load_frames(poses="estimate")``,
+``sc-reconstruct --poses estimate``): a folder of ``color/`` and ``depth/`` images with a
+PinholeCameraIntrinsic ``.json`` or a ``K.txt`` is read as the redwood layout, Open3D's own.
 """
 from __future__ import annotations
 
@@ -25,7 +30,7 @@ import logging
 import os
 import re
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -59,7 +64,7 @@ class FrameRecord:
 
     color_path: Path
     depth_path: Path
-    pose: np.ndarray  #: (4, 4) camera-to-world
+    pose: np.ndarray | None  #: (4, 4) camera-to-world; None where the layout has no pose for it
     timestamp: float | None = None
 
 
@@ -101,8 +106,13 @@ def decode_frame(record: FrameRecord, options: DecodeOptions, warnings: FrameWar
         raise InputError(f"{record.color_path}: color is {color.shape[1]}x{color.shape[0]} but its depth "
                          f"{record.depth_path.name} is {width}x{height}; they must be registered at the "
                          f"same size")
-    return RGBDFrame(color, depth, options.intrinsics, record.pose, name=str(record.depth_path),
+    return RGBDFrame(color, depth, options.intrinsics, _pose(record), name=str(record.depth_path),
                      timestamp=record.timestamp)
+
+
+def _pose(record: FrameRecord) -> np.ndarray:
+    """The record's pose; identity for a frame without one (its pose is estimated before fusion)."""
+    return np.eye(4) if record.pose is None else record.pose
 
 
 class FrameSequence(Sequence):
@@ -147,7 +157,7 @@ class FrameSequence(Sequence):
         record = self.records[index]
         depth = decode_depth(record, self.options)
         color = np.broadcast_to(np.zeros((1, 1, 3), np.uint8), depth.shape + (3,))
-        return RGBDFrame(color, depth, self.intrinsics, record.pose, name=str(record.depth_path),
+        return RGBDFrame(color, depth, self.intrinsics, _pose(record), name=str(record.depth_path),
                          timestamp=record.timestamp)
 
     def depth_frames(self, indices) -> Iterator[RGBDFrame]:
@@ -156,8 +166,22 @@ class FrameSequence(Sequence):
 
     @property
     def poses(self) -> np.ndarray:
-        """(N, 4, 4) camera-to-world poses, without decoding any image."""
-        return np.stack([r.pose for r in self.records])
+        """(N, 4, 4) camera-to-world poses, without decoding any image (identity for frames
+        without one: see :attr:`has_poses`)."""
+        return np.stack([_pose(r) for r in self.records])
+
+    @property
+    def has_poses(self) -> bool:
+        """Whether every frame has a pose from the layout (``load_frames(poses='estimate')`` also
+        reads sequences without)."""
+        return all(r.pose is not None for r in self.records)
+
+    def with_poses(self, index, poses) -> "FrameSequence":
+        """The frames at positions ``index``, with ``poses`` (camera-to-world) instead of the
+        layout's: still lazy."""
+        records = [replace(self.records[int(i)], pose=check_pose(p, str(self.records[int(i)].depth_path)))
+                   for i, p in zip(index, poses)]
+        return FrameSequence(records, self.options, self.format, self.root, self.workers, self.warnings)
 
     def __repr__(self) -> str:
         return f"FrameSequence({self.format}, {len(self)} frames, {self.root})"
@@ -397,6 +421,14 @@ def _require(files: list[Path], folder: Path, what: str) -> list[Path]:
     return files
 
 
+#: What a missing pose file says, after naming it.
+NO_POSES = "pose file is missing, so the frames have no camera poses; pass --poses estimate to estimate them from the frames"
+
+
+def _no_poses(path: Path) -> InputError:
+    return InputError(f"{path}: {NO_POSES}")
+
+
 def _check_count(poses, n_frames: int, source: Path):
     if len(poses) != n_frames:
         raise InputError(f"{source}: has {len(poses)} poses but there are {n_frames} frames; "
@@ -420,7 +452,7 @@ class _Layout:
     name: str
     looks_for: str  #: what the detector checks, for the "unknown layout" message
     detect: Callable[[Path], bool]
-    load: Callable[[Path], _Listing]
+    load: Callable[[Path, bool], _Listing]  #: (folder, poses required) -> listing
 
 
 def _detect_tum(root: Path) -> bool:
@@ -567,9 +599,13 @@ def _tum_intrinsics(root: Path, width: int, height: int) -> Intrinsics:
     return _intrinsics_from_tuple(KINECT_DEFAULT, width, height, f"{root}: the Kinect default intrinsics")
 
 
-def _load_tum(root: Path, max_gap: float = TUM_MAX_GAP_S) -> _Listing:
+def _load_tum(root: Path, need_poses: bool = True, max_gap: float = TUM_MAX_GAP_S) -> _Listing:
     rgb = _read_tum_list(root / "rgb.txt")
     depth = _read_tum_list(root / "depth.txt")
+    if not (root / "groundtruth.txt").is_file():
+        if need_poses:
+            raise _no_poses(root / "groundtruth.txt")
+        return _tum_without_poses(root, rgb, depth, max_gap)
     gt = _read_tum_list(root / "groundtruth.txt")
     for source, rows, width in ((root / "rgb.txt", rgb, 1), (root / "depth.txt", depth, 1),
                                 (root / "groundtruth.txt", gt, 7)):
@@ -589,6 +625,23 @@ def _load_tum(root: Path, max_gap: float = TUM_MAX_GAP_S) -> _Listing:
     return _Listing(records, _tum_intrinsics(root, width, height), {"depth_scale": 5000.0})
 
 
+def _tum_without_poses(root: Path, rgb, depth, max_gap: float) -> _Listing:
+    """A TUM sequence without ``groundtruth.txt``: each depth image with its nearest colour image."""
+    rgb = sorted(rgb, key=lambda row: row[0])
+    times = np.array([t for t, _ in rgb])
+    records = []
+    for t, (depth_file, *_) in depth:
+        if len(times) == 0:
+            break
+        j = _nearest(times, t)
+        if abs(times[j] - t) <= max_gap:
+            records.append(FrameRecord(root / rgb[j][1][0], root / depth_file, None, t))
+    if not records:
+        raise InputError(_explain_unpaired(root, rgb, depth, [], max_gap))
+    width, height = image_size(records[0].depth_path)
+    return _Listing(records, _tum_intrinsics(root, width, height), {"depth_scale": 5000.0})
+
+
 _SEVEN_SCENES = re.compile(r"^frame-(\d+)\.depth\.png$")
 
 
@@ -596,7 +649,7 @@ def _detect_7scenes(root: Path) -> bool:
     return any(_SEVEN_SCENES.match(p.name) for p in root.glob("frame-*.depth.png"))
 
 
-def _load_7scenes(root: Path) -> _Listing:
+def _load_7scenes(root: Path, need_poses: bool = True) -> _Listing:
     depths = sorted(p for p in root.glob("frame-*.depth.png") if _SEVEN_SCENES.match(p.name))
     records = []
     for depth_path in depths:
@@ -605,9 +658,7 @@ def _load_7scenes(root: Path) -> _Listing:
                       if (root / f"{stem}.color{s}").is_file()), None)
         if color is None:
             raise InputError(f"{root}: {depth_path.name} has no {stem}.color.png or .jpg")
-        pose_path = root / f"{stem}.pose.txt"
-        pose = check_pose(_load_matrix(pose_path, (4, 4), "pose"), str(pose_path))
-        records.append(FrameRecord(color, depth_path, pose))
+        records.append(FrameRecord(color, depth_path, _pose_file(root / f"{stem}.pose.txt", need_poses)))
     width, height = image_size(depths[0])
     k_path = root / "camera-intrinsics.txt"
     if k_path.is_file():
@@ -619,19 +670,26 @@ def _load_7scenes(root: Path) -> _Listing:
     return _Listing(records, intrinsics, {"depth_scale": 1000.0, "invalid_depth": (0, 65535)})
 
 
+def _pose_file(path: Path, need_poses: bool) -> np.ndarray | None:
+    """A 4x4 camera-to-world from its own file; None for a missing one unless poses are needed."""
+    if not path.is_file() and not need_poses:
+        return None
+    if not path.is_file():
+        raise _no_poses(path)
+    return check_pose(_load_matrix(path, (4, 4), "pose"), str(path))
+
+
 def _detect_scannet(root: Path) -> bool:
-    return all((root / d).is_dir() for d in ("color", "depth", "pose")) and (root / "intrinsic").is_dir()
+    return all((root / d).is_dir() for d in ("color", "depth", "intrinsic"))
 
 
-def _load_scannet(root: Path) -> _Listing:
+def _load_scannet(root: Path, need_poses: bool = True) -> _Listing:
     depths = _require(sorted((root / "depth").glob("*.png"), key=_natural_key), root / "depth", "depth images")
     colors = _list_images(root / "color")
     pairs = _pair_by_stem(colors, depths, root)
     records = []
     for color, depth_path in pairs:
-        pose_path = root / "pose" / f"{depth_path.stem}.txt"
-        pose = check_pose(_load_matrix(pose_path, (4, 4), "pose"), str(pose_path))
-        records.append(FrameRecord(color, depth_path, pose))
+        records.append(FrameRecord(color, depth_path, _pose_file(root / "pose" / f"{depth_path.stem}.txt", need_poses)))
     width, height = image_size(depths[0])
     intrinsics = _load_intrinsics(root / "intrinsic" / "intrinsic_depth.txt", width, height)
     return _Listing(records, intrinsics, {"depth_scale": 1000.0, "resize_color": True})
@@ -642,7 +700,7 @@ def _redwood_color_dir(root: Path) -> Path | None:
 
 
 def _detect_redwood(root: Path) -> bool:
-    return (root / "depth").is_dir() and _redwood_color_dir(root) is not None and any(root.glob("*.log"))
+    return (root / "depth").is_dir() and _redwood_color_dir(root) is not None
 
 
 def read_trajectory_log(path: Path) -> list[np.ndarray]:
@@ -684,21 +742,30 @@ def read_pinhole_json(path: Path, width: int, height: int) -> Intrinsics | None:
                                   source=str(path))
 
 
-def _load_redwood(root: Path) -> _Listing:
+def _load_redwood(root: Path, need_poses: bool = True) -> _Listing:
     logs = sorted(root.glob("*.log"))
-    log_path = next((p for p in logs if "traj" in p.name.lower()), logs[0])
     depths = _require(_list_images(root / "depth"), root / "depth", "depth images")
     colors = _list_images(_redwood_color_dir(root))
     if len(colors) != len(depths):
         raise InputError(f"{root}: {len(colors)} color and {len(depths)} depth images; expected as many of each")
-    poses = read_trajectory_log(log_path)
-    _check_count(poses, len(depths), log_path)
+    if logs:
+        log_path = next((p for p in logs if "traj" in p.name.lower()), logs[0])
+        poses = read_trajectory_log(log_path)
+        _check_count(poses, len(depths), log_path)
+    elif need_poses:
+        raise InputError(f"{root}: has no trajectory .log, so the frames have no camera poses; pass --poses "
+                         f"estimate to estimate them from the frames")
+    else:
+        poses = [None] * len(depths)
     width, height = image_size(depths[0])
     intrinsics = None
     for json_path in sorted(root.glob("*.json")):
         intrinsics = read_pinhole_json(json_path, width, height)
         if intrinsics is not None:
             break
+    k_path = next((root / n for n in ("K.txt", "intrinsics.txt") if (root / n).is_file()), None)
+    if intrinsics is None and k_path is not None:
+        intrinsics = _load_intrinsics(k_path, width, height)
     if intrinsics is None:
         log.warning("%s: no PinholeCameraIntrinsic .json; using the PrimeSense default %s", root, KINECT_DEFAULT)
         intrinsics = _intrinsics_from_tuple(KINECT_DEFAULT, width, height, f"{root}: the PrimeSense default")
@@ -707,31 +774,36 @@ def _load_redwood(root: Path) -> _Listing:
 
 
 def _detect_dvmvs(root: Path) -> bool:
-    return (root / "images").is_dir() and (root / "depth").is_dir() and (root / "poses.txt").is_file()
+    return (root / "images").is_dir() and (root / "depth").is_dir() and \
+        ((root / "poses.txt").is_file() or (root / "K.txt").is_file())
 
 
-def _load_dvmvs(root: Path) -> _Listing:
+def _load_dvmvs(root: Path, need_poses: bool = True) -> _Listing:
     depths = _require(_list_images(root / "depth"), root / "depth", "depth images")
     pairs = _pair_by_stem(_list_images(root / "images"), depths, root)
+    width, height = image_size(pairs[0][1])
+    intrinsics = _load_intrinsics(root / "K.txt", width, height)
+    if not (root / "poses.txt").is_file():
+        if need_poses:
+            raise _no_poses(root / "poses.txt")
+        return _Listing([FrameRecord(c, d, None) for c, d in pairs], intrinsics, {"depth_scale": 1000.0})
     flat = _load_numbers(root / "poses.txt", "poses")
     if flat.size and flat.shape[1] != 16:
         raise InputError(f"{root / 'poses.txt'}: expected 16 numbers (a flattened 4x4) per line, "
                          f"got {flat.shape[1]}")
     _check_count(flat, len(pairs), root / "poses.txt")
     poses = [check_pose(row.reshape(4, 4), f"{root / 'poses.txt'} line {i + 1}") for i, row in enumerate(flat)]
-    width, height = image_size(pairs[0][1])
-    intrinsics = _load_intrinsics(root / "K.txt", width, height)
     records = [FrameRecord(c, d, p) for (c, d), p in zip(pairs, poses)]
     return _Listing(records, intrinsics, {"depth_scale": 1000.0})
 
 
 LAYOUTS = {
     layout.name: layout for layout in (
-        _Layout("tum", "rgb.txt + depth.txt + groundtruth.txt", _detect_tum, _load_tum),
-        _Layout("7scenes", "frame-XXXXXX.depth.png + .color.png|jpg + .pose.txt", _detect_7scenes, _load_7scenes),
-        _Layout("scannet", "color/ depth/ pose/ intrinsic/", _detect_scannet, _load_scannet),
-        _Layout("dvmvs", "images/ depth/ poses.txt K.txt", _detect_dvmvs, _load_dvmvs),
-        _Layout("redwood", "color/|image/ depth/ *.log [*.json]", _detect_redwood, _load_redwood),
+        _Layout("tum", "rgb.txt + depth.txt [+ groundtruth.txt]", _detect_tum, _load_tum),
+        _Layout("7scenes", "frame-XXXXXX.depth.png + .color.png|jpg [+ .pose.txt]", _detect_7scenes, _load_7scenes),
+        _Layout("scannet", "color/ depth/ intrinsic/ [pose/]", _detect_scannet, _load_scannet),
+        _Layout("dvmvs", "images/ depth/ K.txt [poses.txt]", _detect_dvmvs, _load_dvmvs),
+        _Layout("redwood", "color/|image/|rgb/ depth/ [*.log] [*.json|K.txt]", _detect_redwood, _load_redwood),
     )
 }
 FORMATS = ("auto",) + tuple(LAYOUTS)
@@ -748,7 +820,7 @@ def detect_format(path: Path) -> str:
 
 def load_frames(path, format: str = "auto", stride: int = 1, max_frames: int | None = None,
                 depth_scale: float | None = None, max_depth: float | None = None,
-                workers: int | None = None) -> FrameSequence:
+                workers: int | None = None, poses: str = "file") -> FrameSequence:
     """Open an RGB-D sequence; returns a lazy :class:`FrameSequence`.
 
     Args:
@@ -760,6 +832,9 @@ def load_frames(path, format: str = "auto", stride: int = 1, max_frames: int | N
         max_depth: depth beyond this many metres is treated as invalid.
         workers: threads that decode each batch of frames while iterating (0: decode in the
             calling thread; None: one per core, up to 8).
+        poses: 'file': every frame needs the layout's pose (a missing pose file raises, naming
+            ``--poses estimate``); 'estimate': the poses will be estimated from the frames
+            (:mod:`reconstruct.poses`), so pose files may be missing (:attr:`FrameSequence.has_poses`).
     """
     root = Path(path)
     if not root.is_dir():
@@ -770,6 +845,8 @@ def load_frames(path, format: str = "auto", stride: int = 1, max_frames: int | N
         raise InputError(f"max_frames must be >= 1, got {max_frames}")
     if depth_scale is not None and not depth_scale > 0:
         raise InputError(f"depth_scale must be positive, got {depth_scale}")
+    if poses not in ("file", "estimate"):
+        raise InputError(f"poses must be 'file' or 'estimate', got {poses!r}")
     if format == "auto":
         format = detect_format(root)
     elif format not in LAYOUTS:
@@ -777,7 +854,7 @@ def load_frames(path, format: str = "auto", stride: int = 1, max_frames: int | N
     elif not LAYOUTS[format].detect(root):
         raise InputError(f"{root}: does not look like the {format} layout (expected "
                          f"{LAYOUTS[format].looks_for})")
-    listing = LAYOUTS[format].load(root)
+    listing = LAYOUTS[format].load(root, poses == "file")
     records, intrinsics = listing.records[::stride][:max_frames], listing.intrinsics
     options = dict(listing.decode, **({"depth_scale": depth_scale} if depth_scale is not None else {}))
     log.info("%s: %s layout, %d frames, %dx%d", root, format, len(records), intrinsics.width, intrinsics.height)

@@ -30,6 +30,7 @@ log = logging.getLogger("sc-reconstruct")
 
 def build_parser() -> argparse.ArgumentParser:
     from complete.restraint import RestraintConfig
+    from reconstruct.poses import POSE_SOURCES
     from reconstruct.readers import FORMATS
     from viz.mesh import COMPLETION_SURFACES, MESH_COLORS, MeshConfig
 
@@ -44,6 +45,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, metavar="MESH",
                    help="output mesh; .ply (binary), .obj or .glb")
     p.add_argument("--format", default="auto", choices=FORMATS, help="dataset layout (default: detect)")
+    p.add_argument("--poses", default="file", choices=POSE_SOURCES,
+                   help="camera poses: file, the layout's pose files; estimate, tracked from the frames' colour and "
+                        "depth with Open3D's RGB-D odometry, registration and pose graph (pose files may then be "
+                        "missing; default %(default)s)")
+    p.add_argument("--save-poses", type=Path, metavar="FILE",
+                   help="also write the camera poses fused: one line per frame, its source file and its 4x4 "
+                        "camera-to-world matrix row by row (metres)")
     p.add_argument("--stride", type=int, default=1, metavar="N", help="use every N-th frame")
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="use at most N frames")
     p.add_argument("--voxel-size", type=float, default=0.047, metavar="M",
@@ -87,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="first fine-tune the network on pairs cut from this scan's own frames for at most SECONDS "
                         "(self-supervised; nothing else is used), then complete with it (default 0: off)")
     p.add_argument("--force", action="store_true",
-                   help="overwrite existing output files (--out, its JSON, --snapshot, the grid files); never a folder")
+                   help="overwrite existing output files (--out, its JSON, --snapshot, --save-poses, the grid files); never a folder")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging: -v lists every frame of a folded warning, -vv for debug")
     return p
 
@@ -110,7 +118,7 @@ def run(args) -> int:
     image = _snapshot(args, result)
     snapshot = (args.snapshot, image) if image is not None else None
     with outputs_together(replace=args.force):  # a run that wrote these outputs meanwhile is not overwritten
-        record = result.write(args.out, sidecar(args.out), args.save_grids, snapshot)
+        record = result.write(args.out, sidecar(args.out), args.save_grids, snapshot, args.save_poses)
     outputs = f"{args.out}" + (f", {args.snapshot}" if image is not None else "")
     print(f"sc-reconstruct: {result.summary(record['stats'])} -> {outputs} ({sidecar(args.out).name})",
           file=sys.stderr)
@@ -138,6 +146,8 @@ def _outputs(args) -> list[Path]:
     paths = [args.out, sidecar(args.out)]
     if args.snapshot is not None:
         paths.append(args.snapshot)
+    if args.save_poses is not None:
+        paths.append(args.save_poses)
     if args.save_grids is not None:
         paths += [args.save_grids / f"level{i}.npz" for i in range(3)]
     return paths
@@ -181,7 +191,7 @@ def pipeline_config(args):
         restraint = replace(restraint, below_floor=False, behind_voxels=0, wall_height=0.0)
     if args.min_confidence is not None:
         restraint = replace(restraint, min_confidence=args.min_confidence)
-    return PipelineConfig(fusion=fusion, gravity=tuple(args.gravity) if args.gravity else None,
+    return PipelineConfig(fusion=fusion, poses=args.poses, gravity=tuple(args.gravity) if args.gravity else None,
                           mesh_frame="aligned" if args.aligned else "world",
                           mesh=MeshConfig(color=args.color, completion_surface=args.surface),
                           grids=args.save_grids is not None or complete, complete=complete,
@@ -198,7 +208,7 @@ def _frames(args):
     from reconstruct.readers import load_frames
 
     return load_frames(args.rgbd, format=args.format, stride=args.stride, max_frames=args.max_frames,
-                       depth_scale=args.depth_scale, max_depth=args.max_depth)
+                       depth_scale=args.depth_scale, max_depth=args.max_depth, poses=args.poses)
 
 
 def _snapshot(args, result):

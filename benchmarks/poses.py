@@ -1,0 +1,166 @@
+"""Camera poses estimated from the frames (``sc-reconstruct --poses estimate``) against the given ones.
+
+On the real sequences in ``../shared/data``:
+
+* **HoloLens room** (``hololens2_000``, 187 frames, every second frame of the recording: about
+  16 cm and 8 degrees between frames): the trajectory of each method against the given poses,
+  ATE (RMSE of the camera positions after the best rigid alignment, metres) and RPE (frame to
+  frame: RMSE of the translation, metres; mean rotation, degrees); the frames tracked; seconds
+  per frame; and the mesh fused with the estimated poses (aligned as for the ATE) against the mesh
+  fused with the given ones, at 5 cm: accuracy, completeness, F-score.
+* **TUM fr1/xyz pairs** (``tum_fr1xyz_pairs``, two pairs of consecutive 30 Hz frames): the relative
+  pose of each pair against the motion-capture poses.
+
+Methods: ``ours`` (:func:`reconstruct.poses.estimate_trajectory`, the default
+:class:`~reconstruct.poses.TrackingConfig`), ``ours, no pose graph`` (the chained registrations
+alone), and the anchor, ``Open3D odometry``: frame-to-frame legacy RGB-D odometry (hybrid term,
+from the identity), which is what Open3D's reconstruction system (``make_fragments.py``) chains
+between consecutive frames before its pose graphs.
+
+    .venv/bin/python benchmarks/poses.py
+
+Writes benchmarks/results/poses.json and prints Markdown tables. Record the CPU (``lscpu``) with it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+DATA = ROOT.parent / "shared" / "data"
+OUT = ROOT / "benchmarks" / "results" / "poses.json"
+THRESHOLD = 0.05
+
+
+def open3d_odometry(frames) -> np.ndarray:
+    """The anchor: Open3D's legacy RGB-D odometry (hybrid) between consecutive frames, chained."""
+    import open3d as o3d
+
+    k = frames[0].intrinsics
+    camera = o3d.camera.PinholeCameraIntrinsic(k.width, k.height, k.fx, k.fy, k.cx, k.cy)
+    option = o3d.pipelines.odometry.OdometryOption()
+    term = o3d.pipelines.odometry.RGBDOdometryJacobianFromHybridTerm()
+
+    def image(frame):
+        return o3d.geometry.RGBDImage.create_from_color_and_depth(
+            o3d.geometry.Image(np.ascontiguousarray(frame.color)), o3d.geometry.Image(frame.depth), depth_scale=1.0,
+            depth_trunc=4.0, convert_rgb_to_intensity=True)
+
+    poses, previous = [np.eye(4)], None
+    for frame in frames:
+        current = image(frame)
+        if previous is not None:
+            ok, transform, _ = o3d.pipelines.odometry.compute_rgbd_odometry(
+                current, previous, camera, np.eye(4), term, option)
+            poses.append(poses[-1] @ (transform if ok else np.eye(4)))
+        previous = current
+    return np.stack(poses)
+
+
+def fused_mesh(frames, poses):
+    from complete.pipeline import Pipeline, PipelineConfig
+    from dataclasses import replace
+
+    posed = [replace(f, pose=p) for f, p in zip(frames, poses)]
+    mesh = Pipeline(PipelineConfig(complete=False, grids=False)).run(posed).mesh
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
+def hololens(report: dict) -> None:
+    from complete.evaluation.metrics import mesh_metrics
+    from reconstruct.poses import TrackingConfig, align_rigid, estimate_trajectory, trajectory_errors
+    from reconstruct.readers import load_frames
+
+    seq = load_frames(DATA / "hololens2_000")
+    frames = list(seq)
+    given = seq.poses
+    reference = fused_mesh(frames, given)
+    rows = {}
+    for name, run in (("ours", lambda: estimate_trajectory(frames)),
+                      ("ours, no pose graph", lambda: estimate_trajectory(frames, TrackingConfig(optimise=False))),
+                      ("Open3D odometry", lambda: open3d_odometry(frames))):
+        t = time.perf_counter()
+        out = run()
+        seconds = time.perf_counter() - t
+        poses, index = (out.poses, out.index) if hasattr(out, "poses") else (out, np.arange(len(frames)))
+        errors = trajectory_errors(poses, given[index])
+        m = align_rigid(poses[:, :3, 3], given[index][:, :3, 3])
+        mesh = fused_mesh([frames[i] for i in index], m @ poses)
+        metrics = mesh_metrics(*mesh, *reference, THRESHOLD)
+        rows[name] = {**errors, "tracked": int(len(index)), "of": len(frames),
+                      "seconds_per_frame": round(seconds / len(frames), 3),
+                      "mesh_accuracy_m": metrics["accuracy"], "mesh_completeness_m": metrics["completeness"],
+                      "mesh_fscore": metrics["fscore"], **({"stats": out.stats} if hasattr(out, "stats") else {})}
+        print(f"hololens {name}: {rows[name]}", file=sys.stderr)
+    report["hololens2_000"] = rows
+
+
+def tum_pairs(report: dict) -> None:
+    from reconstruct.poses import estimate_trajectory
+    from reconstruct.readers import _intrinsics_from_tuple, decode_frame, FrameRecord, DecodeOptions, tum_pose, \
+        KINECT_DEFAULT
+
+    root = DATA / "tum_fr1xyz_pairs"
+    rows = {}
+    for case in ("case_1", "case_2"):
+        folder = root / case
+        poses = [tum_pose(np.loadtxt(folder / f"pose_{w}.txt").ravel()) for w in ("prev", "curr")]
+        k = _intrinsics_from_tuple(KINECT_DEFAULT, 640, 480, "kinect")
+        options = DecodeOptions(k, depth_scale=5000.0)
+        frames = [decode_frame(FrameRecord(folder / f"img_{w}.png", folder / f"dep_{w}.png", p), options)
+                  for w, p in zip(("prev", "curr"), poses)]
+        truth = np.linalg.inv(poses[0]) @ poses[1]
+        for name, run in (("ours", lambda: estimate_trajectory(frames).poses),
+                          ("Open3D odometry", lambda: open3d_odometry(frames))):
+            est = run()
+            relative = np.linalg.inv(est[0]) @ est[1]
+            err = np.linalg.inv(truth) @ relative
+            angle = np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1) / 2, -1, 1)))
+            rows.setdefault(name, {})[case] = {"translation_error_m": float(np.linalg.norm(err[:3, 3])),
+                                               "rotation_error_deg": float(angle),
+                                               "motion_m": float(np.linalg.norm(truth[:3, 3]))}
+    report["tum_fr1xyz_pairs"] = rows
+
+
+def markdown(report: dict) -> str:
+    lines = ["| HoloLens room, 187 frames | ATE RMSE (m) | ATE max (m) | RPE (m) | RPE (deg) | tracked | s/frame | "
+             "mesh acc. (m) | mesh compl. (m) | mesh F@5cm |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in report.get("hololens2_000", {}).items():
+        lines.append(f"| {name} | {r['ate_rmse_m']:.3f} | {r['ate_max_m']:.3f} | {r['rpe_rmse_m']:.3f} | "
+                     f"{r['rpe_mean_deg']:.2f} | {r['tracked']}/{r['of']} | {r['seconds_per_frame']:.2f} | "
+                     f"{r['mesh_accuracy_m']:.3f} | {r['mesh_completeness_m']:.3f} | {r['mesh_fscore']:.3f} |")
+    lines += ["", "| TUM fr1/xyz pair | method | translation error (cm) | rotation error (deg) | motion (cm) |",
+              "|---|---|---|---|---|"]
+    for name, cases in report.get("tum_fr1xyz_pairs", {}).items():
+        for case, r in cases.items():
+            lines.append(f"| {case} | {name} | {100 * r['translation_error_m']:.2f} | {r['rotation_error_deg']:.2f} | "
+                         f"{100 * r['motion_m']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args(argv)
+    if not DATA.is_dir():
+        print(f"skipped: {DATA} is missing (the real sequences)", file=sys.stderr)
+        return 0
+    from complete.network.numerics import cpu_description
+
+    report = {"machine": cpu_description()}
+    tum_pairs(report)
+    hololens(report)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    print(markdown(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,586 @@
+"""Camera poses from the RGB-D frames themselves: Open3D's odometry, registration and pose graph.
+
+``estimate_trajectory(frames, TrackingConfig())`` tracks a sequence whose layout has no poses (or
+whose poses are not trusted) and returns a :class:`Trajectory`; ``Pipeline`` runs it before the
+survey with ``PipelineConfig(poses="estimate")``, and ``sc-reconstruct --poses estimate``.
+
+1. **Pairs.** Each frame is registered to the last tracked one: Open3D's multi-scale tensor RGB-D
+   odometry (hybrid: depth and intensity) from a constant-velocity guess, refined by point-to-plane
+   ICP on the two frames' downsampled clouds. Dense odometry converges only within a few
+   centimetres and degrees; when the ICP fitness (the share of the frame's points with a
+   counterpart) stays below ``min_fitness`` or the step is a jump (beyond ``max_step_m`` or
+   ``max_step_deg``), the pair is registered globally instead (FPFH features and RANSAC, then ICP).
+2. **Re-localisation.** A frame that neither registers to is tried against the ``relocalise``
+   tracked frames before that one; a frame that none of them takes is dropped and noted in the
+   folded per-frame warnings. When more than ``max_lost_share`` of the frames are lost, tracking
+   has failed and :class:`~reconstruct.runtime.errors.InputError` says so (exit 2), rather than a
+   smeared mesh being fused.
+3. **Loop closures.** Every ``keyframe_every``-th tracked frame is a keyframe; each is registered
+   (ICP from the current estimate) to earlier keyframes whose cameras stand within
+   ``loop_radius_m`` and ``loop_angle_deg`` of it, skipping the ``loop_skip`` keyframes just before;
+   registrations with a fitness of at least ``min_loop_fitness`` join the pose graph as uncertain
+   edges beside the certain ones of step 1.
+4. **Pose graph.** Open3D's global optimisation (Levenberg-Marquardt with line processes, which
+   prune the loop edges that disagree) bends the trajectory so that revisited places meet.
+
+Conventions: the trajectory's poses are camera-to-world, metres (:mod:`reconstruct.types`). The
+world frame is that of the first tracked frame's given pose where the layout has poses, else the
+first tracked camera's own frame (OpenCV axes: x right, y down, z forward).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from reconstruct.frame_warnings import FrameWarnings, note
+from reconstruct.runtime.errors import InputError
+from reconstruct.types import RGBDFrame, check_pose
+
+log = logging.getLogger(__name__)
+
+#: Pose sources: the layout's pose files, or tracked from the frames.
+POSE_SOURCES = ("file", "estimate")
+#: Dense odometry's losses (``TrackingConfig.odometry``) and Open3D's names for them.
+ODOMETRY_METHODS = {"hybrid": "Hybrid", "point-to-plane": "PointToPlane", "intensity": "Intensity"}
+LOST = "could not be tracked (too little overlap or structure with the frames before it); dropped"
+NO_DEPTH = "too little valid depth to track; dropped"
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """How :func:`estimate_trajectory` tracks a sequence (distances in metres, angles in degrees)."""
+
+    odometry: str = "hybrid"
+    """Loss of Open3D's dense RGB-D odometry: 'hybrid' (depth and intensity), 'point-to-plane' or
+    'intensity'."""
+    icp: str = "colored"
+    """The ICP that refines every registration: 'colored' (Park et al. 2017: geometry and colour, so
+    that a floor or a wall, along which geometry alone slides, is held by its texture) or
+    'point-to-plane'."""
+    voxel_size: float = 0.05
+    """Each frame's point cloud is downsampled to this for ICP and global registration."""
+    pixel_stride: int = 0
+    """Every this-many-th pixel of the depth image makes the point cloud; 0: about 320 pixels
+    across the image (2 for VGA, 1 for smaller images)."""
+    max_depth: float = 4.0
+    """Depth beyond this is not used for tracking (the fusion's ``max_depth`` in a pipeline)."""
+    min_fitness: float = 0.3
+    """A pair counts as registered when at least this share of the frame's points lies within
+    1.5 voxels of the other frame's surface after ICP."""
+    accept_fitness: float = 0.6
+    """Dense odometry with at least this fitness is accepted as it is; below it, the pair is also
+    registered globally and the better of the two kept."""
+    max_step_m: float = 0.5
+    """Between consecutive frames, a camera that moves farther than this has jumped: the pair is
+    registered again globally, and dropped if it still jumps."""
+    max_step_deg: float = 45.0
+    """The same for the camera's rotation."""
+    model_frames: int = 8
+    """Each registered frame is refined by ICP against the merged clouds of this many tracked
+    frames before it, in the world frame (frame-to-model, which drifts less than frame-to-frame;
+    0: frame-to-frame only)."""
+    relocalise: int = 3
+    """Tracked frames before the last one that a lost frame is registered to, globally."""
+    max_lost_share: float = 0.5
+    """Tracking has failed when more than this share of the frames with depth is lost."""
+    min_points: int = 100
+    """A frame with fewer points than this after downsampling is not tracked (dropped)."""
+    keyframe_every: int = 5
+    """Every this-many-th tracked frame is a keyframe, tried for loop closures."""
+    loop_radius_m: float = 1.5
+    """Keyframes whose cameras stand within this of each other (in the current estimate) are tried."""
+    loop_angle_deg: float = 60.0
+    """... and whose viewing directions differ by at most this."""
+    loop_skip: int = 2
+    """The keyframes just before a keyframe are not tried (their frames are chained already)."""
+    loops_per_keyframe: int = 3
+    """Loop closures tried per keyframe at most (the nearest cameras first)."""
+    min_loop_fitness: float = 0.4
+    """A loop registration joins the pose graph with at least this fitness."""
+    optimise: bool = True
+    """Optimise the pose graph (False: the chained pair registrations alone)."""
+
+    def __post_init__(self):
+        if self.odometry not in ODOMETRY_METHODS:
+            raise InputError(f"tracking odometry must be one of {', '.join(ODOMETRY_METHODS)}, got {self.odometry!r}")
+        if self.icp not in ("colored", "point-to-plane"):
+            raise InputError(f"tracking icp must be 'colored' or 'point-to-plane', got {self.icp!r}")
+        for name in ("voxel_size", "max_depth", "max_step_m", "max_step_deg", "loop_radius_m", "loop_angle_deg"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"tracking {name} must be positive, got {getattr(self, name)}")
+        for name in ("min_fitness", "accept_fitness", "min_loop_fitness", "max_lost_share"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise InputError(f"tracking {name} must lie in [0, 1], got {getattr(self, name)}")
+        if int(self.pixel_stride) < 0:
+            raise InputError(f"tracking pixel_stride must be 0 (automatic) or more, got {self.pixel_stride}")
+        for name in ("keyframe_every", "min_points"):
+            if int(getattr(self, name)) < 1:
+                raise InputError(f"tracking {name} must be at least 1, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """The camera poses a run fused with, one per frame kept, and where they came from.
+
+    ``poses[i]`` is frame ``names[i]``'s camera-to-world (metres); ``index[i]`` is its position in
+    the sequence given. With ``source == 'estimate'``, ``dropped`` names the frames that could not be
+    tracked (not fused), and ``stats`` holds the tracker's numbers."""
+
+    names: tuple[str, ...]  #: each kept frame's source file (or name)
+    poses: np.ndarray  #: (N, 4, 4) float64 camera-to-world
+    index: np.ndarray  #: (N,) int: position of each kept frame in the input sequence
+    source: str = "file"  #: 'file' (the layout's poses) or 'estimate'
+    dropped: tuple[str, ...] = ()  #: frames not tracked (estimate only)
+    stats: dict = field(default_factory=dict)  #: tracker's numbers (estimate only)
+
+    def __post_init__(self):
+        poses = np.asarray(self.poses, np.float64).reshape(-1, 4, 4)
+        if not len(poses) == len(self.names) == len(self.index):
+            raise ValueError(f"a trajectory needs as many names, poses and indices, got {len(self.names)}, "
+                             f"{len(poses)}, {len(self.index)}")
+        object.__setattr__(self, "poses", poses)
+        object.__setattr__(self, "index", np.asarray(self.index, np.int64))
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def given(cls, frames) -> "Trajectory":
+        """The poses that ``frames`` carry (a :class:`~reconstruct.readers.FrameSequence`'s are read
+        without decoding an image)."""
+        records = getattr(frames, "records", None)
+        if records is not None:
+            names = tuple(str(r.depth_path) for r in records)
+            poses = np.stack([r.pose if r.pose is not None else np.eye(4) for r in records])
+        else:
+            poses = np.asarray(frames.poses) if hasattr(frames, "poses") else np.stack([f.pose for f in frames])
+            names = tuple(_frame_names(frames))
+        return cls(names, poses, np.arange(len(names)), "file")
+
+    def as_dict(self) -> dict:
+        """What a run's JSON records of it (not the poses: :func:`write_trajectory` writes those)."""
+        return {"source": self.source, "frames": len(self), "dropped": len(self.dropped), **self.stats}
+
+
+def _frame_names(frames) -> list[str]:
+    base = getattr(frames, "name", "frame")
+    return [f"{base}/frame-{i:03d}" for i in range(len(frames))]
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing and reading trajectories
+
+TRAJECTORY_HEADER = ("# camera poses: one frame per line, its source file then its 4x4 camera-to-world matrix "
+                     "row by row (16 numbers, metres)")
+
+
+def write_trajectory(trajectory: Trajectory, path) -> Path:
+    """``path``: a header comment, then one line per frame, ``NAME m00 m01 ... m33`` (the frame's
+    source file as the reader named it, then its camera-to-world matrix row-major; names with
+    spaces are quoted). Written under a temporary name and renamed (inside
+    :func:`~reconstruct.runtime.outputs.outputs_together`: with the run's other outputs)."""
+    from reconstruct.runtime.outputs import atomic_path
+
+    path = Path(path)
+    lines = [TRAJECTORY_HEADER, f"# source: {trajectory.source}"]
+    lines += [f"# dropped: {name}" for name in trajectory.dropped]
+    for name, pose in zip(trajectory.names, trajectory.poses):
+        shown = f'"{name}"' if any(c.isspace() for c in name) else name
+        lines.append(shown + " " + " ".join(f"{v:.9g}" for v in pose.ravel()))
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text("\n".join(lines) + "\n")
+    return path
+
+
+def read_trajectory(path) -> Trajectory:
+    """A file of :func:`write_trajectory` (names, poses; ``source`` from its header)."""
+    import shlex
+
+    path = Path(path)
+    names, poses, source, dropped = [], [], "file", []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if line.startswith("# source:"):
+            source = line.split(":", 1)[1].strip()
+        elif line.startswith("# dropped:"):
+            dropped.append(line.split(":", 1)[1].strip())
+        if not line.strip() or line.startswith("#"):
+            continue
+        parts = shlex.split(line)
+        try:
+            values = np.array([float(v) for v in parts[1:]])
+        except ValueError:
+            values = np.zeros(0)
+        if len(parts) != 17 or values.size != 16:
+            raise InputError(f"{path}:{number}: expected a frame name and 16 numbers, got {line[:80]!r}")
+        names.append(parts[0])
+        poses.append(check_pose(values.reshape(4, 4), f"{path}:{number}"))
+    return Trajectory(tuple(names), np.array(poses).reshape(-1, 4, 4), np.arange(len(names)), source, tuple(dropped))
+
+
+# ---------------------------------------------------------------------------------------------
+# Trajectory errors (Sturm et al. 2012, the TUM RGB-D benchmark's ATE and RPE)
+
+def align_rigid(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """The (4, 4) rigid transform that best maps the (N, 3) ``estimate`` points onto ``reference``
+    in the least-squares sense (Horn / Umeyama without scale)."""
+    a, b = np.asarray(estimate, np.float64), np.asarray(reference, np.float64)
+    ma, mb = a.mean(0), b.mean(0)
+    u, _, vt = np.linalg.svd((b - mb).T @ (a - ma))
+    d = np.sign(np.linalg.det(u @ vt))
+    r = u @ np.diag([1.0, 1.0, d]) @ vt
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = r, mb - r @ ma
+    return m
+
+
+def trajectory_errors(estimate: np.ndarray, reference: np.ndarray, delta: int = 1) -> dict:
+    """Absolute trajectory error (RMSE of the camera positions after the rigid alignment that
+    minimises it, metres) and relative pose error over ``delta`` frames (RMSE of the translation,
+    metres, and mean rotation, degrees) of (N, 4, 4) camera-to-world ``estimate`` against
+    ``reference`` (the same frames)."""
+    est, ref = np.asarray(estimate, np.float64), np.asarray(reference, np.float64)
+    m = align_rigid(est[:, :3, 3], ref[:, :3, 3])
+    residual = (est[:, :3, 3] @ m[:3, :3].T + m[:3, 3]) - ref[:, :3, 3]
+    ate = np.linalg.norm(residual, axis=1)
+    trans, rot = [], []
+    for i in range(len(est) - delta):
+        e = np.linalg.inv(est[i]) @ est[i + delta]
+        r = np.linalg.inv(ref[i]) @ ref[i + delta]
+        err = np.linalg.inv(r) @ e
+        trans.append(np.linalg.norm(err[:3, 3]))
+        rot.append(_angle_deg(err[:3, :3]))
+    return {"ate_rmse_m": float(np.sqrt(np.mean(ate ** 2))), "ate_max_m": float(ate.max()),
+            "rpe_rmse_m": float(np.sqrt(np.mean(np.square(trans)))) if trans else 0.0,
+            "rpe_mean_deg": float(np.mean(rot)) if rot else 0.0, "frames": int(len(est))}
+
+
+def _angle_deg(rotation: np.ndarray) -> float:
+    return math.degrees(math.acos(float(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0))))
+
+
+# ---------------------------------------------------------------------------------------------
+# Tracking
+
+@dataclass(eq=False)
+class _Tracked:
+    """A frame as the tracker keeps it."""
+
+    position: int  #: in the input sequence
+    name: str
+    cloud: object  #: open3d.geometry.PointCloud, downsampled, with normals
+    image: object | None = None  #: open3d.t.geometry.RGBDImage (the last frames only)
+    features: object | None = None  #: FPFH, computed when a global registration needs it
+    pose: np.ndarray = field(default_factory=lambda: np.eye(4))  #: camera-to-world, current estimate
+    #: (index of the tracked frame it was registered to, transform onto it, information matrix)
+    edge: tuple | None = None
+
+
+class _Tracker:
+    """The registrations of :func:`estimate_trajectory`, with its Open3D objects."""
+
+    def __init__(self, config: TrackingConfig, intrinsics):
+        import open3d as o3d
+
+        self.o3d, self.config = o3d, config
+        self.reg = o3d.pipelines.registration
+        odometry = o3d.t.pipelines.odometry
+        self.odometry = odometry
+        self.method = getattr(odometry.Method, ODOMETRY_METHODS[config.odometry])
+        self.criteria = [odometry.OdometryConvergenceCriteria(n) for n in (20, 10, 5)]
+        self.intrinsics = intrinsics
+        self.k = o3d.core.Tensor(intrinsics.matrix)
+        self.distance = 1.5 * config.voxel_size
+        self.stride = config.pixel_stride or max(1, round(intrinsics.width / 320))
+        self.counts = {"odometry": 0, "global": 0, "relocalised": 0, "loops_tried": 0, "loops": 0}
+
+    def prepare(self, frame: RGBDFrame, position: int) -> _Tracked | None:
+        """The frame's downsampled cloud (camera frame) and RGBD image; None with too little depth."""
+        o3d, cfg = self.o3d, self.config
+        depth = np.where(frame.depth <= cfg.max_depth, frame.depth, 0).astype(np.float32)
+        tdepth = o3d.t.geometry.Image(o3d.core.Tensor(depth))
+        color = o3d.t.geometry.Image(o3d.core.Tensor(np.ascontiguousarray(frame.color, np.float32) / 255.0))
+        image = o3d.t.geometry.RGBDImage(color, tdepth)
+        points = o3d.t.geometry.PointCloud.create_from_rgbd_image(
+            image, self.k, depth_scale=1.0, depth_max=cfg.max_depth, stride=self.stride)
+        cloud = points.to_legacy().voxel_down_sample(cfg.voxel_size)
+        if len(cloud.points) < cfg.min_points:
+            return None
+        cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * cfg.voxel_size, max_nn=30))
+        cloud.orient_normals_towards_camera_location(np.zeros(3))
+        return _Tracked(position, frame.name, cloud, image)
+
+    def _features(self, t: _Tracked):
+        if t.features is None:
+            v = self.config.voxel_size
+            t.features = self.reg.compute_fpfh_feature(
+                t.cloud, self.o3d.geometry.KDTreeSearchParamHybrid(radius=5 * v, max_nn=100))
+        return t.features
+
+    def icp(self, source: _Tracked, target: _Tracked, init: np.ndarray, distance: float | None = None):
+        """Point-to-plane ICP of ``source`` onto ``target`` from ``init``: (transform, fitness)."""
+        d = self.distance if distance is None else distance
+        criteria = self.reg.ICPConvergenceCriteria(max_iteration=30)
+        if self.config.icp == "colored":
+            try:
+                result = self.reg.registration_colored_icp(source.cloud, target.cloud, d, init,
+                                                           self.reg.TransformationEstimationForColoredICP(), criteria)
+                return np.asarray(result.transformation), float(result.fitness)
+            except RuntimeError:  # too few correspondences for the colour term
+                pass
+        result = self.reg.registration_icp(source.cloud, target.cloud, d, init,
+                                           self.reg.TransformationEstimationPointToPlane(), criteria)
+        return np.asarray(result.transformation), float(result.fitness)
+
+    def icp_fitness(self, source: _Tracked, target: _Tracked, transform: np.ndarray):
+        """(inlier RMSE, fitness) of ``source`` on ``target`` at ``transform``, without moving it."""
+        result = self.reg.evaluate_registration(source.cloud, target.cloud, self.distance, transform)
+        return float(result.inlier_rmse), float(result.fitness)
+
+    def dense(self, source: _Tracked, target: _Tracked, init: np.ndarray):
+        """Open3D's multi-scale RGB-D odometry, then ICP: (transform, fitness)."""
+        if source.image is not None and target.image is not None:
+            try:
+                result = self.odometry.rgbd_odometry_multi_scale(
+                    source.image, target.image, self.k, self.o3d.core.Tensor(init), 1.0, self.config.max_depth,
+                    self.criteria, self.method)
+                init = result.transformation.numpy()
+            except RuntimeError:  # "singular 6x6 linear system": too little structure or overlap
+                pass
+        return self.icp(source, target, init)
+
+    def global_(self, source: _Tracked, target: _Tracked, seed: int):
+        """FPFH + RANSAC (Open3D's global registration), then ICP: (transform, fitness)."""
+        reg, d = self.reg, self.distance
+        self.o3d.utility.random.seed(seed)
+        result = reg.registration_ransac_based_on_feature_matching(
+            source.cloud, target.cloud, self._features(source), self._features(target), True, d,
+            reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(d)],
+            reg.RANSACConvergenceCriteria(100000, 0.999))
+        return self.icp(source, target, np.asarray(result.transformation))
+
+    def plausible(self, step: np.ndarray) -> bool:
+        cfg = self.config
+        return np.linalg.norm(step[:3, 3]) <= cfg.max_step_m and _angle_deg(step[:3, :3]) <= cfg.max_step_deg
+
+    def register(self, source: _Tracked, target: _Tracked, guess: np.ndarray, seed: int,
+                 model: _Tracked | None = None):
+        """``source`` onto ``target``: dense odometry from ``guess`` and, unless that fits well,
+        global registration; of the plausible candidates that fit, the one that fits ``model``
+        best after ICP against it (the one that fits ``target`` best without a model). Returns
+        (transform onto ``target``, how: 'odometry' or 'global') or None."""
+        cfg = self.config
+        candidates = []
+        dense, fitness = self.dense(source, target, guess)
+        if self.plausible(dense):
+            candidates.append((dense, fitness, "odometry"))
+        if fitness < cfg.accept_fitness or not candidates:
+            found, fitness = self.global_(source, target, seed)
+            if self.plausible(found):
+                candidates.append((found, fitness, "global"))
+        candidates = [c for c in candidates if c[1] >= cfg.min_fitness]
+        if not candidates:
+            return None
+        if model is None:
+            transform, _, how = max(candidates, key=lambda c: c[1])
+            return transform, how
+        refined = []
+        for transform, _, how in candidates:
+            pose, fitness = self.icp(source, model, target.pose @ transform)
+            refined.append((np.linalg.inv(target.pose) @ pose, fitness, how))
+        transform, _, how = max(refined, key=lambda c: c[1])
+        return (transform, how) if self.plausible(transform) else None
+
+    def information(self, source: _Tracked, target: _Tracked, transform: np.ndarray) -> np.ndarray:
+        return np.asarray(self.reg.get_information_matrix_from_point_clouds(
+            source.cloud, target.cloud, self.distance, transform))
+
+
+def estimate_trajectory(frames: Sequence[RGBDFrame], config: TrackingConfig | None = None,
+                        warnings: FrameWarnings | None = None, progress: bool = False,
+                        anchor: np.ndarray | None = None) -> Trajectory:
+    """Camera poses of ``frames`` from their colour and depth alone (the module docstring's steps).
+
+    ``anchor``: the first tracked frame's camera-to-world (default: identity, or its given pose
+    when ``frames`` come from a layout with poses). Frames that cannot be tracked are noted in
+    ``warnings`` (or logged) and left out of the trajectory; raises :class:`InputError` when more
+    than ``config.max_lost_share`` of the frames with depth are lost."""
+    import time
+
+    from tqdm import tqdm
+
+    cfg = config or TrackingConfig()
+    if len(frames) == 0:
+        raise InputError("no frames to track")
+    intrinsics = getattr(frames, "intrinsics", None) or frames[0].intrinsics
+    tracker = _Tracker(cfg, intrinsics)
+    start = time.perf_counter()
+    tracked: list[_Tracked] = []
+    dropped: list[str] = []
+    no_depth = 0
+    velocity = np.eye(4)
+    for position, frame in enumerate(tqdm(frames, desc="poses", total=len(frames), file=sys.stderr,
+                                          unit="frame", leave=False, disable=not progress, dynamic_ncols=True)):
+        if frame.intrinsics != intrinsics:
+            raise InputError(f"{frame.name}: its intrinsics differ from the first frame's; tracking needs one camera")
+        current = tracker.prepare(frame, position)
+        if current is None:
+            no_depth += 1
+            dropped.append(frame.name)
+            note(warnings, log, NO_DEPTH, frame.name)
+            continue
+        if not tracked:
+            current.pose = np.eye(4)
+            tracked.append(current)
+            continue
+        found = _track(tracker, current, tracked, velocity, position)
+        if found is None:
+            dropped.append(frame.name)
+            note(warnings, log, LOST, frame.name)
+            current.image = None
+            continue
+        target, transform = found
+        current.pose = tracked[target].pose @ transform
+        if target == len(tracked) - 1:
+            velocity = transform
+        tracked[-1].image = None  # dense odometry only needs the last frame's image
+        current.edge = (target, transform, tracker.information(current, tracked[target], transform))
+        tracked.append(current)
+        _release(tracked, cfg)
+    with_depth = len(frames) - no_depth
+    lost = len(dropped) - no_depth
+    if not tracked or lost > cfg.max_lost_share * with_depth:
+        raise InputError(f"{_where(frames)}tracking failed: {lost} of {with_depth} frames with depth could not be "
+                         f"tracked (more than {cfg.max_lost_share:.0%}); the camera moves too fast between frames, "
+                         f"or the frames see too little structure (try a smaller --stride, or give the poses)")
+    seconds_tracking = time.perf_counter() - start
+    loops = _close_loops(tracker, tracked) if cfg.optimise else []
+    poses = np.stack([t.pose for t in tracked])
+    if cfg.optimise and len(tracked) > 1:
+        poses = _optimise(tracker, tracked, loops)
+    if anchor is None:
+        anchor = _given_anchor(frames, tracked[0].position)
+    poses = np.asarray(anchor, np.float64) @ np.linalg.inv(poses[0]) @ poses
+    poses[:, 3] = [0, 0, 0, 1]
+    stats = {"odometry_pairs": tracker.counts["odometry"], "global_pairs": tracker.counts["global"],
+             "relocalised": tracker.counts["relocalised"], "lost": lost, "no_depth": no_depth,
+             "loops_tried": tracker.counts["loops_tried"], "loop_closures": len(loops),
+             "seconds": round(time.perf_counter() - start, 3), "seconds_tracking": round(seconds_tracking, 3)}
+    log.info("poses: %d of %d frames tracked (%d by odometry, %d globally, %d re-localised), %d loop closures, %.1f s",
+             len(tracked), len(frames), stats["odometry_pairs"], stats["global_pairs"], stats["relocalised"],
+             len(loops), stats["seconds"])
+    return Trajectory(tuple(t.name for t in tracked), poses, np.array([t.position for t in tracked]), "estimate",
+                      tuple(dropped), stats)
+
+
+def _track(tracker: _Tracker, current: _Tracked, tracked: list[_Tracked], velocity: np.ndarray, seed: int):
+    """(index in ``tracked``, transform) registering ``current`` to the last tracked frame, else
+    to the few before it (re-localisation); None when none takes it."""
+    model = _model(tracker, tracked)
+    for target in range(len(tracked) - 1, max(-1, len(tracked) - 2 - tracker.config.relocalise), -1):
+        guess = velocity if target == len(tracked) - 1 else np.linalg.inv(tracked[target].pose) @ tracked[-1].pose
+        found = tracker.register(current, tracked[target], guess, seed, model)
+        if found is not None:
+            tracker.counts["relocalised" if target < len(tracked) - 1 else found[1]] += 1
+            return target, found[0]
+    return None
+
+
+def _model(tracker: _Tracker, tracked: list[_Tracked]) -> _Tracked | None:
+    """The merged clouds of the last ``model_frames`` tracked frames, in the world frame (the
+    local model that each new frame's registration is refined against); None with 0."""
+    n = tracker.config.model_frames
+    if n < 1:
+        return None
+    model = tracker.o3d.geometry.PointCloud()
+    for t in tracked[-n:]:
+        model += _copy(t.cloud).transform(t.pose)
+    return _Tracked(-1, "model", model.voxel_down_sample(tracker.config.voxel_size))
+
+
+def _copy(cloud):
+    import copy
+
+    return copy.deepcopy(cloud)
+
+
+def _release(tracked: list[_Tracked], cfg: TrackingConfig) -> None:
+    """Drops the cloud of the frame that has just left the re-localisation window, unless it is a
+    keyframe (loop closures register keyframes only)."""
+    i = len(tracked) - 2 - max(cfg.relocalise, cfg.model_frames)
+    if i > 0 and i % cfg.keyframe_every:
+        tracked[i].cloud = tracked[i].features = None
+
+
+def _close_loops(tracker: _Tracker, tracked: list[_Tracked]) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
+    """Loop edges (source index, target index, transform, information) between keyframes of
+    ``tracked`` (step 3 of the module docstring)."""
+    cfg = tracker.config
+    keys = list(range(0, len(tracked), cfg.keyframe_every))
+    positions = np.array([tracked[i].pose[:3, 3] for i in keys])
+    views = np.array([tracked[i].pose[:3, 2] for i in keys])
+    cos_max = math.cos(math.radians(cfg.loop_angle_deg))
+    loops = []
+    for a in range(len(keys)):
+        earlier = np.arange(max(0, a - cfg.loop_skip))
+        if not len(earlier):
+            continue
+        distance = np.linalg.norm(positions[earlier] - positions[a], axis=1)
+        near = earlier[(distance <= cfg.loop_radius_m) & (views[earlier] @ views[a] >= cos_max)]
+        for b in near[np.argsort(distance[near])][: cfg.loops_per_keyframe]:
+            source, target = tracked[keys[a]], tracked[keys[b]]
+            tracker.counts["loops_tried"] += 1
+            guess = np.linalg.inv(target.pose) @ source.pose
+            transform, _ = tracker.icp(source, target, guess, 2 * tracker.distance)
+            transform, fitness = tracker.icp(source, target, transform)
+            if fitness >= cfg.min_loop_fitness:
+                loops.append((keys[a], keys[b], transform, tracker.information(source, target, transform)))
+    return loops
+
+
+def _optimise(tracker: _Tracker, tracked: list[_Tracked], loops) -> np.ndarray:
+    """Open3D's global optimisation of the pose graph: a node per tracked frame (camera-to-world),
+    the pair registrations as certain edges, the loop closures as uncertain ones."""
+    o3d, reg = tracker.o3d, tracker.reg
+    graph = reg.PoseGraph()
+    for t in tracked:
+        graph.nodes.append(reg.PoseGraphNode(t.pose))
+    for i, t in enumerate(tracked[1:], 1):
+        target, transform, information = t.edge
+        graph.edges.append(reg.PoseGraphEdge(i, target, transform, information, uncertain=False))
+    for source, target, transform, information in loops:
+        graph.edges.append(reg.PoseGraphEdge(source, target, transform, information, uncertain=True))
+    option = reg.GlobalOptimizationOption(max_correspondence_distance=tracker.distance, edge_prune_threshold=0.25,
+                                          preference_loop_closure=0.1, reference_node=0)
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        reg.global_optimization(graph, reg.GlobalOptimizationLevenbergMarquardt(),
+                                reg.GlobalOptimizationConvergenceCriteria(), option)
+    return np.stack([np.asarray(node.pose) for node in graph.nodes])
+
+
+def _given_anchor(frames, position: int) -> np.ndarray:
+    """The given pose of the frame at ``position`` where the layout has poses, else identity."""
+    records = getattr(frames, "records", None)
+    if records is not None:
+        pose = records[position].pose
+        return np.eye(4) if pose is None else pose
+    return np.eye(4)
+
+
+def _where(frames) -> str:
+    root = getattr(frames, "root", None)
+    return f"{root}: " if root is not None else ""
+
+
+def with_trajectory(frames, trajectory: Trajectory):
+    """The frames of ``trajectory`` (those it kept), each with its pose: a
+    :class:`~reconstruct.readers.FrameSequence` stays lazy."""
+    if hasattr(frames, "with_poses"):
+        return frames.with_poses(trajectory.index, trajectory.poses)
+    return [replace(frames[int(i)], pose=pose) for i, pose in zip(trajectory.index, trajectory.poses)]
