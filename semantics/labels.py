@@ -8,6 +8,8 @@ CLASS_ID = {name: i for i, name in enumerate(CLASSES)}
 NUM_CLASSES = len(CLASSES)
 #: Walls, floor and ceiling: crops holding only these are mostly dropped when sampling training data.
 STRUCTURAL = frozenset({CLASS_ID["wall"], CLASS_ID["floor"], CLASS_ID["ceiling"]})
+#: Windows and screens: flat panes set in or hung on walls, which geometry tells apart from the wall poorly.
+PANES = frozenset({CLASS_ID["window"], CLASS_ID["tv"]})
 
 #: A voxel is surface where its TDF (voxels) is below this, and empty (class 0) elsewhere: the
 #: official ScanComplete code's threshold, shared by the network's label decoding, the TDF L1

@@ -41,9 +41,9 @@ class TrainConfig:
     """Share of crops redrawn until they hold a non-structural object."""
     semantic_weight: float = 1.0
     """Weight of the semantic cross entropy beside the TDF loss."""
-    window_weight: float | None = None
-    """Class weight of window voxels in the semantic loss, against 1 for walls; None weighs them
-    as the paper does, with the objects (10)."""
+    pane_weight: float | None = None
+    """Class weight of window and tv voxels (:data:`semantics.labels.PANES`) in the semantic loss,
+    against 1 for walls; None weighs them as the paper does, with the objects (10)."""
     gain_weight: float = 1.0
     """Weight in the TDF loss of the target's surface voxels that the input did not observe (the
     geometry a completion must add; SG-NN weights it up), against 1 for the others."""

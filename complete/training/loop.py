@@ -412,7 +412,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool | None = None, 
     start_step = int(ckpt["step"]) if ckpt is not None else 0
     data = load_data(cfg, config, run_dir, device, dist_info.world)
     m = build_model(cfg, config, device, ckpt, dist_info)
-    weights = torch.from_numpy(class_weights(window=cfg.window_weight)).to(device)
+    weights = torch.from_numpy(class_weights(panes=cfg.pane_weight)).to(device)
 
     log_path = run_dir / "log.csv"
     if dist_info.main:

@@ -75,8 +75,8 @@ class Recipe:
     """Share of the crops drawn from a second split (``DATA/mix``, or ``sc-train --mix DIR``); 0: none."""
     mix_data: str = ""
     """The data of that split: the ``sc-datagen`` commands (``make data-procedural``)."""
-    window_weight: float | None = None
-    """Class weight of window voxels in the semantic loss (walls: 1); None: the paper's, as objects (10)."""
+    pane_weight: float | None = None
+    """Class weight of window and tv voxels in the semantic loss (walls: 1); None: the paper's, as objects (10)."""
     whole_model: bool = False
     """Copy the coarser levels (``coarse_from``) into the run folder beside the levels trained,
     so that it is a whole model (``sc-reconstruct --weights RUN``)."""
@@ -116,7 +116,7 @@ _CPU_DATA = (f"sc-datagen --out-dir DATA/train --scenes 100 --seed 0 --split tra
 CPU = Recipe(
     name="cpu",
     description="the shipped weights: procedural's fine-tuned on handheld scans with the targets of a complete "
-                "scan (60% of the crops) and the paper's data (40%, DATA/mix), windows weighted as walls in the "
+                "scan (60% of the crops) and the paper's data (40%, DATA/mix), windows and screens weighted as walls in the "
                 "semantic loss, 3 levels, self-feeding half of "
                 "each batch, full-height crops at 4.7 cm, label rule fitted on 15 val scenes",
     levels={2: LevelRecipe(steps=400, self_feed=0.5),
@@ -128,7 +128,7 @@ CPU = Recipe(
     init_from="procedural",
     mix_share=0.4,
     mix_data="sc-datagen --out-dir DATA/mix --scenes 60 --seed 0 --split train",
-    window_weight=1.0,
+    pane_weight=1.0,
 )
 
 
@@ -149,7 +149,7 @@ SCANS = Recipe(
     init_from="cpu",
     mix_share=0.5,
     mix_data="make data (data/scan/train), or any labelled sc-datagen split",
-    window_weight=1.0,
+    pane_weight=1.0,
     whole_model=True,
 )
 
@@ -187,4 +187,4 @@ def level_settings(recipe: Recipe, level: int) -> dict:
         raise InputError(f"recipe {recipe.name!r} trains levels {recipe.order()}, not level {level}")
     return dict(asdict(recipe.levels[level]), preset=recipe.preset, batch=recipe.batch, lr=recipe.lr,
                 lr_final=recipe.lr_final, seed=recipe.seed, mix_share=recipe.mix_share,
-                window_weight=recipe.window_weight, recipe=recipe.name)
+                pane_weight=recipe.pane_weight, recipe=recipe.name)

@@ -41,6 +41,12 @@ def test_class_weights_are_structural_to_objects_one_to_ten():
     assert len(w) == 12
 
 
+def test_panes_can_be_weighted_as_the_walls_they_sit_in():
+    w = class_weights(panes=1.0)
+    assert w[CLASS_ID["window"]] == w[CLASS_ID["tv"]] == w[CLASS_ID["wall"]] == 1
+    assert w[CLASS_ID["chair"]] == w[CLASS_ID["sofa"]] == 10 and w[CLASS_ID["empty"]] == 1
+
+
 # -- the vis and int voxel sets (Table 3) ------------------------------------------------------------
 def _six_voxels():
     """Six voxels along x: target surface at 0, 1, 2, 5 (1.5 itself is not below 1.5), observed
