@@ -8,6 +8,9 @@ On the real sequences in ``../shared/data``:
   frame: RMSE of the translation, metres; mean rotation, degrees); the frames tracked; seconds
   per frame; and the mesh fused with the estimated poses (aligned as for the ATE) against the mesh
   fused with the given ones, at 5 cm: accuracy, completeness, F-score.
+* **Virtual handheld scans** of the first validation-split scenes (``sc-datagen --scan handheld``:
+  walking loops through a room or a few, 12 cm between frames, the handheld sensor's noise,
+  dropouts and flying pixels, exact poses): ATE, RPE and frames tracked.
 * **TUM fr1/xyz pairs** (``tum_fr1xyz_pairs``, two pairs of consecutive 30 Hz frames): the relative
   pose of each pair against the motion-capture poses.
 
@@ -36,6 +39,8 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 OUT = ROOT / "benchmarks" / "results" / "poses.json"
 THRESHOLD = 0.05
+#: A trajectory off by more than this somewhere is not fused (its mesh would span a smeared, far larger box).
+MAX_MESHED_ATE_M = 3.0
 
 
 def open3d_odometry(frames) -> np.ndarray:
@@ -90,15 +95,43 @@ def hololens(report: dict) -> None:
         seconds = time.perf_counter() - t
         poses, index = (out.poses, out.index) if hasattr(out, "poses") else (out, np.arange(len(frames)))
         errors = trajectory_errors(poses, given[index])
-        m = align_rigid(poses[:, :3, 3], given[index][:, :3, 3])
-        mesh = fused_mesh([frames[i] for i in index], m @ poses)
-        metrics = mesh_metrics(*mesh, *reference, THRESHOLD)
+        metrics = {"accuracy": None, "completeness": None, "fscore": None}
+        if errors["ate_max_m"] < MAX_MESHED_ATE_M:
+            m = align_rigid(poses[:, :3, 3], given[index][:, :3, 3])
+            mesh = fused_mesh([frames[i] for i in index], m @ poses)
+            metrics = mesh_metrics(*mesh, *reference, THRESHOLD)
         rows[name] = {**errors, "tracked": int(len(index)), "of": len(frames),
                       "seconds_per_frame": round(seconds / len(frames), 3),
                       "mesh_accuracy_m": metrics["accuracy"], "mesh_completeness_m": metrics["completeness"],
                       "mesh_fscore": metrics["fscore"], **({"stats": out.stats} if hasattr(out, "stats") else {})}
         print(f"hololens {name}: {rows[name]}", file=sys.stderr)
     report["hololens2_000"] = rows
+
+
+def virtual(report: dict, scenes: int) -> None:
+    from dataclasses import replace
+
+    from complete.synth.datagen import scene_seed
+    from complete.synth.scan import SCANS, scan_scene
+    from complete.synth.scene import generate_scene
+    from reconstruct.poses import estimate_trajectory, trajectory_errors
+
+    config = replace(SCANS["handheld"], pose_noise_m=0.0, pose_noise_deg=0.0)  # the true poses are the reference
+    rows = {}
+    for index in range(scenes):
+        seed = scene_seed(1, "val", index)
+        scan = scan_scene(generate_scene(seed), config)
+        frames = list(scan)
+        t = time.perf_counter()
+        trajectory = estimate_trajectory(frames)
+        seconds = time.perf_counter() - t
+        truth = np.stack([f.pose for f in frames])
+        rows[f"val scene {index}"] = {**trajectory_errors(trajectory.poses, truth[trajectory.index]),
+                                      "tracked": len(trajectory), "of": len(frames),
+                                      "seconds_per_frame": round(seconds / len(frames), 3),
+                                      "path_m": float(np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1).sum())}
+        print(f"virtual {index}: {rows[f'val scene {index}']}", file=sys.stderr)
+    report["virtual_handheld"] = rows
 
 
 def tum_pairs(report: dict) -> None:
@@ -128,13 +161,22 @@ def tum_pairs(report: dict) -> None:
     report["tum_fr1xyz_pairs"] = rows
 
 
+def _num(value) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
 def markdown(report: dict) -> str:
     lines = ["| HoloLens room, 187 frames | ATE RMSE (m) | ATE max (m) | RPE (m) | RPE (deg) | tracked | s/frame | "
              "mesh acc. (m) | mesh compl. (m) | mesh F@5cm |", "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in report.get("hololens2_000", {}).items():
         lines.append(f"| {name} | {r['ate_rmse_m']:.3f} | {r['ate_max_m']:.3f} | {r['rpe_rmse_m']:.3f} | "
                      f"{r['rpe_mean_deg']:.2f} | {r['tracked']}/{r['of']} | {r['seconds_per_frame']:.2f} | "
-                     f"{r['mesh_accuracy_m']:.3f} | {r['mesh_completeness_m']:.3f} | {r['mesh_fscore']:.3f} |")
+                     f"{_num(r['mesh_accuracy_m'])} | {_num(r['mesh_completeness_m'])} | {_num(r['mesh_fscore'])} |")
+    lines += ["", "| virtual handheld scan | ATE RMSE (m) | RPE (m) | RPE (deg) | tracked | path (m) |",
+              "|---|---|---|---|---|---|"]
+    for name, r in report.get("virtual_handheld", {}).items():
+        lines.append(f"| {name} | {r['ate_rmse_m']:.3f} | {r['rpe_rmse_m']:.3f} | {r['rpe_mean_deg']:.2f} | "
+                     f"{r['tracked']}/{r['of']} | {r['path_m']:.1f} |")
     lines += ["", "| TUM fr1/xyz pair | method | translation error (cm) | rotation error (deg) | motion (cm) |",
               "|---|---|---|---|---|"]
     for name, cases in report.get("tum_fr1xyz_pairs", {}).items():
@@ -147,6 +189,7 @@ def markdown(report: dict) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--scenes", type=int, default=3, help="virtual handheld scans (val split scenes)")
     args = parser.parse_args(argv)
     if not DATA.is_dir():
         print(f"skipped: {DATA} is missing (the real sequences)", file=sys.stderr)
@@ -155,6 +198,7 @@ def main(argv=None) -> int:
 
     report = {"machine": cpu_description()}
     tum_pairs(report)
+    virtual(report, args.scenes)
     hololens(report)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")

@@ -456,6 +456,41 @@ EXTRACTION_ROWS = (("input", "fused input (no completion)"), ("tdf", "TDF at iso
                    ("signed", "signed (default)"))
 
 
+def poses_page(doc) -> str:
+    body = [cpu_line(doc.get("machine")), "",
+            "`benchmarks/poses.py`: camera poses estimated from the frames (`sc-reconstruct --poses estimate`, "
+            "`reconstruct/poses.py`) against the given ones. ATE: RMSE of the camera positions after the rigid "
+            "alignment that minimises it; RPE: frame to frame, RMSE of the translation and mean rotation. The mesh "
+            "fused with the estimated poses (aligned as for the ATE) is scored against the mesh fused with the "
+            "given ones at 5 cm. The anchor, \"Open3D odometry\", chains Open3D's legacy RGB-D odometry (hybrid "
+            "term, from the identity) between consecutive frames, as Open3D's reconstruction system does before "
+            "its pose graphs.", ""]
+    rows = []
+    for name, r in doc.get("hololens2_000", {}).items():
+        rows.append([name, cm(r["ate_rmse_m"]), cm(r["ate_max_m"]), cm(r["rpe_rmse_m"]), f(r["rpe_mean_deg"], 2),
+                     f"{r['tracked']}/{r['of']}", f(r["seconds_per_frame"], 2), cm(r["mesh_accuracy_m"]),
+                     cm(r["mesh_completeness_m"]), f(r["mesh_fscore"], percent=True)])
+    body += ["HoloLens room (`hololens2_000`, 187 frames, about 16 cm and 8 degrees apart):", ""]
+    body += table(["method", "ATE RMSE", "ATE max", "RPE", "RPE (deg)", "tracked", "s/frame",
+                   "mesh accuracy", "mesh completeness", "mesh F-score at 5 cm"], rows)
+    rows = [[name, cm(r["ate_rmse_m"]), cm(r["ate_max_m"]), cm(r["rpe_rmse_m"]), f(r["rpe_mean_deg"], 2),
+             f"{r['tracked']}/{r['of']}", f(r["seconds_per_frame"], 2), f(r["path_m"], 1)]
+            for name, r in doc.get("virtual_handheld", {}).items()]
+    if rows:
+        body += ["", "Virtual handheld scans (`sc-datagen --scan handheld` of the first val-split scenes: walking loops, "
+                     "12 cm between frames, the handheld sensor's noise and dropouts; against the exact poses):", ""]
+        body += table(["scan", "ATE RMSE", "ATE max", "RPE", "RPE (deg)", "tracked", "s/frame", "path (m)"], rows)
+    rows = []
+    for name, cases in doc.get("tum_fr1xyz_pairs", {}).items():
+        for case, r in cases.items():
+            rows.append([case, name, cm(r["translation_error_m"], 2), f(r["rotation_error_deg"], 2),
+                         cm(r["motion_m"])])
+    body += ["", "TUM fr1/xyz (`tum_fr1xyz_pairs`, two pairs of consecutive 30 Hz frames), against the motion "
+                 "capture:", ""]
+    body += table(["pair", "method", "translation error", "rotation error (deg)", "motion"], rows)
+    return page("Scans without poses: estimated trajectories against the given ones", ["poses.json"], body)
+
+
 def extraction_table(doc) -> list[str]:
     rows = []
     for key, label in EXTRACTION_ROWS:
@@ -663,6 +698,7 @@ PAGE_TITLES = {
     "poisson-trim.md": "The Poisson baseline's density trim, chosen on val",
     "scan-realism.md": "Virtual scans against real ones: valid pixels, depth noise, holes, coverage",
     "restraint.md": "Where completed surface may stand: precision and recall by confidence threshold",
+    "poses.md": "Scans without poses: estimated trajectories against the given ones",
 }
 
 
@@ -673,7 +709,7 @@ def pages() -> dict[str, str]:
     docs = {name: load(name) for name in ("completion.json", "scale.json", "fusion.json", "datagen.json",
                                           "paper_tables.json", "real_scan.json", "extraction-oracle.json",
                                           "extraction-ours.json", "seams.json", "poisson-trim.json",
-                                          "scan_realism.json", "restraint.json")}
+                                          "scan_realism.json", "restraint.json", "poses.json")}
     makers = {
         "completion.md": (completion_page, "completion.json"),
         "scale.md": (scale_page, "scale.json"),
@@ -685,6 +721,7 @@ def pages() -> dict[str, str]:
         "poisson-trim.md": (poisson_page, "poisson-trim.json"),
         "scan-realism.md": (scan_realism_page, "scan_realism.json"),
         "restraint.md": (restraint_page, "restraint.json"),
+        "poses.md": (poses_page, "poses.json"),
     }
     out = {}
     for name, (make, source) in makers.items():

@@ -292,7 +292,7 @@ class _Tracker:
         odometry = o3d.t.pipelines.odometry
         self.odometry = odometry
         self.method = getattr(odometry.Method, ODOMETRY_METHODS[config.odometry])
-        self.criteria = [odometry.OdometryConvergenceCriteria(n) for n in (20, 10, 5)]
+        self.criteria = [odometry.OdometryConvergenceCriteria(n) for n in (10, 5, 3)]  # Open3D's defaults
         self.intrinsics = intrinsics
         self.k = o3d.core.Tensor(intrinsics.matrix)
         self.distance = 1.5 * config.voxel_size
@@ -342,20 +342,20 @@ class _Tracker:
         result = self.reg.evaluate_registration(source.cloud, target.cloud, self.distance, transform)
         return float(result.inlier_rmse), float(result.fitness)
 
-    def dense(self, source: _Tracked, target: _Tracked, init: np.ndarray):
-        """Open3D's multi-scale RGB-D odometry, then ICP: (transform, fitness)."""
+    def dense(self, source: _Tracked, target: _Tracked, init: np.ndarray) -> np.ndarray:
+        """Open3D's multi-scale RGB-D odometry from ``init``: the transform (``init`` where it fails)."""
         if source.image is not None and target.image is not None:
             try:
                 result = self.odometry.rgbd_odometry_multi_scale(
                     source.image, target.image, self.k, self.o3d.core.Tensor(init), 1.0, self.config.max_depth,
                     self.criteria, self.method)
-                init = result.transformation.numpy()
+                return result.transformation.numpy()
             except RuntimeError:  # "singular 6x6 linear system": too little structure or overlap
                 pass
-        return self.icp(source, target, init)
+        return init
 
-    def global_(self, source: _Tracked, target: _Tracked, seed: int):
-        """FPFH + RANSAC (Open3D's global registration), then ICP: (transform, fitness)."""
+    def global_(self, source: _Tracked, target: _Tracked, seed: int) -> np.ndarray:
+        """FPFH + RANSAC (Open3D's global registration): the transform."""
         reg, d = self.reg, self.distance
         self.o3d.utility.random.seed(seed)
         result = reg.registration_ransac_based_on_feature_matching(
@@ -363,7 +363,7 @@ class _Tracker:
             reg.TransformationEstimationPointToPoint(False), 3,
             [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(d)],
             reg.RANSACConvergenceCriteria(100000, 0.999))
-        return self.icp(source, target, np.asarray(result.transformation))
+        return np.asarray(result.transformation)
 
     def plausible(self, step: np.ndarray) -> bool:
         cfg = self.config
@@ -371,31 +371,26 @@ class _Tracker:
 
     def register(self, source: _Tracked, target: _Tracked, guess: np.ndarray, seed: int,
                  model: _Tracked | None = None):
-        """``source`` onto ``target``: dense odometry from ``guess`` and, unless that fits well,
-        global registration; of the plausible candidates that fit, the one that fits ``model``
-        best after ICP against it (the one that fits ``target`` best without a model). Returns
-        (transform onto ``target``, how: 'odometry' or 'global') or None."""
+        """``source`` onto ``target``: dense odometry from ``guess`` and, unless that fits well
+        (``accept_fitness``) and plausibly, global registration; each candidate refined by ICP
+        against ``model`` (the last frames merged, world frame; ``target`` itself without one), and
+        the one that fits best kept. Returns (transform onto ``target``, how: 'odometry' or
+        'global') or None when none fits (``min_fitness``) plausibly."""
         cfg = self.config
-        candidates = []
-        dense, fitness = self.dense(source, target, guess)
-        if self.plausible(dense):
-            candidates.append((dense, fitness, "odometry"))
-        if fitness < cfg.accept_fitness or not candidates:
-            found, fitness = self.global_(source, target, seed)
-            if self.plausible(found):
-                candidates.append((found, fitness, "global"))
-        candidates = [c for c in candidates if c[1] >= cfg.min_fitness]
-        if not candidates:
-            return None
-        if model is None:
-            transform, _, how = max(candidates, key=lambda c: c[1])
-            return transform, how
-        refined = []
-        for transform, _, how in candidates:
-            pose, fitness = self.icp(source, model, target.pose @ transform)
-            refined.append((np.linalg.inv(target.pose) @ pose, fitness, how))
-        transform, _, how = max(refined, key=lambda c: c[1])
-        return (transform, how) if self.plausible(transform) else None
+        dense = self.dense(source, target, guess)
+        candidates = [(dense, "odometry")]
+        if self.icp_fitness(source, target, dense)[1] < cfg.accept_fitness or not self.plausible(dense):
+            candidates.append((self.global_(source, target, seed), "global"))
+        best = None
+        for transform, how in candidates:
+            if model is None:
+                refined, fitness = self.icp(source, target, transform)
+            else:
+                pose, fitness = self.icp(source, model, target.pose @ transform)
+                refined = np.linalg.inv(target.pose) @ pose
+            if fitness >= cfg.min_fitness and self.plausible(refined) and (best is None or fitness > best[1]):
+                best = (refined, fitness, how)
+        return None if best is None else (best[0], best[2])
 
     def information(self, source: _Tracked, target: _Tracked, transform: np.ndarray) -> np.ndarray:
         return np.asarray(self.reg.get_information_matrix_from_point_clouds(
