@@ -6,7 +6,7 @@ fusion of all 187 frames. For each budget (0: no adaptation) the default complet
 at 5 cm, the completed surface's area, own accuracy and share in space the whole scan saw through,
 and what the adaptation did (pairs, steps, seconds, loss), with the CPU.
 
-    .venv/bin/python benchmarks/adapt.py [--budgets 0 60 180 600] [--weights DIR]
+    .venv/bin/python benchmarks/adapt.py [--budgets 0 60 180 600] [--weights DIR] [--min-confidence P]
 
 Writes benchmarks/results/adapt.json and prints a Markdown table.
 """
@@ -17,6 +17,7 @@ import json
 import resource
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ def main(argv=None) -> int:
     p.add_argument("--rgbd", type=Path, default=DATA)
     p.add_argument("--weights", type=Path, help="ScanComplete weights (default: the shipped ones)")
     p.add_argument("--budgets", type=float, nargs="+", default=[0, 60, 180, 600])
+    p.add_argument("--min-confidence", type=float, help="the confidence threshold (default: the shipped default)")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args(argv)
     if not args.rgbd.is_dir():
@@ -58,7 +60,10 @@ def main(argv=None) -> int:
     base = mesh_scores(inp.mesh, gt, ref_points, input_points, inp.grids.finest, bounds)
     rows = {}
     for budget in args.budgets:
-        pipeline = Pipeline(PipelineConfig(weights=weights, adapt=float(budget), progress=False))
+        config = PipelineConfig(weights=weights, adapt=float(budget), progress=False)
+        if args.min_confidence is not None:
+            config.restraint = replace(config.restraint, min_confidence=args.min_confidence)
+        pipeline = Pipeline(config)
         t = time.perf_counter()
         run = pipeline.run(half)
         wall = time.perf_counter() - t
