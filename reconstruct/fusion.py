@@ -113,6 +113,11 @@ class SurfaceSamples:
 #: With today's 8^3 blocks (16 cm) it allocates 9,679 against the 14,000 this factor reserves.
 BLOCKS_PER_SURVEY_AREA = 30
 
+#: :meth:`TSDFFusion.surface_samples` reads the box around a level's blocks densely; a box of more
+#: voxels than this (3.2 GB of TSDF and weight; 100 x 30 x 130 m at the survey's 9.4 cm) holds no
+#: building but frames with wrong poses.
+MAX_SURFACE_BOX_VOXELS = 400_000_000
+
 
 #: How far (in blocks) around each free-space sample the carving level allocates blocks. Half a
 #: block needs 8x fewer samples than the quarter block used before (rays and samples both twice as
@@ -286,6 +291,11 @@ class TSDFFusion:
         start, shape = self._block_bounds(level)
         if start is None:
             return empty
+        if np.prod(shape, dtype=np.float64) > MAX_SURFACE_BOX_VOXELS:
+            size = np.array(shape) * self.config.level_voxel_size(level)
+            raise InputError(f"the fused frames span {size[0]:.0f} x {size[1]:.0f} x {size[2]:.0f} m, more than a building: "
+                             f"the camera poses are probably wrong (a pose far from the others, poses in "
+                             f"millimetres, or a trajectory that tracking lost)")
         dense = self._dense_level(level, start, shape, names=("tsdf", "weight"))
         tsdf, weight = dense["tsdf"], dense["weight"]
         observed = weight >= self.config.min_surface_weight

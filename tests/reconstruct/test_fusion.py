@@ -160,3 +160,16 @@ def test_blocks_hold_the_voxels_that_export_writes(room_frames):
     np.testing.assert_allclose(blocks.tsdf.reshape(-1)[inside][seen], dense.tsdf[i, j, k][seen], atol=1e-6)
     np.testing.assert_array_equal(blocks.color.reshape(-1, 3)[inside], dense.color[i, j, k])
     assert fusion.fused_voxels(0) == np.count_nonzero(blocks.weight) > 10000
+
+
+def test_frames_kilometres_apart_fail_the_survey_in_one_line(room_frames):
+    from dataclasses import replace
+
+    far = np.eye(4)
+    far[:3, 3] = (2000.0, 0.0, 1500.0)  # one camera 2.5 km off: a pose in millimetres, or a lost track
+    fusion = TSDFFusion(FusionConfig(voxel_size=0.094, levels=1), carve=False, color=False)
+    fusion.integrate(room_frames[0])
+    fusion.integrate(replace(room_frames[1], pose=far @ room_frames[1].pose))
+    with pytest.raises(InputError, match=r"the fused frames span \d+ x \d+ x \d+ m, more than a building: the camera "
+                                         r"poses are probably wrong"):
+        fusion.surface_samples(0)
