@@ -47,6 +47,8 @@ ROWS_TESTED_ELSEWHERE = {
         "tests/reconstruct/test_publish.py::test_a_failure_at_any_write_or_rename_leaves_the_folder_as_it_was",
     "Another run writes the same outputs meanwhile":
         "tests/reconstruct/test_publish.py::test_two_runs_on_the_same_outputs_leave_one_runs_set",
+    "Poses that put the frames kilometres apart (a pose in millimetres, a lost track)":
+        "tests/reconstruct/test_fusion.py::test_frames_kilometres_apart_fail_the_survey_in_one_line",
     "`--poses estimate`: more than half of the frames cannot be tracked":
         "tests/reconstruct/test_poses.py::test_frames_that_cannot_be_tracked_fail_in_one_line",
     "`--poses estimate`: a frame cannot be tracked":
