@@ -8,6 +8,7 @@ when asked for, are written already, under their temporary names).
 STAGE ``adapt``: after the first step of per-scan adaptation (``--adapt``).
 """
 import contextlib
+import signal
 import sys
 import time
 
@@ -27,6 +28,9 @@ def _wait_here(stage: str) -> None:
 
 
 def main(stage: str, argv: list[str]) -> int:
+    # A shell starts a background job (`make test &`, `nohup ... &`) with SIGINT ignored, and Python
+    # then leaves it ignored: Ctrl-C is delivered as at a terminal whatever started the tests.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from complete.cli import reconstruct as cli
     from reconstruct import fusion
 
