@@ -30,6 +30,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +71,6 @@ def open3d_odometry(frames) -> np.ndarray:
 
 def fused_mesh(frames, poses):
     from complete.pipeline import Pipeline, PipelineConfig
-    from dataclasses import replace
 
     posed = [replace(f, pose=p) for f, p in zip(frames, poses)]
     mesh = Pipeline(PipelineConfig(complete=False, grids=False)).run(posed).mesh
@@ -109,8 +109,6 @@ def hololens(report: dict) -> None:
 
 
 def virtual(report: dict, scenes: int) -> None:
-    from dataclasses import replace
-
     from complete.synth.datagen import scene_seed
     from complete.synth.scan import SCANS, scan_scene
     from complete.synth.scene import generate_scene
@@ -136,15 +134,15 @@ def virtual(report: dict, scenes: int) -> None:
 
 def tum_pairs(report: dict) -> None:
     from reconstruct.poses import estimate_trajectory
-    from reconstruct.readers import _intrinsics_from_tuple, decode_frame, FrameRecord, DecodeOptions, tum_pose, \
-        KINECT_DEFAULT
+    from reconstruct.readers import KINECT_DEFAULT, DecodeOptions, FrameRecord, decode_frame, tum_pose
+    from reconstruct.types import Intrinsics
 
     root = DATA / "tum_fr1xyz_pairs"
     rows = {}
     for case in ("case_1", "case_2"):
         folder = root / case
         poses = [tum_pose(np.loadtxt(folder / f"pose_{w}.txt").ravel()) for w in ("prev", "curr")]
-        k = _intrinsics_from_tuple(KINECT_DEFAULT, 640, 480, "kinect")
+        k = Intrinsics(*KINECT_DEFAULT, 640, 480)  # the K of kinect_params.txt
         options = DecodeOptions(k, depth_scale=5000.0)
         frames = [decode_frame(FrameRecord(folder / f"img_{w}.png", folder / f"dep_{w}.png", p), options)
                   for w, p in zip(("prev", "curr"), poses)]

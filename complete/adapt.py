@@ -50,11 +50,6 @@ class AdaptConfig:
     """Share of each batch fed its own predictions as the earlier voxel groups."""
     gain_weight: float = 3.0
     """Weight of the surface that a pair's input lacks, in the TDF loss."""
-    revealed_weight: float = 1.0
-    """Weight of the empty space that the scan observed and a pair's input did not, in the TDF
-    loss. A pair's input misses far more free space than the scan does, so these voxels teach
-    that unknown space is empty, which the scan's own unknown space, behind and beneath its
-    surfaces, is not."""
     pairs: PairConfig = field(default_factory=lambda: PairConfig(pairs=4))
     """How pairs are cut from the scan's frames."""
     seed: int = 0
@@ -130,7 +125,7 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
     while report.steps == 0 or time.perf_counter() + per_step < deadline:  # a step that would overrun is not begun
         samples = [crops[report.steps * config.batch + j] for j in range(config.batch)]
         batch = {name: torch.stack([s[name] for s in samples]).to(device) for name in samples[0]}
-        loss = _step(net, optimizer, batch, weights, k, config.gain_weight, config.revealed_weight)
+        loss = _step(net, optimizer, batch, weights, k, config.gain_weight)
         report.losses.append(loss)
         report.steps += 1
         per_step = (time.perf_counter() - t_train) / report.steps
@@ -145,7 +140,7 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
     return adapted, report
 
 
-def _step(net, optimizer, batch: dict, weights, k: int, gain_weight: float, revealed_weight: float = 1.0) -> float:
+def _step(net, optimizer, batch: dict, weights, k: int, gain_weight: float) -> float:
     """One step on a batch of pair crops: earlier groups fed the TDF target and the network's own
     classes (the first ``k`` samples: its own predictions entirely)."""
     coarse = batch.get("coarse")
@@ -156,7 +151,7 @@ def _step(net, optimizer, batch: dict, weights, k: int, gain_weight: float, reve
     prev[:k] = own[:k]
     out = net(batch["input"], coarse, prev)
     loss, _ = level_loss(net, out, batch["target_tdf"], batch["target_labels"], weights, 1.0, batch["target_known"],
-                         batch["labeled"], gain_weights(batch["target_tdf"], batch["input"], gain_weight, revealed_weight))
+                         batch["labeled"], gain_weights(batch["target_tdf"], batch["input"], gain_weight))
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()

@@ -5,12 +5,14 @@ whose poses are not trusted) and returns a :class:`Trajectory`; ``Pipeline`` run
 survey with ``PipelineConfig(poses="estimate")``, and ``sc-reconstruct --poses estimate``.
 
 1. **Pairs.** Each frame is registered to the last tracked one: Open3D's multi-scale tensor RGB-D
-   odometry (hybrid: depth and intensity) from a constant-velocity guess, refined by point-to-plane
-   ICP on the two frames' downsampled clouds. Dense odometry converges only within a few
-   centimetres and degrees; when the ICP fitness (the share of the frame's points with a
-   counterpart) stays below ``min_fitness`` or the step is a jump (beyond ``max_step_m`` or
-   ``max_step_deg``), the pair is registered globally instead (FPFH features and RANSAC, then ICP).
-2. **Re-localisation.** A frame that neither registers to is tried against the ``relocalise``
+   odometry (hybrid: depth and intensity) from a constant-velocity guess. Dense odometry converges
+   only within a few centimetres and degrees; when its fitness (the share of the frame's points
+   with a counterpart) stays below ``accept_fitness`` or the step is a jump (beyond ``max_step_m``
+   or ``max_step_deg``), the pair is also registered globally (FPFH features and RANSAC). Each
+   candidate is refined by coloured ICP against the merged clouds of the last ``model_frames``
+   tracked frames (frame-to-model), and the plausible one that fits best, with at least
+   ``min_fitness``, is kept.
+2. **Re-localisation.** A frame that does not register is tried against the ``relocalise``
    tracked frames before that one; a frame that none of them takes is dropped and noted in the
    folded per-frame warnings. When more than ``max_lost_share`` of the frames are lost, tracking
    has failed and :class:`~reconstruct.runtime.errors.InputError` says so (exit 2), rather than a
@@ -155,12 +157,8 @@ class Trajectory:
         """The poses that ``frames`` carry (a :class:`~reconstruct.readers.FrameSequence`'s are read
         without decoding an image)."""
         records = getattr(frames, "records", None)
-        if records is not None:
-            names = tuple(str(r.depth_path) for r in records)
-            poses = np.stack([r.pose if r.pose is not None else np.eye(4) for r in records])
-        else:
-            poses = np.asarray(frames.poses) if hasattr(frames, "poses") else np.stack([f.pose for f in frames])
-            names = tuple(_frame_names(frames))
+        poses = np.asarray(frames.poses) if hasattr(frames, "poses") else np.stack([f.pose for f in frames])
+        names = tuple(str(r.depth_path) for r in records) if records is not None else tuple(_frame_names(frames))
         return cls(names, poses, np.arange(len(names)), "file")
 
     def as_dict(self) -> dict:
@@ -293,11 +291,10 @@ class _Tracker:
         self.odometry = odometry
         self.method = getattr(odometry.Method, ODOMETRY_METHODS[config.odometry])
         self.criteria = [odometry.OdometryConvergenceCriteria(n) for n in (10, 5, 3)]  # Open3D's defaults
-        self.intrinsics = intrinsics
         self.k = o3d.core.Tensor(intrinsics.matrix)
         self.distance = 1.5 * config.voxel_size
         self.stride = config.pixel_stride or max(1, round(intrinsics.width / 320))
-        self.counts = {"odometry": 0, "global": 0, "relocalised": 0, "loops_tried": 0, "loops": 0}
+        self.counts = {"odometry": 0, "global": 0, "relocalised": 0, "loops_tried": 0}
 
     def prepare(self, frame: RGBDFrame, position: int) -> _Tracked | None:
         """The frame's downsampled cloud (camera frame) and RGBD image; None with too little depth."""
@@ -323,7 +320,8 @@ class _Tracker:
         return t.features
 
     def icp(self, source: _Tracked, target: _Tracked, init: np.ndarray, distance: float | None = None):
-        """Point-to-plane ICP of ``source`` onto ``target`` from ``init``: (transform, fitness)."""
+        """ICP (``TrackingConfig.icp``; point-to-plane where the colour term lacks correspondences)
+        of ``source`` onto ``target`` from ``init``: (transform, fitness)."""
         d = self.distance if distance is None else distance
         criteria = self.reg.ICPConvergenceCriteria(max_iteration=30)
         if self.config.icp == "colored":
@@ -337,10 +335,9 @@ class _Tracker:
                                            self.reg.TransformationEstimationPointToPlane(), criteria)
         return np.asarray(result.transformation), float(result.fitness)
 
-    def icp_fitness(self, source: _Tracked, target: _Tracked, transform: np.ndarray):
-        """(inlier RMSE, fitness) of ``source`` on ``target`` at ``transform``, without moving it."""
-        result = self.reg.evaluate_registration(source.cloud, target.cloud, self.distance, transform)
-        return float(result.inlier_rmse), float(result.fitness)
+    def fitness(self, source: _Tracked, target: _Tracked, transform: np.ndarray) -> float:
+        """The share of ``source``'s points within reach of ``target``'s at ``transform``, without moving it."""
+        return float(self.reg.evaluate_registration(source.cloud, target.cloud, self.distance, transform).fitness)
 
     def dense(self, source: _Tracked, target: _Tracked, init: np.ndarray) -> np.ndarray:
         """Open3D's multi-scale RGB-D odometry from ``init``: the transform (``init`` where it fails)."""
@@ -379,7 +376,7 @@ class _Tracker:
         cfg = self.config
         dense = self.dense(source, target, guess)
         candidates = [(dense, "odometry")]
-        if self.icp_fitness(source, target, dense)[1] < cfg.accept_fitness or not self.plausible(dense):
+        if self.fitness(source, target, dense) < cfg.accept_fitness or not self.plausible(dense):
             candidates.append((self.global_(source, target, seed), "global"))
         best = None
         for transform, how in candidates:
@@ -495,14 +492,8 @@ def _model(tracker: _Tracker, tracked: list[_Tracked]) -> _Tracked | None:
         return None
     model = tracker.o3d.geometry.PointCloud()
     for t in tracked[-n:]:
-        model += _copy(t.cloud).transform(t.pose)
+        model += tracker.o3d.geometry.PointCloud(t.cloud).transform(t.pose)  # a copy, moved to the world
     return _Tracked(-1, "model", model.voxel_down_sample(tracker.config.voxel_size))
-
-
-def _copy(cloud):
-    import copy
-
-    return copy.deepcopy(cloud)
 
 
 def _release(tracked: list[_Tracked], cfg: TrackingConfig) -> None:

@@ -422,7 +422,8 @@ def _require(files: list[Path], folder: Path, what: str) -> list[Path]:
 
 
 #: What a missing pose file says, after naming it.
-NO_POSES = "pose file is missing, so the frames have no camera poses; pass --poses estimate to estimate them from the frames"
+NO_POSES = ("pose file is missing, so the frames have no camera poses; pass --poses estimate to estimate them "
+            "from the frames")
 
 
 def _no_poses(path: Path) -> InputError:
@@ -537,21 +538,23 @@ def associate_tum(rgb, depth, groundtruth, max_gap: float = TUM_MAX_GAP_S, root:
 
     Returns ``[(timestamp, rgb_file, depth_file, pose)]``; frames with no colour image or
     mocap pose within ``max_gap`` seconds are dropped (the mocap often starts late or ends early).
+    ``groundtruth`` None (a sequence without ``groundtruth.txt``): every pose is None.
     """
     rgb = sorted(rgb, key=lambda row: row[0])  # the nearest-neighbour search needs them in order
     rgb_times = np.array([t for t, _ in rgb])
-    gt_times = np.array([t for t, _ in groundtruth])
-    if len(gt_times) == 0:
-        raise InputError(f"{root / 'groundtruth.txt'}: holds no poses")
-    gt_poses, gt_quats = [], []
-    for t, values in groundtruth:
-        pose = tum_pose(values[:7], source=f"{root / 'groundtruth.txt'} at {t}")
-        gt_poses.append(pose)
-        q = np.array([float(v) for v in values[3:7]])
-        gt_quats.append(q / np.linalg.norm(q))
-    gt_poses, gt_quats = np.array(gt_poses), np.array(gt_quats)
-    order = np.argsort(gt_times)
-    gt_times, gt_poses, gt_quats = gt_times[order], gt_poses[order], gt_quats[order]
+    if groundtruth is not None:
+        gt_times = np.array([t for t, _ in groundtruth])
+        if len(gt_times) == 0:
+            raise InputError(f"{root / 'groundtruth.txt'}: holds no poses")
+        gt_poses, gt_quats = [], []
+        for t, values in groundtruth:
+            pose = tum_pose(values[:7], source=f"{root / 'groundtruth.txt'} at {t}")
+            gt_poses.append(pose)
+            q = np.array([float(v) for v in values[3:7]])
+            gt_quats.append(q / np.linalg.norm(q))
+        gt_poses, gt_quats = np.array(gt_poses), np.array(gt_quats)
+        order = np.argsort(gt_times)
+        gt_times, gt_poses, gt_quats = gt_times[order], gt_poses[order], gt_quats[order]
     frames = []
     for t, (depth_file, *_) in depth:
         if len(rgb_times) == 0:
@@ -559,9 +562,11 @@ def associate_tum(rgb, depth, groundtruth, max_gap: float = TUM_MAX_GAP_S, root:
         j = _nearest(rgb_times, t)
         if abs(rgb_times[j] - t) > max_gap:
             continue
-        pose = _interpolate_pose(gt_times, gt_poses, gt_quats, t, max_gap)
-        if pose is None:
-            continue
+        pose = None
+        if groundtruth is not None:
+            pose = _interpolate_pose(gt_times, gt_poses, gt_quats, t, max_gap)
+            if pose is None:
+                continue
         frames.append((t, rgb[j][1][0], depth_file, pose))
     return frames
 
@@ -602,42 +607,27 @@ def _tum_intrinsics(root: Path, width: int, height: int) -> Intrinsics:
 def _load_tum(root: Path, need_poses: bool = True, max_gap: float = TUM_MAX_GAP_S) -> _Listing:
     rgb = _read_tum_list(root / "rgb.txt")
     depth = _read_tum_list(root / "depth.txt")
-    if not (root / "groundtruth.txt").is_file():
-        if need_poses:
-            raise _no_poses(root / "groundtruth.txt")
-        return _tum_without_poses(root, rgb, depth, max_gap)
-    gt = _read_tum_list(root / "groundtruth.txt")
-    for source, rows, width in ((root / "rgb.txt", rgb, 1), (root / "depth.txt", depth, 1),
-                                (root / "groundtruth.txt", gt, 7)):
+    lists = [(root / "rgb.txt", rgb, 1), (root / "depth.txt", depth, 1)]
+    gt = None  # a sequence without groundtruth.txt, whose poses are estimated
+    if (root / "groundtruth.txt").is_file():
+        gt = _read_tum_list(root / "groundtruth.txt")
+        lists.append((root / "groundtruth.txt", gt, 7))
+    elif need_poses:
+        raise _no_poses(root / "groundtruth.txt")
+    for source, rows, width in lists:
         bad = [values for _, values in rows if len(values) < width]
         if bad:
             raise InputError(f"{source}: expected {width} value(s) after each timestamp, got {bad[0]}")
     matched = associate_tum(rgb, depth, gt, max_gap, root)
     if not matched:
-        raise InputError(_explain_unpaired(root, rgb, depth, gt, max_gap))
+        raise InputError(_explain_unpaired(root, rgb, depth, gt or [], max_gap))
     dropped = len(depth) - len(matched)
     if dropped:
         log.info("TUM: %d of %d depth frames had no colour image or pose within %.3f s and were skipped",
                  dropped, len(depth), max_gap)
-    records = [FrameRecord(root / c, root / d, check_pose(p, f"{root / 'groundtruth.txt'} at {t}"), t)
+    source = root / "groundtruth.txt"
+    records = [FrameRecord(root / c, root / d, None if p is None else check_pose(p, f"{source} at {t}"), t)
                for t, c, d, p in matched]
-    width, height = image_size(records[0].depth_path)
-    return _Listing(records, _tum_intrinsics(root, width, height), {"depth_scale": 5000.0})
-
-
-def _tum_without_poses(root: Path, rgb, depth, max_gap: float) -> _Listing:
-    """A TUM sequence without ``groundtruth.txt``: each depth image with its nearest colour image."""
-    rgb = sorted(rgb, key=lambda row: row[0])
-    times = np.array([t for t, _ in rgb])
-    records = []
-    for t, (depth_file, *_) in depth:
-        if len(times) == 0:
-            break
-        j = _nearest(times, t)
-        if abs(times[j] - t) <= max_gap:
-            records.append(FrameRecord(root / rgb[j][1][0], root / depth_file, None, t))
-    if not records:
-        raise InputError(_explain_unpaired(root, rgb, depth, [], max_gap))
     width, height = image_size(records[0].depth_path)
     return _Listing(records, _tum_intrinsics(root, width, height), {"depth_scale": 5000.0})
 

@@ -19,22 +19,14 @@ def encode_targets(tdf: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     return encode_prediction_t(tdf[:, 0], labels)
 
 
-#: A target voxel at least this far from its surface (voxels) counts as empty for ``revealed_weight``.
-EMPTY_VOXELS = 2.5
-
-
-def gain_weights(tdf: torch.Tensor, scan: torch.Tensor, gain_weight: float,
-                 revealed_weight: float = 1.0) -> torch.Tensor | None:
+def gain_weights(tdf: torch.Tensor, scan: torch.Tensor, gain_weight: float) -> torch.Tensor | None:
     """Per-voxel TDF-loss weights (B, X, Y, Z): ``gain_weight`` on the target's surface (TDF below
-    1 voxel) that the input scan (B, 2, X, Y, Z; channel 1 known) did not observe,
-    ``revealed_weight`` on the target's empty space (TDF of :data:`EMPTY_VOXELS` or more) that the
-    input did not observe, 1 elsewhere; None when both are 1."""
-    if gain_weight == 1 and revealed_weight == 1:
+    1 voxel) that the input scan (B, 2, X, Y, Z; channel 1 known) did not observe, 1 elsewhere;
+    None when ``gain_weight`` is 1."""
+    if gain_weight == 1:
         return None
-    unseen = scan[:, 1] < 0.5
-    gained = (tdf[:, 0] < 1) & unseen
-    revealed = (tdf[:, 0] >= EMPTY_VOXELS) & unseen
-    return 1 + (gain_weight - 1) * gained.float() + (revealed_weight - 1) * revealed.float()
+    gained = (tdf[:, 0] < 1) & (scan[:, 1] < 0.5)
+    return 1 + (gain_weight - 1) * gained.float()
 
 
 def level_loss(net: LevelNet, out, tdf: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor,
