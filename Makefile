@@ -41,8 +41,9 @@ bench: setup
 	$(BIN)/python benchmarks/results_docs.py
 
 # The training data, by fixed seeds; the test splits' seed (7) is used by nothing else. Resumable:
-# rerunning skips finished scenes. `data`: handheld scans with the targets of a complete scan, and 150
-# scenes of the paper's data mixed in (mix), for the shipped weights (the cpu recipe). `data-procedural`:
+# rerunning skips finished scenes. `data`: handheld scans with the targets of a complete scan, and 60
+# scenes of the paper's data mixed in (mix) and 15 of its val split (mix-val, which the label rule is fitted
+# on beside val), for the shipped weights (the cpu recipe). `data-procedural`:
 # the paper's views and targets, for the procedural weights that cpu is fine-tuned from, the ablations
 # and the paper's tables.
 DATA ?= data/scan
@@ -51,6 +52,7 @@ data: setup
 	$(BIN)/sc-datagen --out-dir $(DATA)/train --scenes 100 --seed 0 --split train --workers 2 $(SCAN)
 	$(BIN)/sc-datagen --out-dir $(DATA)/val --scenes 30 --seed 1 --split val --workers 2 $(SCAN)
 	$(BIN)/sc-datagen --out-dir $(DATA)/mix --scenes 60 --seed 0 --split train --workers 2
+	$(BIN)/sc-datagen --out-dir $(DATA)/mix-val --scenes 15 --seed 1 --split val --workers 2
 	$(BIN)/sc-datagen --out-dir $(DATA)/test --scenes 30 --seed 7 --split test --workers 2 $(SCAN)
 
 PROCEDURAL_DATA ?= data

@@ -618,10 +618,18 @@ def model_card_block(levels: list[dict], shipped, real) -> str:
     if decode:
         fit = decode["fit"]
         bias = [f"{CLASSES[i]} {b:+g}" for i, b in enumerate(decode["label_bias"]) if b]
-        lines += ["", f"Label rule (level 0): fitted on {fit['scenes']} scenes of the {fit['split']} split "
-                  f"(seed {fit['seed']}), class-average accuracy on visible voxels "
-                  f"{fit['class_avg_accuracy_before']:.1%} before, {fit['class_avg_accuracy_after']:.1%} after (on "
-                  "the scenes it was fitted on). Biases: " + ", ".join(bias) + "; the rest 0."]
+        if isinstance(fit["data"], list):
+            where = "the validation splits " + ", ".join(f"`{Path(d).relative_to(REPO) if Path(d).is_relative_to(REPO) else d}`"
+                                                         for d in fit["data"])
+        else:
+            where = f"the {fit['split']} split (seed {fit['seed']})"
+        lines += ["", f"Label rule (level 0): fitted on {fit['scenes']} scenes of {where}, class-average accuracy on visible voxels "
+                  f"{fit['class_avg_accuracy_before']:.1%} before, {fit['class_avg_accuracy_after']:.1%} after"
+                  + (f", accuracy {fit['accuracy_before']:.1%} before, {fit['accuracy_after']:.1%} after"
+                     if "accuracy_after" in fit else "")
+                  + " (on the scenes it was fitted on"
+                  + (f"; it maximises {fit['objective']}" if "objective" in fit else "")
+                  + "). Biases: " + ", ".join(bias) + "; the rest 0."]
     if shipped:
         rows = []
         for name, e in shipped["splits"].items():

@@ -1,6 +1,6 @@
 """``sc-calibrate``: fit the label decision rule of a set of weights on a validation split.
 
-    sc-calibrate --weights RUN --split-dir VALDIR [--max-scenes N]
+    sc-calibrate --weights RUN --split-dir VALDIR [VALDIR ...] [--max-scenes N]
 
 writes the per-class bias, and the validation figures before and after, into ``RUN/level0.json``
 (``decode``; the safetensors are unchanged): :mod:`complete.training.calibrate`.
@@ -19,9 +19,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Fit the label decision rule (a per-class bias on the logits) of a "
                                             "set of weights on a validation split, and write it into its level0.json.")
     p.add_argument("--weights", required=True, type=Path, metavar="RUN", help="a folder of level0-2 weights")
-    p.add_argument("--split-dir", required=True, type=Path, metavar="VALDIR",
-                   help="a validation split (sc-datagen); a test split is refused")
-    p.add_argument("--max-scenes", type=int, metavar="N", help="use the split's first N scenes")
+    p.add_argument("--split-dir", required=True, type=Path, nargs="+", metavar="VALDIR",
+                   help="validation splits (sc-datagen), their voxels pooled; a test split is refused")
+    p.add_argument("--max-scenes", type=int, metavar="N", help="use each split's first N scenes")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -31,8 +31,9 @@ def run(args) -> int:
 
     record = calibrate(args.weights, args.split_dir, args.max_scenes)
     fit = record["fit"]
-    print(f"sc-calibrate: class-average accuracy on {fit['voxels']} visible voxels of {fit['scenes']} {fit['split']} "
-          f"scenes {100 * fit['class_avg_accuracy_before']:.1f}% -> {100 * fit['class_avg_accuracy_after']:.1f}%; "
+    print(f"sc-calibrate: class-average accuracy on {fit['voxels']} visible voxels of {fit['scenes']} val "
+          f"scenes {100 * fit['class_avg_accuracy_before']:.1f}% -> {100 * fit['class_avg_accuracy_after']:.1f}%, "
+          f"accuracy {100 * fit['accuracy_before']:.1f}% -> {100 * fit['accuracy_after']:.1f}%; "
           f"bias written to {Path(args.weights) / 'level0.json'}", file=sys.stderr)
     return 0
 

@@ -3,12 +3,19 @@
 The semantic head is trained with a class-weighted cross entropy (structural classes to objects
 1 : 10, as the paper), so its argmax is biased towards objects. A per-class bias added to the
 logits before the argmax (:attr:`complete.network.level.LevelNet.label_bias`) moves the decision
-boundaries without touching the weights. :func:`fit_label_bias` chooses it by coordinate ascent on the class-average accuracy of
-the voxels visible in the input (target surface the input observed, the paper's Table 3 "vis"
+boundaries without touching the weights. :func:`fit_label_bias` chooses it by coordinate ascent
+on the voxels visible in the input (target surface the input observed, the paper's Table 3 "vis"
 set, :func:`semantics.metrics.semantic_masks`) of a **validation** split; ``sc-calibrate``
 refuses a split whose manifest calls it ``test``, so the test split stays unseen.
 
-    sc-calibrate --weights RUN --split-dir data/val
+What the ascent maximises (:func:`objective`) is the class-average accuracy blended with the
+overall accuracy (:data:`ACCURACY_WEIGHT`). The class average alone counts a window recalled as
+much as a wall: on generated rooms, which put windows in every outside wall, its best rule labels
+nearly every wall a window (1% of walls right, 76% of windows, on held-out validation scenes),
+which a real room, where windows are a small part of the walls, punishes. The overall term keeps
+the frequent classes from being traded for the rare ones.
+
+    sc-calibrate --weights RUN --split-dir data/scan/val data/val --max-scenes 15
 
 (:mod:`complete.cli.calibrate`) writes the bias, and the validation figures before and after, into ``RUN/level0.json``
 (``decode``; the safetensors are unchanged). Inference then decodes with it.
@@ -30,6 +37,9 @@ log = logging.getLogger(__name__)
 #: Bias values tried for each class in a round of coordinate ascent (logit units).
 BIAS_GRID = tuple(np.round(np.linspace(-4.0, 4.0, 33), 3))
 ROUNDS = 3
+#: Weight of the overall accuracy in :func:`objective` (the class average has the rest). Chosen on
+#: validation scenes held out of the fit: see docs/training.md.
+ACCURACY_WEIGHT = 0.25
 #: Visible voxels kept per scene at most (a uniform sample), to bound memory and the fit's time.
 MAX_VOXELS_PER_SCENE = 200_000
 
@@ -49,11 +59,18 @@ def class_average(pred: np.ndarray, target: np.ndarray) -> float:
     return summary(confusion(pred, target))["class_avg_accuracy"]
 
 
+def objective(pred: np.ndarray, target: np.ndarray, accuracy_weight: float = ACCURACY_WEIGHT) -> float:
+    """What the label rule maximises: ``(1 - accuracy_weight)`` times the class-average accuracy
+    of ``pred`` against ``target`` plus ``accuracy_weight`` times the share of voxels right."""
+    overall = float(np.mean(pred == target)) if len(target) else 0.0
+    return (1.0 - accuracy_weight) * class_average(pred, target) + accuracy_weight * overall
+
+
 def fit_label_bias(logits: np.ndarray, tdf: np.ndarray, target: np.ndarray, grid=BIAS_GRID,
-                   rounds: int = ROUNDS) -> tuple[np.ndarray, float, float]:
-    """The (12,) bias that maximises the class-average accuracy of :func:`decode` against ``target``
-    ((N,) class ids) by coordinate ascent over ``grid`` (class 0, empty, is kept at 0); returns
-    (bias, accuracy before, accuracy after).
+                   rounds: int = ROUNDS, accuracy_weight: float = ACCURACY_WEIGHT) -> tuple[np.ndarray, float, float]:
+    """The (12,) bias that maximises :func:`objective` of :func:`decode` against ``target`` ((N,)
+    class ids) by coordinate ascent over ``grid`` (class 0, empty, is kept at 0); returns (bias,
+    objective before, objective after).
 
     A step of the ascent moves one class's bias. The other classes' biased logits do not move,
     so their best class and value are found once per step, and each bias tried only compares
@@ -66,7 +83,7 @@ def fit_label_bias(logits: np.ndarray, tdf: np.ndarray, target: np.ndarray, grid
     surface, truncated = label_regions(tdf)
     rows = np.arange(len(z))
     bias = np.zeros(NUM_CLASSES, np.float32)
-    before = best = class_average(decode(logits, tdf, bias), target)
+    before = best = objective(decode(logits, tdf, bias), target, accuracy_weight)
     for _ in range(rounds):
         improved = False
         for c in range(1, NUM_CLASSES):
@@ -80,7 +97,7 @@ def fit_label_bias(logits: np.ndarray, tdf: np.ndarray, target: np.ndarray, grid
             for b in grid:
                 value = z[:, c] + np.float32(b)
                 wins = ((value > top) | ((value == top) & (c < rival))) & ~truncated
-                acc = class_average(np.where(wins, c, rival), target)
+                acc = objective(np.where(wins, c, rival), target, accuracy_weight)
                 if acc > best + 1e-9:
                     best, keep, improved = acc, np.float32(b), True
             bias[c] = keep
@@ -118,32 +135,45 @@ def collect(model, split, shards: list[dict], seed: int = 0, progress: bool | No
 
 
 def calibrate(weights, data, max_scenes: int | None = None, progress: bool | None = None) -> dict:
-    """Fit the finest level's label bias on the split ``data`` and write it into ``weights``."""
+    """Fit the finest level's label bias on the validation split ``data`` (a folder, or several:
+    their voxels pooled, at most ``max_scenes`` of each) and write it into ``weights``."""
     from complete.data.splits import read_split
-    from complete.network.checkpoints import set_decode
+    from complete.network.checkpoints import level_files, set_decode
     from complete.network.hierarchy import ScanComplete
-
-    from complete.network.checkpoints import level_files
     from reconstruct.runtime.outputs import check_outputs
 
-    split = read_split(data)
+    folders = [data] if isinstance(data, (str, Path)) else list(data)
+    splits = [read_split(folder) for folder in folders]
     check_outputs([level_files(weights, 0)[1]], force=True)  # rewritten with the rule, at the end
-    if split.manifest.get("split") == "test":
-        raise InputError(f"{split.root}: is a test split; the decision rule is chosen on the validation split only")
+    for split in splits:
+        if split.manifest.get("split") == "test":
+            raise InputError(f"{split.root}: is a test split; the decision rule is chosen on the validation split only")
     model = ScanComplete.load(weights)
     if model.first != 0:
         raise InputError(f"{weights}: sc-calibrate calibrates a whole model (levels from 0), this one starts at "
                          f"level {model.first}")
     model.nets[0].label_bias = None  # fit from the raw logits, whatever the JSON holds now
-    shards = split.shards[:max_scenes] if max_scenes else split.shards
-    logits, tdf, target = collect(model, split, shards, progress=progress)
-    bias, before, after = fit_label_bias(logits, tdf, target)
+    parts, scenes = [], 0
+    for split in splits:
+        shards = split.shards[:max_scenes] if max_scenes else split.shards
+        parts.append(collect(model, split, shards, progress=progress))
+        scenes += len(shards)
+    logits, tdf, target = (np.concatenate(p) for p in zip(*parts))
+    bias, _, _ = fit_label_bias(logits, tdf, target)
+    figures = {}
+    for when, b in (("before", np.zeros(NUM_CLASSES, np.float32)), ("after", bias)):
+        pred = decode(logits, tdf, b)
+        figures[f"class_avg_accuracy_{when}"] = round(class_average(pred, target), 4)
+        figures[f"accuracy_{when}"] = round(float(np.mean(pred == target)), 4)
+    one = len(splits) == 1
     record = {"label_bias": [round(float(b), 4) for b in bias],
-              "fit": {"data": str(Path(data).resolve()), "split": split.manifest.get("split"),
-                      "seed": split.manifest.get("seed"), "scenes": len(shards),
-                      "voxels": int(len(target)), "set": "vis",
-                      "class_avg_accuracy_before": round(before, 4), "class_avg_accuracy_after": round(after, 4)}}
+              "fit": {"data": str(Path(folders[0]).resolve()) if one else [str(Path(f).resolve()) for f in folders],
+                      "split": splits[0].manifest.get("split") if one else [s.manifest.get("split") for s in splits],
+                      "seed": splits[0].manifest.get("seed") if one else [s.manifest.get("seed") for s in splits],
+                      "scenes": scenes, "voxels": int(len(target)), "set": "vis",
+                      "objective": f"{1 - ACCURACY_WEIGHT:g} class average + {ACCURACY_WEIGHT:g} accuracy", **figures}}
     set_decode(weights, 0, record)
-    log.info("label bias on %d visible voxels of %s: class-average accuracy %.1f%% -> %.1f%%", len(target), data,
-             100 * before, 100 * after)
+    log.info("label bias on %d visible voxels of %s: class-average accuracy %.1f%% -> %.1f%%, accuracy %.1f%% -> %.1f%%",
+             len(target), ", ".join(str(f) for f in folders), 100 * figures["class_avg_accuracy_before"],
+             100 * figures["class_avg_accuracy_after"], 100 * figures["accuracy_before"], 100 * figures["accuracy_after"])
     return record

@@ -535,7 +535,8 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
 
         if "decode" not in read_level_json(level_files(out, 0)[1]):
             cfg0 = next(c for c in configs if c.level == 0)
-            fit_label_rule(out, _split_folder(cfg0, "val"), recipe.calibration_scenes, progress=progress)
+            folders = [_split_folder(cfg0, "val")] + [Path(cfg0.data) / name for name in recipe.calibration_also]
+            fit_label_rule(out, folders, recipe.calibration_scenes, progress=progress)
     return finals
 
 

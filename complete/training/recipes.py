@@ -61,7 +61,10 @@ class Recipe:
     """Seed of the initialisation and the crops."""
     calibration_scenes: int | None = 15
     """After level 0: fit the label rule (``sc-calibrate``) on this many scenes of the validation
-    split; None: no label rule."""
+    split (and of each of ``calibration_also``); None: no label rule."""
+    calibration_also: tuple[str, ...] = ()
+    """More validation splits the label rule is fitted on, folders of ``DATA`` (their voxels pooled
+    with the validation split's)."""
     data: str = ""
     """The data the recipe was made for: the ``sc-datagen`` commands (``make data``)."""
     coarse_from: str = "run"
@@ -118,7 +121,8 @@ CPU = Recipe(
     description="the shipped weights: procedural's fine-tuned on handheld scans with the targets of a complete "
                 "scan (60% of the crops) and the paper's data (40%, DATA/mix), windows and screens weighted as walls in the "
                 "semantic loss, 3 levels, self-feeding half of "
-                "each batch, full-height crops at 4.7 cm, label rule fitted on 15 val scenes",
+                "each batch, full-height crops at 4.7 cm, label rule fitted on 15 val scenes of each kind (DATA/val, "
+                "DATA/mix-val)",
     levels={2: LevelRecipe(steps=400, self_feed=0.5),
             1: LevelRecipe(steps=400, self_feed=0.5),
             0: LevelRecipe(steps=400, self_feed=0.5, full_height=True)},
@@ -127,8 +131,10 @@ CPU = Recipe(
     data=_CPU_DATA,
     init_from="procedural",
     mix_share=0.4,
-    mix_data="sc-datagen --out-dir DATA/mix --scenes 60 --seed 0 --split train",
+    mix_data="sc-datagen --out-dir DATA/mix --scenes 60 --seed 0 --split train; "
+             "sc-datagen --out-dir DATA/mix-val --scenes 15 --seed 1 --split val",
     pane_weight=1.0,
+    calibration_also=("mix-val",),
 )
 
 

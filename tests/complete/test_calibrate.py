@@ -30,19 +30,40 @@ def test_the_fitted_bias_undoes_a_known_skew():
     np.testing.assert_array_equal(decode(logits, tdf, np.zeros(12, np.float32)) == target, logits.argmax(1) == target)
 
 
+def test_the_rule_does_not_trade_a_frequent_class_for_a_rare_one():
+    """Walls (90% of the voxels), most of them as window-like to the head as the windows: calling
+    those windows gains the class average (every window for 80% of the walls) and loses the
+    overall accuracy (0.9 -> 0.28). The class average alone makes that trade; the blended
+    objective keeps the walls."""
+    rng = np.random.default_rng(1)
+    target = np.array([10] * 9000 + [11] * 1000)  # wall, window
+    lean = rng.normal(0, 0.05, len(target))  # wall logit minus window logit
+    lean[:1800] = 2.0  # the walls the head is sure of
+    logits = rng.normal(0, 0.1, (len(target), 12)).astype(np.float32)
+    logits[:, 11] = 3.0
+    logits[:, 10] = 3.0 + lean
+    tdf = np.zeros(len(target), np.float32)
+    walls = target == 10
+    cavg, _, _ = fit_label_bias(logits, tdf, target, accuracy_weight=0.0)
+    blended, _, _ = fit_label_bias(logits, tdf, target)
+    pred_cavg, pred = decode(logits, tdf, cavg), decode(logits, tdf, blended)
+    assert np.mean(pred_cavg[walls] == 10) < 0.5 and np.mean(pred_cavg[~walls] == 11) > 0.9
+    assert np.mean(pred[walls] == 10) > 0.7 and np.mean(pred == target) > np.mean(pred_cavg == target) + 0.3
+
+
 def reference_fit(logits, tdf, target, grid, rounds):
     """The ascent written the slow way: every bias tried decodes every voxel again."""
-    from complete.training.calibrate import class_average
+    from complete.training.calibrate import objective
 
     bias = np.zeros(12, np.float32)
-    best = class_average(decode(logits, tdf, bias), target)
+    best = objective(decode(logits, tdf, bias), target)
     for _ in range(rounds):
         improved = False
         for c in range(1, 12):
             keep = bias[c]
             for b in grid:
                 bias[c] = b
-                acc = class_average(decode(logits, tdf, bias), target)
+                acc = objective(decode(logits, tdf, bias), target)
                 if acc > best + 1e-9:
                     best, keep, improved = acc, b, True
             bias[c] = keep
