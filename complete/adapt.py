@@ -3,12 +3,16 @@ from the scan being reconstructed, and nothing else (:mod:`complete.selfsup.pair
 
 The pairs' target is the scan's own fusion (all its frames); each input fuses a part of them. The
 finest level (by default) is trained on crops of them against that target, on the voxels the scan
-observed (its free space stays a negative), with the surface the input lacks weighted up and no
-semantic loss; the coarser levels condition it with their predictions on each pair's input, as
-at inference. Training stops before a step that would end past the deadline (the pairs, at most
-half of it, count against it; at least one pair and one step are made); the model it
-returns is a copy, the one passed in is left as it was. Everything stays in memory: an interrupted
-adaptation leaves nothing behind.
+observed (its free space stays a negative), with the surface the input lacks weighted up. On the
+voxels the scan never observed, the target is the unadapted network's own completion of the whole
+scan, and its labels are the semantic target everywhere (``AdaptConfig.distill``): without that,
+the pairs teach that what part of the frames missed is empty, and the network stops completing.
+The coarser levels condition it with their predictions on each pair's input, as at inference.
+
+Training stops before a step that would end past the deadline (the teacher's completion and the
+pairs, at most half of it, count against it; at least one pair and one step are made); the model
+it returns is a copy, the one passed in is left as it was. Everything stays in memory: an
+interrupted adaptation leaves nothing behind.
 """
 from __future__ import annotations
 
@@ -40,7 +44,7 @@ class AdaptConfig:
     """Wall-clock budget, pair making included."""
     level: int = 0
     """The level fine-tuned (0: the finest, whose prediction is meshed)."""
-    lr: float = 1e-4
+    lr: float = 3e-5
     """Adam's learning rate (constant)."""
     batch: int = 2
     """Crops per step."""
@@ -50,6 +54,11 @@ class AdaptConfig:
     """Share of each batch fed its own predictions as the earlier voxel groups."""
     gain_weight: float = 3.0
     """Weight of the surface that a pair's input lacks, in the TDF loss."""
+    distill: float = 5.0
+    """Weight, in the TDF loss, of the voxels the scan never observed, whose target is the
+    unadapted network's completion of the whole scan; its labels are the semantic target
+    everywhere. What the scan cannot teach stays where the weights before adaptation put it.
+    0: those voxels are ignored and semantics are not trained (SG-NN's loss alone)."""
     pairs: PairConfig = field(default_factory=lambda: PairConfig(pairs=4))
     """How pairs are cut from the scan's frames."""
     seed: int = 0
@@ -90,9 +99,15 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
     report = AdaptReport()
     level = config.level
     scenes, coarse = [], []
+    teacher = None
+    if config.distill > 0:  # the unadapted completion of the whole scan, the target where it saw nothing
+        before = model.complete(seq.target).levels[level]
+        teacher = {key(level, "teacher_tdf"): before.tdf.astype(np.float16),
+                   key(level, "teacher_labels"): before.labels.astype(np.uint8)}
     for _, _, arrays, _ in make_pairs(seq, config.pairs):
         volumes = {k: v for k, v in arrays.items() if k.startswith(f"l{level}_")}
-        volumes["labeled"] = np.bool_(False)
+        volumes["labeled"] = np.bool_(teacher is not None)
+        volumes.update(teacher or {})
         scenes.append(volumes)
         if level + 1 < model.levels:  # the coarser levels' prediction on this input, as inference makes it
             scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")])
@@ -125,7 +140,7 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
     while report.steps == 0 or time.perf_counter() + per_step < deadline:  # a step that would overrun is not begun
         samples = [crops[report.steps * config.batch + j] for j in range(config.batch)]
         batch = {name: torch.stack([s[name] for s in samples]).to(device) for name in samples[0]}
-        loss = _step(net, optimizer, batch, weights, k, config.gain_weight)
+        loss = _step(net, optimizer, batch, weights, k, config)
         report.losses.append(loss)
         report.steps += 1
         per_step = (time.perf_counter() - t_train) / report.steps
@@ -140,18 +155,33 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
     return adapted, report
 
 
-def _step(net, optimizer, batch: dict, weights, k: int, gain_weight: float) -> float:
-    """One step on a batch of pair crops: earlier groups fed the TDF target and the network's own
-    classes (the first ``k`` samples: its own predictions entirely)."""
+def targets(batch: dict, gain_weight: float, distill: float) -> tuple:
+    """A batch's (TDF target, labels, known mask, labelled flags, TDF-loss weights) for
+    :func:`complete.training.loss.level_loss`: the scan's fusion where it observed, the surface
+    the input lacks weighted ``gain_weight``; with a teacher in the batch, its TDF where the scan
+    observed nothing (weighted ``distill``) and its labels everywhere, every voxel counted."""
+    tdf, labels, known, labeled = batch["target_tdf"], batch["target_labels"], batch["target_known"], batch["labeled"]
+    geo_weight = gain_weights(tdf, batch["input"], gain_weight)
+    if "teacher_tdf" not in batch:
+        return tdf, labels, known, labeled, geo_weight
+    unseen = ~known
+    base = geo_weight if geo_weight is not None else torch.ones_like(tdf[:, 0])
+    return (torch.where(unseen[:, None], batch["teacher_tdf"][:, None], tdf), batch["teacher_labels"],
+            torch.ones_like(known), torch.ones_like(labeled), torch.where(unseen, torch.full_like(base, distill), base))
+
+
+def _step(net, optimizer, batch: dict, weights, k: int, config: AdaptConfig) -> float:
+    """One step on a batch of pair crops (:func:`targets`): earlier groups fed the TDF target and
+    the network's own classes (the first ``k`` samples: its own predictions entirely)."""
     coarse = batch.get("coarse")
+    tdf, labels, known, labeled, geo_weight = targets(batch, config.gain_weight, config.distill)
     with torch.no_grad():
         own = net.own_predictions(batch["input"], coarse)
-    prev = encode_targets(batch["target_tdf"], batch["target_labels"])
+    prev = encode_targets(tdf, labels)
     prev[:, 1:] = own[:, 1:]
     prev[:k] = own[:k]
     out = net(batch["input"], coarse, prev)
-    loss, _ = level_loss(net, out, batch["target_tdf"], batch["target_labels"], weights, 1.0, batch["target_known"],
-                         batch["labeled"], gain_weights(batch["target_tdf"], batch["input"], gain_weight))
+    loss, _ = level_loss(net, out, tdf, labels, weights, 1.0, known, labeled, geo_weight)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()

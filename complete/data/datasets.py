@@ -44,7 +44,8 @@ def level_keys(level: int, levels: int) -> tuple[str, ...]:
 def cut_sample(arrays: dict, level: int, start, size, coarse: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """Tensors of the crop of ``size`` voxels at ``start`` (whole volume: ``start`` 0 and the
     volume's size) of ``level``, from a shard's ``arrays``; ``coarse``: the coarser level's
-    (tdf, labels) over the whole scene to condition on, else its target if the arrays hold it."""
+    (tdf, labels) over the whole scene to condition on, else its target if the arrays hold it. A
+    ``teacher_tdf``/``teacher_labels`` member (per-scan adaptation's unadapted prediction) is cut too."""
     cut = {name: window(arrays[key(level, name)], start, size, FILL[name]) for name in VOLUME_KEYS}
     sample = {
         "input": torch.from_numpy(encode_scan(cut["input_tsdf"], cut["known"])),
@@ -54,6 +55,9 @@ def cut_sample(arrays: dict, level: int, start, size, coarse: tuple[np.ndarray, 
     if key(level, "target_known") in arrays:  # the complete scan's targets: a loss ignores the rest
         sample["target_known"] = torch.from_numpy(window(arrays[key(level, "target_known")], start, size,
                                                          FILL["target_known"]))
+    for name, dtype in (("teacher_tdf", np.float32), ("teacher_labels", np.int64)):  # per-scan adaptation's
+        if key(level, name) in arrays:
+            sample[name] = torch.from_numpy(window(arrays[key(level, name)], start, size, FILL[name]).astype(dtype))
     if "labeled" in arrays:  # set by the loader: False for a real scan's pair, whose labels are all empty
         sample["labeled"] = torch.tensor(bool(arrays["labeled"]))
     if coarse is None and key(level + 1, "target_tdf") in arrays:

@@ -117,7 +117,7 @@ def holds_object(labels: np.ndarray, tdf: np.ndarray) -> bool:
 #: What lies outside a volume: unknown input, empty target (unknown to a complete scan too).
 FILL = {"input_tsdf": np.float16(-TRUNCATION), "known": False, "target_tdf": np.float16(TRUNCATION),
         "target_labels": np.uint8(0), "target_known": False, "paper_tdf": np.float16(TRUNCATION),
-        "paper_labels": np.uint8(0)}
+        "paper_labels": np.uint8(0), "teacher_tdf": np.float16(TRUNCATION), "teacher_labels": np.uint8(0)}
 
 
 def pack_level(level: int, grid, target_tdf: np.ndarray, target_labels: np.ndarray,

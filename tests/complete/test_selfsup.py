@@ -137,6 +137,32 @@ def test_the_loss_of_a_pair_ignores_what_the_scan_never_observed_and_its_labels(
     assert float(heavier) > float(base)
 
 
+def test_adaptation_targets_hold_the_teacher_where_the_scan_saw_nothing(pairs_folder):
+    """Per-scan adaptation's targets (complete.adapt.targets): where the scan observed, its fusion
+    (the surface the input lacks weighted up); where it observed nothing, the unadapted network's
+    TDF, weighted ``distill``; its labels everywhere, every voxel counted. Without a teacher the
+    pair's own targets and mask are used as they are."""
+    import torch
+
+    from complete.adapt import targets
+    from complete.data.datasets import RandomCrops
+    from complete.training.loop import load_scenes
+
+    scenes, _ = load_scenes(pairs_folder, 2)
+    sample = RandomCrops(scenes, 2, (16, 16, 16), 4, seed=1, object_bias=0, coarsest=True)[0]
+    batch = {k: v[None] for k, v in sample.items()}
+    tdf, labels, known, labeled, weight = targets(batch, 3.0, 0.5)
+    assert torch.equal(tdf, batch["target_tdf"]) and torch.equal(known, batch["target_known"]) and not labeled.any()
+    observed = batch["target_known"]
+    batch["teacher_tdf"] = torch.full(observed.shape, 0.25)
+    batch["teacher_labels"] = torch.full(observed.shape, 7, dtype=torch.int64)
+    tdf, labels, known, labeled, taught = targets(batch, 3.0, 0.5)
+    assert known.all() and labeled.all() and (labels == 7).all()
+    assert torch.equal(tdf[:, 0][observed], batch["target_tdf"][:, 0][observed])
+    assert (tdf[:, 0][~observed] == 0.25).all() and (taught[~observed] == 0.5).all()
+    assert torch.equal(taught[observed], weight[observed]) and (weight[observed] == 3.0).any()
+
+
 def test_training_mixes_pairs_with_labelled_data(dataset, pairs_folder, tmp_path):
     """A level trains on labelled procedural scenes with a real scan's pairs mixed in (no labels,
     the unseen surface weighted up), and records both."""
