@@ -16,9 +16,12 @@ On the real sequences in ``../shared/data``:
 
 Methods: ``ours`` (:func:`reconstruct.poses.estimate_trajectory`, the default
 :class:`~reconstruct.poses.TrackingConfig`), ``ours, no pose graph`` (the chained registrations
-alone), and the anchor, ``Open3D odometry``: frame-to-frame legacy RGB-D odometry (hybrid term,
-from the identity), which is what Open3D's reconstruction system (``make_fragments.py``) chains
-between consecutive frames before its pose graphs.
+alone), and two anchors from Open3D: ``Open3D odometry``, frame-to-frame legacy RGB-D odometry
+(hybrid term, from the identity), which is what Open3D's reconstruction system
+(``make_fragments.py``) chains between consecutive frames before its pose graphs; and ``Open3D
+dense SLAM``, its frame-to-model tracker (:func:`open3d_slam`; 2 cm voxels and a 20 cm depth
+difference, the best on the HoloLens room of the settings tried: 7 cm gave 2.18 m ATE, 30 cm with
+3 cm voxels 2.51 m).
 
     .venv/bin/python benchmarks/poses.py
 
@@ -69,6 +72,36 @@ def open3d_odometry(frames) -> np.ndarray:
     return np.stack(poses)
 
 
+def open3d_slam(frames, voxel_size: float = 0.02, depth_diff: float = 0.2, depth_max: float = 4.0) -> np.ndarray:
+    """The second anchor: Open3D's dense RGB-D SLAM (``open3d.t.pipelines.slam``, as its
+    ``dense_slam.py`` example runs it): each frame tracked against a raycast of the TSDF model
+    fused so far (frame-to-model, point-to-plane, multi-scale), then fused at that pose."""
+    import open3d as o3d
+
+    o3c = o3d.core
+    k = frames[0].intrinsics
+    intrinsic = o3c.Tensor(k.matrix, o3c.Dtype.Float64)
+    model = o3d.t.pipelines.slam.Model(voxel_size, 16, 40000, o3c.Tensor(np.eye(4)), o3c.Device("CPU:0"))
+    current = o3d.t.pipelines.slam.Frame(k.height, k.width, intrinsic, o3c.Device("CPU:0"))
+    raycast = o3d.t.pipelines.slam.Frame(k.height, k.width, intrinsic, o3c.Device("CPU:0"))
+    pose, poses = np.eye(4), []
+    for i, frame in enumerate(frames):
+        current.set_data_from_image("depth", o3d.t.geometry.Image(o3c.Tensor(
+            np.round(frame.depth * 1000).astype(np.uint16))))
+        current.set_data_from_image("color", o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(frame.color))))
+        if i > 0:
+            try:
+                pose = pose @ model.track_frame_to_model(current, raycast, 1000.0, depth_max,
+                                                         depth_diff).transformation.numpy()
+            except RuntimeError:  # too few correspondences: keep the last pose
+                pass
+        poses.append(pose.copy())
+        model.update_frame_pose(i, o3c.Tensor(pose))
+        model.integrate(current, 1000.0, depth_max, 8.0)
+        model.synthesize_model_frame(raycast, 1000.0, 0.1, depth_max, 8.0, False)
+    return np.stack(poses)
+
+
 def fused_mesh(frames, poses):
     from complete.pipeline import Pipeline, PipelineConfig
 
@@ -89,7 +122,8 @@ def hololens(report: dict) -> None:
     rows = {}
     for name, run in (("ours", lambda: estimate_trajectory(frames)),
                       ("ours, no pose graph", lambda: estimate_trajectory(frames, TrackingConfig(optimise=False))),
-                      ("Open3D odometry", lambda: open3d_odometry(frames))):
+                      ("Open3D odometry", lambda: open3d_odometry(frames)),
+                      ("Open3D dense SLAM", lambda: open3d_slam(frames))):
         t = time.perf_counter()
         out = run()
         seconds = time.perf_counter() - t

@@ -462,9 +462,13 @@ def poses_page(doc) -> str:
             "`reconstruct/poses.py`) against the given ones. ATE: RMSE of the camera positions after the rigid "
             "alignment that minimises it; RPE: frame to frame, RMSE of the translation and mean rotation. The mesh "
             "fused with the estimated poses (aligned as for the ATE) is scored against the mesh fused with the "
-            "given ones at 5 cm. The anchor, \"Open3D odometry\", chains Open3D's legacy RGB-D odometry (hybrid "
-            "term, from the identity) between consecutive frames, as Open3D's reconstruction system does before "
-            "its pose graphs.", ""]
+            "given ones at 5 cm. Two anchors from Open3D: \"Open3D odometry\" chains Open3D's legacy RGB-D odometry "
+            "(hybrid term, from the identity) between consecutive frames, as Open3D's reconstruction system does "
+            "before its pose graphs; \"Open3D dense SLAM\" is its frame-to-model tracker (`open3d.t.pipelines.slam`, "
+            "2 cm voxels, 20 cm depth difference), each frame registered to a raycast of the volume fused so far.",
+            "", "The virtual scans' surfaces are flat-coloured (a few hundred distinct colours in a frame), so a "
+            "frame that sees one wall constrains half of the pose, by geometry or colour; their figures say more "
+            "about such views than about real rooms.", ""]
     rows = []
     for name, r in doc.get("hololens2_000", {}).items():
         rows.append([name, cm(r["ate_rmse_m"]), cm(r["ate_max_m"]), cm(r["rpe_rmse_m"]), f(r["rpe_mean_deg"], 2),
