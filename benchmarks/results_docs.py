@@ -456,6 +456,15 @@ EXTRACTION_ROWS = (("input", "fused input (no completion)"), ("tdf", "TDF at iso
                    ("signed", "signed (default)"))
 
 
+def data_folder(path: str) -> str:
+    """A recorded data folder as the docs name it, whichever checkout recorded it: from its last
+    ``data`` component on (``/work/x/data/scan/val`` -> ``data/scan/val``), else the whole path."""
+    parts = Path(path).parts
+    if "data" not in parts:
+        return str(path)
+    return "/".join(parts[len(parts) - 1 - parts[::-1].index("data"):])
+
+
 def poses_page(doc) -> str:
     body = [cpu_line(doc.get("machine")), "",
             "`benchmarks/poses.py`: camera poses estimated from the frames (`sc-reconstruct --poses estimate`, "
@@ -623,8 +632,7 @@ def model_card_block(levels: list[dict], shipped, real) -> str:
         fit = decode["fit"]
         bias = [f"{CLASSES[i]} {b:+g}" for i, b in enumerate(decode["label_bias"]) if b]
         if isinstance(fit["data"], list):
-            where = "the validation splits " + ", ".join(f"`{Path(d).relative_to(REPO) if Path(d).is_relative_to(REPO) else d}`"
-                                                         for d in fit["data"])
+            where = "the validation splits " + ", ".join(f"`{data_folder(d)}`" for d in fit["data"])
         else:
             where = f"the {fit['split']} split (seed {fit['seed']})"
         lines += ["", f"Label rule (level 0): fitted on {fit['scenes']} scenes of {where}, class-average accuracy on visible voxels "
