@@ -10,8 +10,8 @@ survey with ``PipelineConfig(poses="estimate")``, and ``sc-reconstruct --poses e
    with a counterpart) stays below ``accept_fitness`` or the step is a jump (beyond ``max_step_m``
    or ``max_step_deg``), the pair is also registered globally (FPFH features and RANSAC). Each
    candidate is refined by coloured ICP against the merged clouds of the last ``model_frames``
-   tracked frames (frame-to-model), and the plausible one that fits best, with at least
-   ``min_fitness``, is kept.
+   tracked frames (frame-to-model), and the plausible one that fits best (less a cost for
+   departing from the predicted step, ``prior_weight``), with at least ``min_fitness``, is kept.
 2. **Re-localisation.** A frame that does not register is tried against the ``relocalise``
    tracked frames before that one; a frame that none of them takes is dropped and noted in the
    folded per-frame warnings. When more than ``max_lost_share`` of the frames are lost, tracking
@@ -78,6 +78,10 @@ class TrackingConfig:
     accept_fitness: float = 0.6
     """Dense odometry with at least this fitness is accepted as it is; below it, the pair is also
     registered globally and the better of the two kept."""
+    prior_weight: float = 1.0
+    """When candidates are compared, each metre that a candidate's step departs from the
+    prediction (constant velocity, or the last pose when re-localising) costs this much fitness:
+    in a room a wrong registration can overlap the merged model as well as the right one."""
     max_step_m: float = 0.5
     """Between consecutive frames, a camera that moves farther than this has jumped: the pair is
     registered again globally, and dropped if it still jumps."""
@@ -119,6 +123,8 @@ class TrackingConfig:
         for name in ("min_fitness", "accept_fitness", "min_loop_fitness", "max_lost_share"):
             if not 0 <= getattr(self, name) <= 1:
                 raise InputError(f"tracking {name} must lie in [0, 1], got {getattr(self, name)}")
+        if not self.prior_weight >= 0:
+            raise InputError(f"tracking prior_weight must be 0 or more, got {self.prior_weight}")
         if int(self.pixel_stride) < 0:
             raise InputError(f"tracking pixel_stride must be 0 (automatic) or more, got {self.pixel_stride}")
         for name in ("keyframe_every", "min_points"):
@@ -371,7 +377,8 @@ class _Tracker:
         """``source`` onto ``target``: dense odometry from ``guess`` and, unless that fits well
         (``accept_fitness``) and plausibly, global registration; each candidate refined by ICP
         against ``model`` (the last frames merged, world frame; ``target`` itself without one), and
-        the one that fits best kept. Returns (transform onto ``target``, how: 'odometry' or
+        the one that fits best, less ``prior_weight`` per metre from ``guess``, kept. Returns
+        (transform onto ``target``, how: 'odometry' or
         'global') or None when none fits (``min_fitness``) plausibly."""
         cfg = self.config
         dense = self.dense(source, target, guess)
@@ -385,8 +392,9 @@ class _Tracker:
             else:
                 pose, fitness = self.icp(source, model, target.pose @ transform)
                 refined = np.linalg.inv(target.pose) @ pose
-            if fitness >= cfg.min_fitness and self.plausible(refined) and (best is None or fitness > best[1]):
-                best = (refined, fitness, how)
+            score = fitness - cfg.prior_weight * float(np.linalg.norm((np.linalg.inv(guess) @ refined)[:3, 3]))
+            if fitness >= cfg.min_fitness and self.plausible(refined) and (best is None or score > best[1]):
+                best = (refined, score, how)
         return None if best is None else (best[0], best[2])
 
     def information(self, source: _Tracked, target: _Tracked, transform: np.ndarray) -> np.ndarray:

@@ -84,6 +84,8 @@ def test_tracking_config_is_checked():
         TrackingConfig(odometry="sift")
     with pytest.raises(InputError, match=r"min_fitness must lie in \[0, 1\]"):
         TrackingConfig(min_fitness=2.0)
+    with pytest.raises(InputError, match="prior_weight must be 0 or more"):
+        TrackingConfig(prior_weight=-1.0)
 
 
 def test_trajectory_errors_are_those_of_the_perturbation():
