@@ -81,9 +81,10 @@ def open3d_slam(frames, voxel_size: float = 0.02, depth_diff: float = 0.2, depth
     o3c = o3d.core
     k = frames[0].intrinsics
     intrinsic = o3c.Tensor(k.matrix, o3c.Dtype.Float64)
-    model = o3d.t.pipelines.slam.Model(voxel_size, 16, 40000, o3c.Tensor(np.eye(4)), o3c.Device("CPU:0"))
-    current = o3d.t.pipelines.slam.Frame(k.height, k.width, intrinsic, o3c.Device("CPU:0"))
-    raycast = o3d.t.pipelines.slam.Frame(k.height, k.width, intrinsic, o3c.Device("CPU:0"))
+    device = o3c.Device("CPU:0")
+    model = o3d.t.pipelines.slam.Model(voxel_size, 16, 40000, o3c.Tensor(np.eye(4)), device)
+    current = o3d.t.pipelines.slam.Frame(k.height, k.width, intrinsic, device)
+    raycast = o3d.t.pipelines.slam.Frame(k.height, k.width, intrinsic, device)
     pose, poses = np.eye(4), []
     for i, frame in enumerate(frames):
         current.set_data_from_image("depth", o3d.t.geometry.Image(o3c.Tensor(

@@ -59,11 +59,15 @@ def class_average(pred: np.ndarray, target: np.ndarray) -> float:
     return summary(confusion(pred, target))["class_avg_accuracy"]
 
 
+def accuracy(pred: np.ndarray, target: np.ndarray) -> float:
+    """The share of voxels whose label is right (0 with none)."""
+    return float(np.mean(pred == target)) if len(target) else 0.0
+
+
 def objective(pred: np.ndarray, target: np.ndarray, accuracy_weight: float = ACCURACY_WEIGHT) -> float:
     """What the label rule maximises: ``(1 - accuracy_weight)`` times the class-average accuracy
-    of ``pred`` against ``target`` plus ``accuracy_weight`` times the share of voxels right."""
-    overall = float(np.mean(pred == target)) if len(target) else 0.0
-    return (1.0 - accuracy_weight) * class_average(pred, target) + accuracy_weight * overall
+    of ``pred`` against ``target`` plus ``accuracy_weight`` times :func:`accuracy`."""
+    return (1.0 - accuracy_weight) * class_average(pred, target) + accuracy_weight * accuracy(pred, target)
 
 
 def fit_label_bias(logits: np.ndarray, tdf: np.ndarray, target: np.ndarray, grid=BIAS_GRID,
@@ -164,13 +168,15 @@ def calibrate(weights, data, max_scenes: int | None = None, progress: bool | Non
     for when, b in (("before", np.zeros(NUM_CLASSES, np.float32)), ("after", bias)):
         pred = decode(logits, tdf, b)
         figures[f"class_avg_accuracy_{when}"] = round(class_average(pred, target), 4)
-        figures[f"accuracy_{when}"] = round(float(np.mean(pred == target)), 4)
-    one = len(splits) == 1
+        figures[f"accuracy_{when}"] = round(accuracy(pred, target), 4)
+
+    def each(values: list):  # one split's value as it is, several splits' as a list
+        return values[0] if len(values) == 1 else values
+
     record = {"label_bias": [round(float(b), 4) for b in bias],
-              "fit": {"data": str(Path(folders[0]).resolve()) if one else [str(Path(f).resolve()) for f in folders],
-                      "split": splits[0].manifest.get("split") if one else [s.manifest.get("split") for s in splits],
-                      "seed": splits[0].manifest.get("seed") if one else [s.manifest.get("seed") for s in splits],
-                      "scenes": scenes, "voxels": int(len(target)), "set": "vis",
+              "fit": {"data": each([str(Path(f).resolve()) for f in folders]),
+                      "split": each([s.manifest.get("split") for s in splits]),
+                      "seed": each([s.manifest.get("seed") for s in splits]), "scenes": scenes, "voxels": int(len(target)), "set": "vis",
                       "objective": f"{1 - ACCURACY_WEIGHT:g} class average + {ACCURACY_WEIGHT:g} accuracy", **figures}}
     set_decode(weights, 0, record)
     log.info("label bias on %d visible voxels of %s: class-average accuracy %.1f%% -> %.1f%%, accuracy %.1f%% -> %.1f%%",

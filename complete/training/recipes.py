@@ -111,7 +111,8 @@ PROCEDURAL = Recipe(
 
 _SCAN = "--scan handheld --targets complete-scan --grid-extent scan"
 _CPU_DATA = (f"sc-datagen --out-dir DATA/train --scenes 100 --seed 0 --split train {_SCAN}; "
-             f"sc-datagen --out-dir DATA/val --scenes 30 --seed 1 --split val {_SCAN}")
+             f"sc-datagen --out-dir DATA/val --scenes 30 --seed 1 --split val {_SCAN}; "
+             "sc-datagen --out-dir DATA/mix-val --scenes 15 --seed 1 --split val")
 
 #: The shipped weights' recipe: ``procedural`` fine-tuned on handheld scans, against what a
 #: complete scan would show, with the paper's data for 40% of the crops so that what it taught
@@ -131,8 +132,7 @@ CPU = Recipe(
     data=_CPU_DATA,
     init_from="procedural",
     mix_share=0.4,
-    mix_data="sc-datagen --out-dir DATA/mix --scenes 60 --seed 0 --split train; "
-             "sc-datagen --out-dir DATA/mix-val --scenes 15 --seed 1 --split val",
+    mix_data="sc-datagen --out-dir DATA/mix --scenes 60 --seed 0 --split train",
     pane_weight=1.0,
     calibration_also=("mix-val",),
 )
