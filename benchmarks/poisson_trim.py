@@ -39,13 +39,12 @@ def main(argv=None) -> int:
 
     from complete.data.format import key
     from complete.data.splits import grid_bounds, level_grid, read_split
-    from complete.evaluation.baselines import (POISSON_SCALE, mesh_tdf, oriented_points, poisson_depth,
-                                               poisson_reconstruct)
+    from complete.evaluation.baselines import POISSON_SCALE, oriented_points, poisson_depth, poisson_reconstruct
     from complete.evaluation.methods import completion_mesh
     from complete.evaluation.metrics import L1Pool, MeshSums, distance_sums, input_tdf, l1_means
     from complete.evaluation.predictions import git_commit
     from complete.evaluation.scoring import MESH_DENSITY, MESH_THRESHOLD, complete_mesh, scene_config, surface_samples
-    from reconstruct.distance import surface_distance
+    from reconstruct.distance import mesh_tdf, surface_distance
     from viz.mesh import MeshConfig, extract_mesh
 
     split = read_split(args.split_dir)

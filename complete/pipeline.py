@@ -470,7 +470,8 @@ class Pipeline:
             with _timed(timings, "adapt"):
                 seq = scan_pairs(frames, grids, fusion.config, fusion.export_bounds())
                 completer, report = adapt(completer, seq, AdaptConfig(seconds=self.config.adapt),
-                                          progress=_show_progress(self.config.progress))
+                                          progress=_show_progress(self.config.progress),
+                                          restraint=self.config.restraint, mesh_config=self.config.mesh)
             self.adaptation = report.as_dict()
         with _timed(timings, "complete"):
             completion = restrain(completer.complete(grids), self.config.restraint)

@@ -174,14 +174,21 @@ def extract_mesh(grid: VoxelGrid, config: MeshConfig | None = None, observed: np
     config = config or MeshConfig()
     if observed is None:
         observed = grid.weight >= config.min_weight if grid.weight is not None else grid.known
-    # Unobserved voxels read "free"; cells with an unobserved corner are skipped altogether (the
-    # mask), so no surface appears at the border between observed and unobserved space.
-    volume = np.where(observed, grid.tsdf, np.float32(TRUNCATION_VOXELS))
-    vertices, faces = _marching_cubes_cells(volume, observed_cells(observed))
+    vertices, faces = zero_crossing(grid.tsdf, observed)
     colors = None
     if grid.color is not None:
-        colors = grid.color[nearest_voxel(vertices, volume.shape)]
+        colors = grid.color[nearest_voxel(vertices, grid.tsdf.shape)]
     return _finish(vertices, faces, colors, grid.voxel_to_world, config)
+
+
+def zero_crossing(tsdf: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The zero level set of ``tsdf`` in the cells whose eight corners are all ``observed``:
+    (N, 3) float32 vertices in voxel coordinates (voxel centres at integers) and (M, 3) faces,
+    as :func:`extract_mesh` finds them before it moves them to the world frame."""
+    # Unobserved voxels read "free"; cells with an unobserved corner are skipped altogether (the
+    # mask), so no surface appears at the border between observed and unobserved space.
+    volume = np.where(observed, tsdf, np.float32(TRUNCATION_VOXELS))
+    return _marching_cubes_cells(volume, observed_cells(observed))
 
 
 def nearest_voxel(vertices: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

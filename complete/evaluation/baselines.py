@@ -10,6 +10,7 @@ import numpy as np
 
 from complete.data.format import TRUNCATION, key
 from complete.evaluation.metrics import inside_box
+from reconstruct.distance import mesh_tdf
 from reconstruct.types import VoxelGrid
 
 #: Poisson: the octree's cube is this many times the samples' bounding cube (Open3D's default).
@@ -95,43 +96,6 @@ def poisson_reconstruct(points: np.ndarray, normals: np.ndarray, depth: int, sca
     vertices = np.asarray(mesh.vertices)
     return PoissonSurface(vertices, np.asarray(mesh.triangles, np.int64), np.asarray(densities), int(depth),
                           len(vertices))
-
-
-def mesh_tdf(vertices: np.ndarray, faces: np.ndarray, shape, truncation: float = TRUNCATION,
-             chunk: int = 1 << 20, threads: int = 0) -> np.ndarray:
-    """(X, Y, Z) float32 TDF of a mesh given in **voxel coordinates** (voxel centres at integers):
-    the exact distance from each voxel centre to the nearest triangle (:mod:`reconstruct.distance`'s
-    closest-point queries), truncated at ``truncation``.
-
-    Only voxels that can be nearer than ``truncation`` are queried: those within ``truncation``
-    plus the mesh's longest edge (a bound on how far a point of a triangle lies from its nearest
-    vertex) plus half a voxel, in each axis, of a vertex's voxel (its nearest voxel in the grid,
-    for vertices outside it); the rest are ``truncation``. Tested against querying every voxel."""
-    from scipy.ndimage import maximum_filter
-
-    from reconstruct.distance import MeshDistance
-
-    shape = tuple(int(s) for s in shape)
-    tdf = np.full(shape, np.float32(truncation))
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64)
-    if len(f) == 0:
-        return tdf
-    edges = np.concatenate([v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 1]], v[f[:, 0]] - v[f[:, 2]]])
-    reach = math.ceil(truncation + float(np.linalg.norm(edges, axis=1).max()) + 0.5)
-    # clipping a vertex to the grid moves it no farther from any voxel, in each axis
-    seeds = np.zeros(shape, np.uint8)
-    ijk = np.rint(np.clip(v[np.unique(f)], 0, np.array(shape) - 1)).astype(np.int64)
-    seeds[tuple(ijk.T)] = 1
-    band = maximum_filter(seeds, size=2 * reach + 1, mode="constant").astype(bool)
-    distance = MeshDistance(v, f, threads=threads)
-    queries = np.argwhere(band)
-    out = np.empty(len(queries), np.float32)
-    for start in range(0, len(queries), chunk):
-        part = queries[start:start + chunk].astype(np.float32)
-        out[start:start + chunk] = distance(part)[0]
-    tdf[tuple(queries.T)] = np.minimum(out, truncation)
-    return tdf
 
 
 def poisson_tdf(grid: VoxelGrid, mesh_config=None, trim: float = POISSON_TRIM,

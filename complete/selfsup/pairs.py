@@ -1,9 +1,9 @@
 """Training pairs from a real RGB-D sequence, with no ground truth (SG-NN, Dai et al. CVPR 2020):
 the fusion of part of its frames is the input, the fusion of all of them the target.
 
-The target at each level is the whole sequence's fusion read as a TDF, ``min(|TSDF|, 3)`` voxels
-where the sequence observed the voxel (surface or carved free space), with the observed voxels as
-its known mask (``target_known``): a loss ignores what no frame saw, and space that frames saw
+The target at each level is the whole sequence's fusion read as a TDF: the distance in voxels to
+its fused surface, truncated at 3, where the sequence observed the voxel (surface or carved free
+space), with the observed voxels as its known mask (``target_known``): a loss ignores what no frame saw, and space that frames saw
 through stays a negative. Both fusions run through the toolkit's own fusion
 (:class:`reconstruct.fusion.TSDFFusion`, carving included) in one gravity-aligned frame, over the
 same lattice box (the full fusion's), so input and target voxels coincide at every level.
@@ -25,9 +25,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from complete.data.format import TRUNCATION, pack_level, window
+from reconstruct.distance import mesh_tdf
 from reconstruct.fusion import FusionConfig, TSDFFusion
 from reconstruct.runtime.errors import InputError
 from reconstruct.types import GridHierarchy, RGBDFrame
+from viz.mesh import zero_crossing
 
 log = logging.getLogger(__name__)
 
@@ -107,10 +109,19 @@ def fuse_subset(seq: SequenceFusion, indices: np.ndarray) -> GridHierarchy:
 
 
 def target_tdf(grid) -> tuple[np.ndarray, np.ndarray]:
-    """A fused grid read as a target: (TDF in voxels, 3 where unobserved; the observed mask)."""
+    """A fused grid read as a target: (TDF in voxels, 3 where unobserved; the observed mask).
+
+    The TDF is each observed voxel's Euclidean distance to the fused surface (the zero crossing
+    that :func:`viz.mesh.extract_mesh` meshes), truncated at 3: the distance the procedural
+    targets hold. The fused ``|TSDF|`` is the distance along the camera rays, longer wherever
+    they meet the surface obliquely (0.4 voxels more on average within 3 voxels of the HoloLens
+    room's surface); trained towards it, the network's TDF rises everywhere and completion fades.
+    """
     known = np.asarray(grid.known, bool)
-    tdf = np.where(known, np.minimum(np.abs(grid.tsdf.astype(np.float32)), TRUNCATION), np.float32(TRUNCATION))
-    return tdf.astype(np.float32), known
+    observed = known if grid.weight is None else known & (grid.weight > 0)
+    vertices, faces = zero_crossing(grid.tsdf.astype(np.float32), observed)
+    distance = mesh_tdf(vertices, faces, grid.tsdf.shape, TRUNCATION)
+    return np.where(known, distance, np.float32(TRUNCATION)).astype(np.float32), known
 
 
 def gain_crops(inputs, tdf: np.ndarray, size, spacing: int) -> np.ndarray:

@@ -13,11 +13,11 @@ from complete.cli.evaluate import main as eval_main
 from complete.cli.predict import main as predict_main
 from complete.data.format import key
 from complete.data.splits import level_grid
-from complete.evaluation.baselines import (BLOCK_VOXELS, block_starts, complete_blockwise, mesh_tdf, oriented_points,
+from complete.evaluation.baselines import (BLOCK_VOXELS, block_starts, complete_blockwise, oriented_points,
                                            poisson_depth, poisson_reconstruct, poisson_tdf)
 from complete.evaluation.methods import METHODS, MethodOptions
 from complete.evaluation.metrics import input_tdf
-from reconstruct.distance import surface_distance
+from reconstruct.distance import mesh_tdf
 from tests.conftest import REPO
 
 #: Poisson's surface on the box's flat faces, voxels from the true surface (measured 0.05: Open3D's
@@ -109,22 +109,6 @@ def test_the_density_trim_drops_the_lowest_density_vertices_here_the_lid(holed_b
     assert 0 < len(half.vertices) < len(surface.vertices) and half.vertices[:, 0].max() <= 16
     with pytest.raises(ValueError, match="quantile"):
         surface.trimmed(1.0)
-
-
-def test_mesh_tdf_queries_every_voxel_that_can_be_near():
-    """The band that :func:`mesh_tdf` queries against the slow obvious version, every voxel."""
-    shape = (20, 12, 16)
-    # a box of 12 triangles with edges of up to 25 voxels, partly outside the grid
-    corners = np.array([[x, y, z] for x in (3.3, 28.0) for y in (-4.0, 7.6) for z in (2.2, 13.9)])
-    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
-                      [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-    vertices = corners
-    fast = mesh_tdf(vertices, faces, shape)
-    centres = np.argwhere(np.ones(shape, bool)).astype(np.float64)
-    slow = np.minimum(surface_distance(vertices, faces, centres), 3).reshape(shape)
-    assert (slow < 3).any() and (slow == 3).any()
-    np.testing.assert_allclose(fast, slow, atol=1e-5)
-    assert np.all(mesh_tdf(vertices, faces[:0], shape) == 3)
 
 
 def test_the_poisson_method_on_a_shard(holed_box):

@@ -5,8 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from complete.selfsup.pairs import PairConfig, fuse_sequence, fuse_subset, make_pairs, subset
+from complete.selfsup.pairs import PairConfig, fuse_sequence, fuse_subset, make_pairs, subset, target_tdf
+from reconstruct.distance import mesh_tdf
 from reconstruct.fusion import FusionConfig, TSDFFusion
+from reconstruct.synthetic import demo_room
+from viz.mesh import zero_crossing
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +44,8 @@ def test_the_target_is_the_whole_sequence_fused_and_the_input_part_of_it(sequenc
             assert known.shape == target_known.shape == full.shape  # one lattice
             np.testing.assert_array_equal(target_known, full.known)
             tdf = arrays[f"l{level}_target_tdf"].astype(np.float32)
-            expected = np.minimum(np.abs(full.tsdf[full.known]), 3)
-            np.testing.assert_allclose(tdf[full.known], expected, atol=2e-3)  # float16
+            expected = mesh_tdf(*zero_crossing(full.tsdf, full.known & (full.weight > 0)), full.shape)
+            np.testing.assert_allclose(tdf[full.known], expected[full.known], atol=2e-3)  # float16
             assert np.all(tdf[~full.known] == 3)
             np.testing.assert_array_equal(known, grid.known)
             assert (known & ~target_known).mean() < 0.002  # what part of the frames saw, all of them saw
@@ -51,6 +54,20 @@ def test_the_target_is_the_whole_sequence_fused_and_the_input_part_of_it(sequenc
         gained = (arrays["l0_target_tdf"] < 1) & ~arrays["l0_known"]
         assert gained.sum() > 0.1 * (arrays["l0_target_tdf"] < 1).sum()
         assert len(arrays["l0_crops"]) == meta["crops"][0] > 0 and np.all(arrays["l0_crops"] % 2 == 0)
+
+
+def test_the_target_is_the_distance_to_the_room_not_along_the_rays(sequence):
+    """Against the demo room's exact distances, near its surfaces: the target TDF is the distance
+    to the fused surface, where the fused |TSDF| (along the camera rays) reads too far."""
+    vertices, faces, _, _ = demo_room().arrays()
+    full = sequence.target.levels[0]
+    exact = mesh_tdf(full.world_to_voxel(vertices), faces, full.shape)
+    target, known = target_tdf(full)
+    near = known & (exact < 2.5)
+    along_rays = np.minimum(np.abs(full.tsdf), 3)
+    # medians: where the fused surface has a hole, the nearest fused surface is farther than the room's
+    error, error_rays = np.median(np.abs(target - exact)[near]), np.median(np.abs(along_rays - exact)[near])
+    assert error < 0.35 and error < 0.5 * error_rays, (error, error_rays)
 
 
 def test_bad_pair_settings_are_refused():
@@ -189,15 +206,44 @@ def test_a_run_adapts_to_its_own_scan_within_its_budget(random_weights, scan_fra
 
     model = ScanComplete.load(random_weights)
     before = {k: v.clone() for k, v in model.nets[0].state_dict().items()}
-    pipeline = Pipeline(PipelineConfig(adapt=6.0, progress=False), completer=model)
+    pipeline = Pipeline(PipelineConfig(adapt=12.0, progress=False), completer=model)
     t = time.perf_counter()
     result = pipeline.run(scan_frames[::2])
     assert result.completion is not None and "adapt" in result.timings
-    assert 4.0 <= result.timings["adapt"] <= 6.0 * 1.5  # about the budget (the machine may be busy)
+    assert 8.0 <= result.timings["adapt"] <= 12.0 * 1.3  # about the budget (the machine may be busy)
     report = pipeline.adaptation
     assert report["steps"] >= 1 and report["pairs"] >= 1 and report["seconds_training"] > 0
+    # the weights returned are those of the best check on the held-out pairs, the unadapted ones first
+    checks = report["checks"]
+    assert checks[0]["step"] == 0 and len(checks) >= 2 and checks[-1]["step"] == report["steps"]
+    best = max(checks, key=lambda c: c["fscore"])
+    assert report["chosen_step"] == best["step"] or best["fscore"] == checks[0]["fscore"]
     assert all(torch.equal(v, model.nets[0].state_dict()[k]) for k, v in before.items())
     assert time.perf_counter() - t < 60
+
+
+@pytest.mark.parametrize("scores, chosen", [((0.5, 0.4, 0.3, 0.2, 0.1, 0.0), 0), ((0.5, 0.51, 0.3, 0.2, 0.1, 0.0), 0),
+                                            ((0.5, 0.9, 0.1, 0.0, 0.0, 0.0), 1)],
+                         ids=["training only hurts", "a gain within the noise", "the first check is best"])
+def test_adaptation_returns_the_weights_that_score_best_on_held_out_pairs(random_weights, sequence, monkeypatch,
+                                                                         scores, chosen):
+    """The checks' scores pick the weights returned: the unadapted ones (left untouched) unless a
+    check beats them by ``AdaptConfig.min_gain``, else those of the best check."""
+    import torch
+
+    from complete.adapt import AdaptConfig, Validation, adapt
+    from complete.network.hierarchy import ScanComplete
+
+    model = ScanComplete.load(random_weights)
+    calls = iter(scores + (0.0,) * 100)
+    monkeypatch.setattr(Validation, "score", lambda self, m: next(calls))
+    adapted, report = adapt(model, sequence, AdaptConfig(seconds=6.0, check_every=0.01, pairs=PairConfig(pairs=1)))
+    assert len(report.checks) >= 3 and [c["fscore"] for c in report.checks[:len(scores)]] == list(scores[:len(report.checks)])
+    steps = [c["step"] for c in report.checks]
+    assert report.chosen_step == steps[chosen]
+    same = all(torch.equal(a.float(), b.float()) for a, b in zip(adapted.nets[0].state_dict().values(),
+                                                                  model.nets[0].state_dict().values()))
+    assert same == (chosen == 0)
 
 
 def test_an_interrupted_adaptation_leaves_nothing(random_weights, scan_frames, tmp_path):
