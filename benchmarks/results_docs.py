@@ -504,6 +504,61 @@ def poses_page(doc) -> str:
     return page("Scans without poses: estimated trajectories against the given ones", ["poses.json"], body)
 
 
+def adapt_page(doc) -> str:
+    body = [cpu_line(doc.get("machine")), "",
+            f"`benchmarks/adapt.py`: `sc-reconstruct --adapt SECONDS` on the HoloLens room "
+            f"(`{data_path(doc['data'])}`). The input is {doc['input_frames']} of its {doc['frames']} frames (every "
+            "other frame of the first half), the adaptation sees only those, and the default completed mesh is "
+            "scored against the fusion of all of them at 5 cm. \"own accuracy\": the share of the completed "
+            "surface within 5 cm of the reference, where the reference could confirm or refute it; \"seen "
+            "through\": its share in space the whole scan saw as empty. A check scores the weights on held-out "
+            "pairs of the input's own frames (F-score against the input's fusion); the weights returned are the "
+            "chosen check's (0: the unadapted ones).", ""]
+    rows = []
+    for r in doc["rows"].values():
+        a = r.get("adaptation") or {}
+        checks = a.get("checks") or []
+        best = max((c["fscore"] for c in checks[1:]), default=None)
+        rows.append([f"{r['budget_s']:g}", f"{100 * r['fscore']:.1f}% ({100 * r['fscore_gain']:+.1f})",
+                     f(r["completed_area_m2"], 1), f(r["completed_accuracy"], percent=True),
+                     f"{100 * r['completed_seen_free']:.2f}%", str(a.get("steps", "-")),
+                     f(a["seconds_training"] / a["steps"], 2) if a.get("steps") else "-",
+                     str(len(checks)) if checks else "-",
+                     f"{checks[0]['fscore']:.3f} / {best:.3f}" if best is not None else "-",
+                     str(a.get("chosen_step", "-")) if checks else "-"])
+    body += table(["`--adapt` (s)", "F@5cm (gain over fused)", "completed m²", "own accuracy", "seen through",
+                   "steps", "s per step", "checks", "held-out F: unadapted / best check", "weights of step"], rows)
+    body += ["", f"The fused mesh alone scores {100 * doc['fused_fscore']:.1f}%. Peak memory of the benchmark: "
+                 f"{doc['max_rss_mb'] / 1024:.1f} GB."]
+    return page("Per-scan adaptation on the HoloLens room, by time budget", ["adapt.json"], body)
+
+
+def cluster_page(doc) -> str:
+    body = [cpu_line(doc.get("machine")), "",
+            "`benchmarks/bench_cluster.py`: the same work here (one process), on 2 local processes, and on a local "
+            "Dask cluster of 1 and 2 workers (`--engine local`), whose start and stop the figures include. "
+            f"Data generation: {doc['scenes']} scenes of the default preset (`sc-datagen --scenes "
+            f"{doc['scenes']}`)."]
+    if doc.get("batch"):
+        body[-1] += (f" Batch reconstruction: the HoloLens room (every {doc['stride']}th frame, completed with the "
+                     f"shipped weights) listed {doc['scans']} times (`sc-reconstruct --rgbd-list`).")
+    body.append("")
+    rows = []
+    for label, d in doc["datagen"].items():
+        b = doc.get("batch", {}).get(label, {})
+        rows.append([label, f(d["seconds"], 1), f(d["scenes_per_minute"], 2), f(b.get("seconds"), 1),
+                     f(b.get("scans_per_minute"), 2)])
+    body += table(["engine", "data generation (s)", "scenes per minute", "batch (s)", "scans per minute"], rows)
+    same = doc.get("datagen_identical")
+    body += ["", f"The shards were {'identical, byte for byte,' if same else '**not** identical'} on every engine."]
+    rows = [[str(o["workers"]), f(o["start_stop_s"], 2), str(o["tasks"]), f(o["ms_per_task"], 2)]
+            for o in doc.get("overhead", [])]
+    body += ["", "The engine's own cost: a local cluster's start and stop, and the round trip of tasks that do "
+                 "nothing, submitted together:", ""]
+    body += table(["workers", "start and stop (s)", "tasks", "ms per task"], rows)
+    return page("Scale-out: scenes and scans per minute on local processes and Dask", ["cluster.json"], body)
+
+
 def extraction_table(doc) -> list[str]:
     rows = []
     for key, label in EXTRACTION_ROWS:
@@ -719,6 +774,8 @@ PAGE_TITLES = {
     "scan-realism.md": "Virtual scans against real ones: valid pixels, depth noise, holes, coverage",
     "restraint.md": "Where completed surface may stand: precision and recall by confidence threshold",
     "poses.md": "Scans without poses: estimated trajectories against the given ones",
+    "adapt.md": "Per-scan adaptation on the HoloLens room, by time budget",
+    "cluster.md": "Scale-out: scenes and scans per minute on local processes and Dask",
 }
 
 
@@ -729,7 +786,7 @@ def pages() -> dict[str, str]:
     docs = {name: load(name) for name in ("completion.json", "scale.json", "fusion.json", "datagen.json",
                                           "paper_tables.json", "real_scan.json", "extraction-oracle.json",
                                           "extraction-ours.json", "seams.json", "poisson-trim.json",
-                                          "scan_realism.json", "restraint.json", "poses.json")}
+                                          "scan_realism.json", "restraint.json", "poses.json", "adapt.json", "cluster.json")}
     makers = {
         "completion.md": (completion_page, "completion.json"),
         "scale.md": (scale_page, "scale.json"),
@@ -742,6 +799,8 @@ def pages() -> dict[str, str]:
         "scan-realism.md": (scan_realism_page, "scan_realism.json"),
         "restraint.md": (restraint_page, "restraint.json"),
         "poses.md": (poses_page, "poses.json"),
+        "adapt.md": (adapt_page, "adapt.json"),
+        "cluster.md": (cluster_page, "cluster.json"),
     }
     out = {}
     for name, (make, source) in makers.items():

@@ -1,8 +1,8 @@
 """``sc-datagen``: procedural training data for ScanComplete, self-supervised pairs from RGB-D
 sequences, or a preview of one scene.
 
-    sc-datagen --out-dir DIR --scenes N --seed S --split train|val|test [--workers K] [--preset NAME]
-    sc-datagen --rgbd SEQ [SEQ ...] --out-dir DIR [--pairs N] [--keep P] [--segments K] [--seed S]
+    sc-datagen --out-dir DIR --scenes N --seed S --split train|val|test [--workers K] [--engine local|ADDRESS]
+    sc-datagen --rgbd SEQ [SEQ ...] --out-dir DIR [--pairs N] [--keep P] [--segments K] [--seed S] [--engine ...]
     sc-datagen --preview SEED --out preview.png
 """
 from __future__ import annotations
@@ -12,9 +12,11 @@ import logging
 import sys
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 from reconstruct.runtime.commands import run_command
+from reconstruct.runtime.engine import add_engine_arguments, engine_config
 from reconstruct.runtime.errors import InputError
 
 log = logging.getLogger("sc-datagen")
@@ -38,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="base seed of the split (default 0)")
     p.add_argument("--split", default="train", choices=SPLITS,
                    help="train/val: crops; test: whole-scene volumes (default train)")
-    p.add_argument("--workers", type=int, default=1, metavar="K", help="local worker processes (default 1)")
+    add_engine_arguments(p, "scenes (or sequences of --rgbd)", "--out-dir and the sequences")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS),
                    help="scene distribution: default (1-8 rooms, 3x3 m to ~15x15 m), two-room, small, large")
     p.add_argument("--scan", default="views", choices=sorted(SCANS),
@@ -92,7 +94,7 @@ def run(args) -> int:
 
     t = time.perf_counter()
     config = replace(data_config(args.preset), targets=args.targets, scan=SCANS[args.scan], grid_extent=args.grid_extent)
-    manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, config)
+    manifest = generate(args.out_dir, args.scenes, args.seed, args.split, args.workers, config, engine=engine_config(args))
     counts = manifest["counts"]
     print(f"sc-datagen: {counts['scenes']} {args.split} scenes, {counts['frames']} frames, crops per level "
           f"{counts['crops']} in {time.perf_counter() - t:.1f} s -> {args.out_dir}", file=sys.stderr)
@@ -101,7 +103,7 @@ def run(args) -> int:
 
 def _pairs(args) -> int:
     """``--rgbd``: self-supervised pairs (:mod:`complete.selfsup.generate`)."""
-    from complete.pipeline import Pipeline, PipelineConfig
+    from complete.pipeline import PipelineConfig
     from complete.selfsup.generate import generate_pairs
     from complete.selfsup.pairs import PairConfig
     from reconstruct.readers import load_frames
@@ -109,15 +111,20 @@ def _pairs(args) -> int:
     if args.scenes is not None:
         raise InputError("--rgbd makes --pairs N pairs of each sequence; --scenes is for procedural data")
     config = PairConfig(keep=args.keep, segments=args.segments, pairs=args.pairs, seed=args.seed)
-    pipeline = Pipeline(PipelineConfig(complete=False))
     t = time.perf_counter()
-    manifest = generate_pairs(args.out_dir, args.rgbd, lambda path: load_frames(path, stride=args.stride),
-                              lambda frames: pipeline.survey(frames).alignment.world_from_aligned, config,
-                              pipeline.config.fusion)
+    manifest = generate_pairs(args.out_dir, args.rgbd, partial(load_frames, stride=args.stride), aligned_frame, config,
+                              PipelineConfig().fusion, engine=engine_config(args))
     counts = manifest["counts"]
     print(f"sc-datagen: {counts['scenes']} pairs of {len(args.rgbd)} sequence(s), crops per level {counts['crops']} "
           f"in {time.perf_counter() - t:.1f} s -> {args.out_dir}", file=sys.stderr)
     return 0
+
+
+def aligned_frame(frames):
+    """A sequence's gravity-aligned frame (4x4 world_from_aligned), as ``sc-reconstruct`` finds it."""
+    from complete.pipeline import Pipeline, PipelineConfig
+
+    return Pipeline(PipelineConfig(complete=False)).survey(frames).alignment.world_from_aligned
 
 
 def main(argv=None) -> int:

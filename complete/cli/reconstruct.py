@@ -1,5 +1,6 @@
 """``sc-reconstruct``: RGB-D sequence in, mesh out: completed by the ScanComplete network with the
-weights that ship with the package (or ``--weights DIR``), unless ``--no-complete``.
+weights that ship with the package (or ``--weights DIR``), unless ``--no-complete``. Many scans at
+once: ``--rgbd-list LIST --out-dir DIR`` (:mod:`complete.cli.batch`).
 
 Exit codes: 0 success, 2 bad input (one line on stderr saying what and where), 3 a missing
 dependency, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 1 anything unexpected. The outputs
@@ -22,6 +23,7 @@ from pathlib import Path
 
 from reconstruct.resources import check_output_space, output_bytes
 from reconstruct.runtime.commands import run_command
+from reconstruct.runtime.engine import add_engine_arguments
 from reconstruct.runtime.errors import InputError
 from reconstruct.runtime.outputs import check_outputs, outputs_together, sidecar
 
@@ -42,8 +44,19 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--rgbd", type=Path, metavar="DIR", help="RGB-D sequence folder")
     src.add_argument("--demo", action="store_true",
                      help="reconstruct the embedded demo scan (a procedural room rendered with Open3D)")
-    p.add_argument("--out", type=Path, required=True, metavar="MESH",
+    src.add_argument("--rgbd-list", type=Path, metavar="LIST",
+                     help="many scans: a text file with one RGB-D sequence folder per line, each reconstructed as "
+                          "--rgbd FOLDER --out DIR/NAME.ply would be, into --out-dir DIR (NAME: the folder's name); "
+                          "scans already there are skipped, a scan that fails does not stop the others, and "
+                          "DIR/summary.tsv says how each went")
+    p.add_argument("--out", type=Path, metavar="MESH",
                    help="output mesh; .ply (binary), .obj or .glb")
+    b = p.add_argument_group("many scans (--rgbd-list)")
+    b.add_argument("--out-dir", type=Path, metavar="DIR", help="the folder of the scans' outputs (existing)")
+    b.add_argument("--mesh-format", default="ply", choices=("ply", "obj", "glb"),
+                   help="the scans' mesh format (default %(default)s)")
+    b.add_argument("--snapshots", action="store_true", help="also write each scan's snapshot, DIR/NAME.png")
+    add_engine_arguments(b, "scans", "the scans and --out-dir")
     p.add_argument("--format", default="auto", choices=FORMATS, help="dataset layout (default: detect)")
     p.add_argument("--poses", default="file", choices=POSE_SOURCES,
                    help="camera poses: file, the layout's pose files; estimate, tracked from the frames' colour and "
@@ -103,6 +116,17 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args) -> int:
     from complete.pipeline import Pipeline, load_completer
 
+    if getattr(args, "rgbd_list", None) is not None:
+        from complete.cli.batch import run_batch
+
+        return run_batch(args)
+    if args.out is None or getattr(args, "out_dir", None) is not None:
+        raise InputError("one scan writes one mesh: give --out MESH (--out-dir DIR is for --rgbd-list)")
+    batch_only = [name for name, given in (("--workers", getattr(args, "workers", 1) != 1),
+                                           ("--engine", getattr(args, "engine", None) is not None),
+                                           ("--snapshots", getattr(args, "snapshots", False))) if given]
+    if batch_only:
+        raise InputError(f"{', '.join(batch_only)} run many scans: give them with --rgbd-list LIST --out-dir DIR")
     _check_args(args)
     config = pipeline_config(args)
     completer = load_completer(config)  # bad weights fail before any frame is read; no weights: one warning

@@ -4,7 +4,9 @@ Shard ``scene-NNNNNN.npz`` number ``s * pairs + i`` is pair ``i`` of sequence ``
 given), in the layout of :mod:`complete.data.format`; ``manifest.json`` indexes the finished ones
 like a procedural split's, with ``"source": "rgbd"`` and the sequences in its config. A rerun
 skips the shards already there (a sequence whose pairs are all there is not even read) and
-refuses a folder made from other sequences or settings.
+refuses a folder made from other sequences or settings. Each sequence is one task of
+:mod:`reconstruct.runtime.engine` (its frames are fused once for all its pairs), and its shards are
+a pure function of it, byte for byte, wherever it runs.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import logging
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,7 @@ from complete.data.format import MANIFEST
 from complete.data.splits import recorded_manifest, shard_name, write_index
 from complete.selfsup.pairs import PairConfig, fuse_sequence, make_pairs
 from reconstruct.fusion import FusionConfig
+from reconstruct.runtime.engine import EngineConfig, run_tasks
 from reconstruct.runtime.errors import InputError
 from reconstruct.runtime.outputs import check_outputs, write_npz
 from semantics.labels import NUM_CLASSES
@@ -35,12 +38,46 @@ def folder_config(sequences: Sequence[Path], config: PairConfig, fusion: FusionC
                                   "pairs": asdict(config), "fusion": asdict(fusion)}))
 
 
+@dataclass(frozen=True)
+class SequenceJob:
+    """Everything the pairs of one sequence depend on: a task for :func:`sequence_pairs`."""
+
+    out: str  #: the folder of pairs
+    number: int  #: the sequence's place in the folder's list (its pairs are shards number * pairs + i)
+    path: str  #: the RGB-D sequence
+    todo: tuple  #: the pairs to make (indices in 0 .. config.pairs - 1)
+    load: Callable  #: load(path): the sequence's frames
+    align: Callable  #: align(frames): its gravity-aligned frame (4x4 world_from_aligned, floor at y = 0)
+    config: PairConfig
+    fusion: FusionConfig
+
+
+def sequence_pairs(job: SequenceJob) -> int:
+    """Read and fuse one sequence, write the shards of its pairs ``job.todo``; returns how many."""
+    t = time.perf_counter()
+    frames = job.load(Path(job.path))
+    frames = [frames[i] for i in range(len(frames))]  # read once: each pair fuses a part of them again
+    seq = fuse_sequence(frames, job.align(frames), job.fusion)
+    log.info("%s: %d frames read and fused in %.1f s", job.path, len(frames), time.perf_counter() - t)
+    for i, indices, arrays, meta in make_pairs(seq, job.config, job.todo):
+        index = job.number * job.config.pairs + i
+        meta.update(file=shard_name(index), index=index, seed=job.config.seed, sequence=job.path,
+                    frame_indices=indices.tolist(),
+                    class_histogram=[[0] * NUM_CLASSES for _ in range(job.fusion.levels)])
+        arrays["meta"] = np.array(json.dumps(meta))
+        write_npz(arrays, Path(job.out) / shard_name(index))
+    return len(job.todo)
+
+
 def generate_pairs(out, sequences: Sequence[Path], load: Callable, align: Callable, config: PairConfig | None = None,
-                   fusion: FusionConfig | None = None, progress: bool | None = None) -> dict:
-    """Write ``config.pairs`` pairs of each sequence into ``out``; returns the manifest.
+                   fusion: FusionConfig | None = None, progress: bool | None = None,
+                   engine: EngineConfig | None = None) -> dict:
+    """Write ``config.pairs`` pairs of each sequence into ``out``, one task per sequence on
+    ``engine`` (default: here); returns the manifest.
 
     ``load(path)`` returns a sequence's frames (a sequence of :class:`reconstruct.types.RGBDFrame`);
-    ``align(frames)`` its gravity-aligned frame (4x4 world_from_aligned, floor at y = 0)."""
+    ``align(frames)`` its gravity-aligned frame (4x4 world_from_aligned, floor at y = 0). Both are
+    picklable (module-level functions, or partials of them) when ``engine`` runs elsewhere."""
     from tqdm import tqdm
 
     config, fusion = config or PairConfig(), fusion or FusionConfig()
@@ -52,28 +89,17 @@ def generate_pairs(out, sequences: Sequence[Path], load: Callable, align: Callab
     wanted = folder_config(sequences, config, fusion)
     _check_resume(out, wanted)
     out.mkdir(parents=True, exist_ok=True)
-    bar = tqdm(total=total, desc="sc-datagen pairs", unit="pair", file=sys.stderr,
-               disable=not sys.stderr.isatty() if progress is None else not progress)
-    for s, path in enumerate(sequences):
-        todo = [i for i in range(config.pairs) if not (out / shard_name(s * config.pairs + i)).exists()]
-        bar.update(config.pairs - len(todo))
-        if not todo:
-            continue
-        t = time.perf_counter()
-        frames = load(path)
-        frames = [frames[i] for i in range(len(frames))]  # read once: each pair fuses a part of them again
-        seq = fuse_sequence(frames, align(frames), fusion)
-        log.info("%s: %d frames read and fused in %.1f s", path, len(frames), time.perf_counter() - t)
-        for i, indices, arrays, meta in make_pairs(seq, config, todo):
-            index = s * config.pairs + i
-            meta.update(file=shard_name(index), index=index, seed=config.seed, sequence=str(path),
-                        frame_indices=indices.tolist(),
-                        class_histogram=[[0] * NUM_CLASSES for _ in range(fusion.levels)])
-            arrays["meta"] = np.array(json.dumps(meta))
-            write_npz(arrays, out / shard_name(index))
-            bar.update(1)
-        write_manifest(out, total, wanted)
-    bar.close()
+    jobs = []
+    for s, path in enumerate(sequences):  # a sequence whose pairs are all there is not even read
+        todo = tuple(i for i in range(config.pairs) if not (out / shard_name(s * config.pairs + i)).exists())
+        if todo:
+            jobs.append(SequenceJob(str(out.resolve()), s, str(Path(path).resolve()), todo, load, align, config, fusion))
+    bar = tqdm(total=total, initial=total - sum(len(j.todo) for j in jobs), desc="sc-datagen pairs", unit="pair",
+               file=sys.stderr, disable=not sys.stderr.isatty() if progress is None else not progress)
+    with bar:
+        for _, made in run_tasks(sequence_pairs, jobs, engine, name="sequence"):
+            bar.update(made)
+            write_manifest(out, total, wanted)
     return write_manifest(out, total, wanted)
 
 

@@ -12,13 +12,13 @@ start voxels of the training crops picked by :func:`complete.synth.pairs.sample_
 with the scene's seed, rooms, extent, frame count, crop counts, class histograms and stage timings.
 
 Each scene is a pure function of (base seed, split, index) through :func:`scene_seed`, and
-:func:`generate_shard` is a pure function of its :class:`ShardJob`: that is all a cluster engine
-needs. With Ray: ``ray.get([ray.remote(generate_shard).remote(job) for job in jobs])``; with Dask:
-``client.gather(client.map(generate_shard, jobs))``; then :func:`write_manifest` indexes the folder.
+:func:`generate_shard` is a pure function of its :class:`ShardJob`, down to the shard's bytes: the
+scenes run anywhere :mod:`reconstruct.runtime.engine` runs tasks (local processes, or a Dask
+cluster whose workers share the folder), and :func:`write_manifest` indexes the folder.
 
 Shards are written under a temporary name and renamed when complete, so an interrupted run leaves
 only finished shards (and, if killed hard, a hidden ``.partial`` file that the next run deletes).
-Run one generator per folder at a time; a cluster writes shards of disjoint indices.
+Run one generator per folder at a time.
 """
 from __future__ import annotations
 
@@ -27,9 +27,8 @@ import logging
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +36,7 @@ import numpy as np
 from complete.data.format import MANIFEST, pack_level
 from complete.data.splits import recorded_manifest, shard_name, write_index
 from complete.synth.pairs import DataConfig, make_pair, sample_crops
+from reconstruct.runtime.engine import EngineConfig, run_tasks
 from reconstruct.runtime.errors import InputError
 from reconstruct.runtime.outputs import check_outputs, write_npz
 from semantics.labels import NUM_CLASSES
@@ -67,7 +67,8 @@ class ShardJob:
 
 
 def generate_shard(job: ShardJob) -> dict:
-    """Generate one scene and write its shard (atomically); returns the shard's metadata."""
+    """Generate one scene and write its shard (atomically); returns the shard's metadata, with the
+    seconds of each stage (``"seconds"``, which the shard leaves out)."""
     pair = make_pair(job.seed, job.config, threads=job.threads)
     t = time.perf_counter()
     rng = np.random.default_rng(np.random.SeedSequence([job.seed, 0xC209]))
@@ -86,10 +87,9 @@ def generate_shard(job: ShardJob) -> dict:
         "crops": crops_per_level, "class_histogram": histograms,
     }
     pair.timings["crops"] = time.perf_counter() - t  # cutting and packing; the write itself follows
-    meta["seconds"] = {k: round(v, 3) for k, v in pair.timings.items()}
-    arrays["meta"] = np.array(json.dumps(meta))
+    arrays["meta"] = np.array(json.dumps(meta))  # no timings: a shard is a function of its job, byte for byte
     write_npz(arrays, Path(job.out) / shard_name(job.index))
-    return meta
+    return {**meta, "seconds": {k: round(v, 3) for k, v in pair.timings.items()}}
 
 
 def write_manifest(out, split: str, base_seed: int, scenes: int, config: DataConfig) -> dict:
@@ -124,8 +124,9 @@ def check_resume(out: Path, split: str, base_seed: int, config: DataConfig) -> N
 
 
 def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers: int = 1,
-             config: DataConfig | None = None, progress: bool | None = None) -> dict:
-    """Generate ``scenes`` scenes into ``out``, skipping those already there; returns the manifest."""
+             config: DataConfig | None = None, progress: bool | None = None, engine: EngineConfig | None = None) -> dict:
+    """Generate ``scenes`` scenes into ``out``, skipping those already there, on ``engine``
+    (default: ``workers`` local processes); returns the manifest."""
     from tqdm import tqdm
 
     config = config or DataConfig()
@@ -141,27 +142,20 @@ def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers
     todo = [i for i in range(scenes) if not (out / shard_name(i)).exists()]
     if len(todo) < scenes:
         log.info("%s: %d of %d scenes already there; generating the other %d", out, scenes - len(todo), scenes, len(todo))
-    threads = 1 if workers > 1 else 0
-    jobs = [ShardJob(str(out), i, scene_seed(base_seed, split, i), split, config, threads) for i in todo]
+    engine = engine or EngineConfig(workers=workers)
+    threads = engine.task_threads
+    jobs = [ShardJob(str(out.resolve()), i, scene_seed(base_seed, split, i), split, config, threads) for i in todo]
     bar = tqdm(total=scenes, initial=scenes - len(todo), desc=f"sc-datagen {split}", unit="scene", file=sys.stderr,
                disable=(not sys.stderr.isatty()) if progress is None else not progress, dynamic_ncols=True)
     manifest_every = max(1, len(jobs) // 100)
     with bar:
-        if workers == 1:
-            results = map(generate_shard, jobs)
-            pool = None
-        else:
-            pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_single_threaded)
-            results = pool.map(generate_shard, jobs)
-        try:
-            for done, meta in enumerate(results, 1):
-                bar.update()
-                bar.set_postfix_str(f"{meta['file']}: {sum(meta['crops'])} crops")
-                if done % manifest_every == 0:
-                    write_manifest(out, split, base_seed, scenes, config)
-        finally:
-            if pool is not None:
-                pool.shutdown(cancel_futures=True)
+        results = run_tasks(generate_shard, jobs, engine, partial(limit_threads, threads) if threads else None,
+                            name="scene")
+        for done, (_, meta) in enumerate(results, 1):
+            bar.update()
+            bar.set_postfix_str(f"{meta['file']}: {sum(meta['crops'])} crops")
+            if done % manifest_every == 0:
+                write_manifest(out, split, base_seed, scenes, config)
     return write_manifest(out, split, base_seed, scenes, config)
 
 
@@ -184,9 +178,10 @@ def remove_stale_partials(out: Path) -> list[Path]:
     return removed
 
 
-def _single_threaded() -> None:
-    """Worker processes: one thread each (OpenMP and Open3D's TBB), so K workers use K cores."""
-    os.environ["OMP_NUM_THREADS"] = "1"
+def limit_threads(threads: int) -> None:
+    """A worker process's threads (OpenMP and Open3D's TBB): its share of the cores, so that K
+    workers on one machine do not each use all of them."""
+    os.environ["OMP_NUM_THREADS"] = str(threads)
     import open3d as o3d
 
-    o3d.utility.set_max_threads(1)
+    o3d.utility.set_max_threads(threads)

@@ -353,8 +353,20 @@ def _jsonable(value):
 
 
 def write_npz(arrays: dict, path) -> Path:
-    """``arrays`` as a compressed ``.npz`` at ``path``, written under a temporary name and renamed."""
+    """``arrays`` as a compressed ``.npz`` at ``path`` (what ``np.savez_compressed`` writes, less
+    the time of writing: the same arrays make the same bytes), written under a temporary name and
+    renamed."""
+    import zipfile
+
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:  # a file object: np.savez would append .npz to the temporary name
-            np.savez_compressed(f, **arrays)
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
+            for name, value in arrays.items():
+                member = zipfile.ZipInfo(f"{name}.npy", date_time=NPZ_DATE)
+                member.compress_type = zipfile.ZIP_DEFLATED
+                with archive.open(member, "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
     return Path(path)
+
+
+#: The modification time of every member of the ``.npz`` files the toolkit writes (zip's epoch).
+NPZ_DATE = (1980, 1, 1, 0, 0, 0)

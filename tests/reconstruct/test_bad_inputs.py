@@ -49,6 +49,17 @@ ROWS_TESTED_ELSEWHERE = {
         "tests/reconstruct/test_publish.py::test_two_runs_on_the_same_outputs_leave_one_runs_set",
     "Poses that put the frames kilometres apart (a pose in millimetres, a lost track)":
         "tests/reconstruct/test_fusion.py::test_frames_kilometres_apart_fail_the_survey_in_one_line",
+    "`--rgbd-list`: a list that cannot be read or names no scan":
+        "tests/complete/test_cluster.py::test_a_list_that_names_no_scan_is_refused",
+    "`--rgbd-list`: two scans of one folder name": "tests/complete/test_cluster.py::test_a_batch_refuses_two_scans_of_one_name",
+    "`--rgbd-list` with an option that names one scan's output (`--out`, `--snapshot`, `--save-poses`, `--save-grids`)":
+        "tests/complete/test_cluster.py::test_a_batch_refuses_single_scan_outputs",
+    "`--workers`, `--engine` or `--snapshots` without `--rgbd-list`":
+        "tests/complete/test_cluster.py::test_batch_options_without_a_list_are_refused",
+    "`--rgbd-list`: a scan that fails": "tests/complete/test_cluster.py::test_a_batch_goes_past_a_broken_scan_and_says_why",
+    "`--engine` without the cluster extra": "tests/complete/test_cluster.py::test_the_engine_without_the_extra_exits_3",
+    "`--engine tcp://HOST:PORT` where no scheduler answers":
+        "tests/reconstruct/test_engine.py::test_a_scheduler_that_does_not_answer_is_named",
     "`--poses estimate`: more than half of the frames cannot be tracked":
         "tests/reconstruct/test_poses.py::test_frames_that_cannot_be_tracked_fail_in_one_line",
     "`--poses estimate`: a frame cannot be tracked":

@@ -60,7 +60,26 @@ def test_a_full_disk_is_an_input_error_that_leaves_no_file(tmp_path, monkeypatch
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(np, "savez_compressed", full)
+    monkeypatch.setattr(np.lib.format, "write_array", full)  # what write_npz writes each array with
     with pytest.raises(InputError, match=r"g.npz: cannot write it \(No space left on device\)"):
         save_grid(_grid(), tmp_path / "g.npz")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_npz_files_are_a_function_of_their_arrays(tmp_path, monkeypatch):
+    """The same arrays make the same bytes whenever they are written (shards made on a cluster are
+    those made here), and np.load reads them back."""
+    import time
+
+    arrays = {"tsdf": np.linspace(-3, 3, 60, dtype=np.float16).reshape(3, 4, 5), "meta": np.array('{"a": 1}'),
+              "known": np.eye(3, dtype=bool)}
+    write_npz(arrays, tmp_path / "a.npz")
+    later = time.time() + 86400 * 400
+    monkeypatch.setattr(time, "time", lambda: later)
+    monkeypatch.setattr(time, "localtime", lambda *a: time.gmtime(later))
+    write_npz(arrays, tmp_path / "b.npz")
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    with np.load(tmp_path / "b.npz") as back:
+        assert sorted(back.files) == sorted(arrays)
+        for name, value in arrays.items():
+            np.testing.assert_array_equal(back[name], value)
