@@ -7,6 +7,7 @@ observed (its free space stays a negative), with the surface the input lacks wei
 voxels the scan never observed, the target is the unadapted network's own completion of the whole
 scan, and its labels are the semantic target everywhere (``AdaptConfig.distill``): without that,
 the pairs teach that what part of the frames missed is empty, and the network stops completing.
+The completion with the adapted weights keeps the unadapted labels (:func:`keep_labels`).
 The coarser levels condition it with their predictions on each pair's input, as at inference.
 
 Which weights come back is decided on the scan too (``AdaptConfig.validate``): a few held-out
@@ -104,6 +105,9 @@ class AdaptReport:
     checks: list[dict] = field(default_factory=list)  #: per check of the weights: step, F-score on the held-out pairs
     chosen_step: int | None = None  #: the step whose weights were returned (0: the unadapted ones)
     seconds_checks: float = 0.0
+    #: (X, Y, Z) uint8: the unadapted weights' labels of the scan at the adapted level (the teacher's),
+    #: which :func:`keep_labels` gives the adapted completion; None without a teacher
+    labels: np.ndarray | None = field(default=None, repr=False)
 
     def as_dict(self) -> dict:
         first = float(np.mean(self.losses[:5])) if self.losses else None
@@ -189,6 +193,7 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
         before = model.complete(seq.target).levels[level]
         teacher = {key(level, "teacher_tdf"): before.tdf.astype(np.float16),
                    key(level, "teacher_labels"): before.labels.astype(np.uint8)}
+        report.labels = before.labels.astype(np.uint8)
     for _, _, arrays, _ in make_pairs(seq, config.pairs):
         volumes = {k: v for k, v in arrays.items() if k.startswith(f"l{level}_")}
         volumes["labeled"] = np.bool_(teacher is not None)
@@ -275,6 +280,23 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
              level, report.pairs, report.steps, report.seconds_training, report.seconds_pairs,
              report.chosen_step if report.chosen_step is not None else report.steps)
     return adapted, report
+
+
+def keep_labels(completion, report: AdaptReport):
+    """The adapted ``completion`` of the scan with the unadapted weights' labels wherever they
+    name a class (the adapted ones only where those are empty): pairs carry no labels, so what
+    adaptation changes in them is not learned from the scan, and what the procedural data taught
+    stays (on the HoloLens room adaptation turned a sofa's furniture into objects). Returned as
+    it was when the unadapted weights were kept, or without a teacher."""
+    from dataclasses import replace as replace_fields
+
+    if report.labels is None or report.chosen_step == 0 or report.labels.shape != completion.labels.shape:
+        return completion
+    labels = np.where(report.labels > 0, report.labels, completion.labels).astype(completion.labels.dtype)
+    levels = completion.levels
+    if levels:
+        levels = (replace_fields(levels[0], labels=labels),) + tuple(levels[1:])
+    return replace_fields(completion, labels=labels, levels=levels)
 
 
 def _with_level(model, level: int, net):

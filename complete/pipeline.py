@@ -474,7 +474,12 @@ class Pipeline:
                                           restraint=self.config.restraint, mesh_config=self.config.mesh)
             self.adaptation = report.as_dict()
         with _timed(timings, "complete"):
-            completion = restrain(completer.complete(grids), self.config.restraint)
+            completion = completer.complete(grids)
+            if self.config.adapt > 0:
+                from complete.adapt import keep_labels
+
+                completion = keep_labels(completion, report)
+            completion = restrain(completion, self.config.restraint)
         with _timed(timings, "mesh"):
             mesh = self._in_mesh_frame(extract_completion_mesh(completion, self.config.mesh), alignment)
         return _Meshed(mesh, fused_voxels, grids, completion)

@@ -293,3 +293,26 @@ def test_sc_train_fine_tunes_weights_on_pairs_into_a_whole_model(dataset, pairs_
     info = json.loads((run / "level0.json").read_text())["info"]
     assert info["data"]["mix"]["share"] == 0.5 and info["train"]["gain_weight"] == 3.0
     assert (run / "level1.safetensors").read_bytes() == (random_weights / "level1.safetensors").read_bytes()
+
+
+@pytest.mark.parametrize("chosen", [None, 0, 5], ids=["unchecked", "unadapted kept", "adapted"])
+def test_the_adapted_completion_keeps_the_unadapted_labels(chosen):
+    """Pairs carry no labels: the adapted completion's labels are the unadapted weights' where
+    those name a class, its own only where they are empty; untouched when the unadapted weights
+    were kept."""
+    from complete.adapt import AdaptReport, keep_labels
+    from complete.types import CompletionResult, LevelPrediction
+    from reconstruct.types import VoxelGrid
+
+    grid = VoxelGrid(np.zeros((4, 3, 2), np.float32), np.ones((4, 3, 2), bool), 0.05, np.zeros(3))
+    adapted = np.full(grid.shape, 3, np.uint8)
+    before = np.zeros(grid.shape, np.uint8)
+    before[0] = 7
+    level = LevelPrediction(np.ones(grid.shape, np.float32), adapted, grid)
+    completion = CompletionResult(level.tdf, adapted, grid, levels=(level,))
+    out = keep_labels(completion, AdaptReport(chosen_step=chosen, labels=before))
+    if chosen == 0:
+        assert out is completion
+    else:
+        assert np.all(out.labels[0] == 7) and np.all(out.labels[1:] == 3)
+        assert out.levels[0].labels is out.labels and np.all(completion.labels == 3)
