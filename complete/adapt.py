@@ -133,7 +133,7 @@ class Validation:
     FIRST_PAIR = 1000  #: held-out pairs are subsets FIRST_PAIR, FIRST_PAIR + 1, ... of the scan
 
     def __init__(self, seq: SequenceFusion, config: AdaptConfig, restraint=None, mesh_config=None):
-        from complete.evaluation.scoring import MESH_DENSITY, surface_samples
+        from complete.evaluation.scoring import surface_samples
         from reconstruct.distance import MeshDistance
         from viz.mesh import extract_mesh
 
@@ -144,29 +144,23 @@ class Validation:
         reference = extract_mesh(seq.target.levels[0])
         lo, hi = (reference.bounds if len(reference.faces) else (np.zeros(3), np.zeros(3)))
         self.bounds = np.stack([lo - 0.05, hi + 0.05])
-        self.density = MESH_DENSITY
-        self.reference_points = surface_samples(reference.vertices, reference.faces, self.bounds, self.density, seed=1)
+        self.reference_points = surface_samples(reference.vertices, reference.faces, self.bounds, seed=1)
         self.to_reference = MeshDistance(reference.vertices, reference.faces) if len(reference.faces) else None
 
     def score(self, model) -> float:
         """The mean F-score at 5 cm of ``model``'s completions of the held-out inputs."""
-        from complete.evaluation.metrics import MeshSums, distance_sums
-        from complete.evaluation.scoring import MESH_THRESHOLD, surface_samples
+        from complete.evaluation.scoring import mesh_sums
         from complete.restraint import RestraintConfig, restrain
-        from reconstruct.distance import surface_distance
         from viz.mesh import extract_completion_mesh
 
+        if self.to_reference is None:  # the scan has no fused surface: nothing can be confirmed
+            return 0.0
         scores = []
         for grids in self.inputs:
             completion = restrain(model.complete(grids), self.restraint or RestraintConfig())
             mesh = extract_completion_mesh(completion, self.mesh_config)
-            points = surface_samples(mesh.vertices, mesh.faces, self.bounds, self.density, seed=0) \
-                if len(mesh.faces) else np.zeros((0, 3))
-            if len(points) == 0 or self.to_reference is None:
-                sums = MeshSums(MESH_THRESHOLD, ref_points=len(self.reference_points), empty=1)
-            else:
-                sums = distance_sums(self.to_reference(points)[0],
-                                     surface_distance(mesh.vertices, mesh.faces, self.reference_points), MESH_THRESHOLD)
+            sums = mesh_sums(mesh.vertices, mesh.faces, lambda points: self.to_reference(points)[0],
+                             self.reference_points, self.bounds)
             scores.append(sums.metrics()["fscore"])
         return float(np.mean(scores))
 
@@ -223,8 +217,6 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
         check_cost = time.perf_counter() - t_score
         report.seconds_checks += time.perf_counter() - t
     first_check = report.seconds_checks
-    adapted = copy.copy(model)
-    adapted.nets = list(model.nets)
     net = copy.deepcopy(model.nets[level]).float()
     for p in net.parameters():  # trained in plain fp32 (inference's memory format and precision are restored after)
         p.data = p.data.contiguous()
@@ -254,7 +246,7 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
         last_chance = now + 2 * per_step + check_cost >= deadline
         if validation is not None and (now - last_check >= every or last_chance):
             t = time.perf_counter()
-            score = validation.score(_with_level(model, level, net))
+            score = validation.score(_with_level(model, level, copy.deepcopy(net).eval()))
             report.checks.append({"step": report.steps, "fscore": round(score, 4)})
             if best[2] is None or score > best[0]:  # the best adapted weights
                 best = (score, report.steps, copy.deepcopy(net.state_dict()))
@@ -271,11 +263,10 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
             report.chosen_step = 0
             log.info("adaptation: no check scored %.2f above the unadapted weights on the held-out pairs (F %.3f, "
                      "best %.3f); completing with those", config.min_gain, unadapted, score)
-            return adapted, report
+            return _with_level(model, level), report
         report.chosen_step = step
         net.load_state_dict(state)
-    net.eval()
-    adapted.nets[level] = model.numerics.prepare_module(net)
+    adapted = _with_level(model, level, net.eval())
     log.info("adapted level %d on %d pairs of the scan: %d steps in %.1f s (pairs %.1f s); weights of step %s",
              level, report.pairs, report.steps, report.seconds_training, report.seconds_pairs,
              report.chosen_step if report.chosen_step is not None else report.steps)
@@ -288,24 +279,22 @@ def keep_labels(completion, report: AdaptReport):
     adaptation changes in them is not learned from the scan, and what the procedural data taught
     stays (on the HoloLens room adaptation turned a sofa's furniture into objects). Returned as
     it was when the unadapted weights were kept, or without a teacher."""
-    from dataclasses import replace as replace_fields
-
     if report.labels is None or report.chosen_step == 0 or report.labels.shape != completion.labels.shape:
         return completion
     labels = np.where(report.labels > 0, report.labels, completion.labels).astype(completion.labels.dtype)
     levels = completion.levels
     if levels:
-        levels = (replace_fields(levels[0], labels=labels),) + tuple(levels[1:])
-    return replace_fields(completion, labels=labels, levels=levels)
+        levels = (replace(levels[0], labels=labels),) + tuple(levels[1:])
+    return replace(completion, labels=labels, levels=levels)
 
 
-def _with_level(model, level: int, net):
-    """``model`` with its level ``level`` replaced by an inference copy of ``net`` (for a check)."""
+def _with_level(model, level: int, net=None):
+    """A copy of ``model`` whose level ``level`` is ``net`` prepared for inference (its own when
+    None); the other levels are shared."""
     out = copy.copy(model)
     out.nets = list(model.nets)
-    probe = copy.deepcopy(net)
-    probe.eval()
-    out.nets[level] = model.numerics.prepare_module(probe)
+    if net is not None:
+        out.nets[level] = model.numerics.prepare_module(net)
     return out
 
 

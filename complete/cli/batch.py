@@ -18,9 +18,11 @@ import os
 import sys
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
-from reconstruct.runtime.errors import CheckpointError, InputError, ScanCompleteError
+from reconstruct.runtime.commands import error_report
+from reconstruct.runtime.errors import InputError, ScanCompleteError
 from reconstruct.runtime.outputs import atomic_path, check_outputs, sidecar
 
 log = logging.getLogger("sc-reconstruct")
@@ -35,10 +37,8 @@ SINGLE_OUTPUTS = (("snapshot", "--snapshot"), ("save_poses", "--save-poses"), ("
 class ScanJob:
     """One scan of a batch: the arguments of its single ``sc-reconstruct`` run."""
 
-    scan: str  #: the scan's folder, resolved
-    name: str  #: its outputs' stem in the batch's folder
+    scan: str  #: the scan's folder, absolute
     args: argparse.Namespace  #: ``sc-reconstruct --rgbd scan --out DIR/NAME.EXT`` and the batch's other options
-    threads: int = 0  #: threads of the process that runs it (0: as many as it has)
 
 
 def read_list(path: Path) -> list[Path]:
@@ -73,7 +73,7 @@ def batch_jobs(args, scans: list[Path]) -> list[ScanJob]:
         single.workers, single.engine, single.snapshots = 1, None, False  # the batch's own options
         single.out = args.out_dir / f"{name}.{args.mesh_format}"
         single.snapshot = args.out_dir / f"{name}.png" if args.snapshots else None
-        jobs.append(ScanJob(str(scan), name, single))
+        jobs.append(ScanJob(str(scan), single))
     return jobs
 
 
@@ -86,16 +86,13 @@ def reconstruct_scan(job: ScanJob) -> dict:
     """Run one scan as its single ``sc-reconstruct`` would; its failure is returned, not raised."""
     from complete.cli.reconstruct import run
 
-    if job.threads:
-        limit_threads(job.threads)
     t = time.perf_counter()
     record = {"status": "done", "scan": job.scan, "mesh": str(job.args.out), "reason": ""}
     try:
         run(job.args)
-    except (InputError, CheckpointError, ScanCompleteError, OSError, MemoryError) as err:
-        where = f"{err.filename}: " if isinstance(err, OSError) and err.filename else ""
-        record.update(status="failed", reason=where + (getattr(err, "strerror", None) or str(err) or type(err).__name__),
-                      input_error=isinstance(err, (InputError, CheckpointError)))
+    except (ScanCompleteError, OSError, MemoryError) as err:  # the line its single run would print
+        code, _, message = error_report(err)
+        record.update(status="failed", reason=message, input_error=code == 2)
     except Exception as err:  # a bug shows in the summary and the log, and the batch goes on
         log.exception("%s: unexpected error", job.scan)
         record.update(status="failed", reason=f"{type(err).__name__}: {err}", input_error=False)
@@ -103,14 +100,11 @@ def reconstruct_scan(job: ScanJob) -> dict:
     return record
 
 
-def limit_threads(threads: int) -> None:
-    """This process's threads for torch, OpenMP and Open3D: a worker's share of the cores."""
-    import open3d as o3d
+def torch_threads(threads: int) -> None:
+    """A worker's torch threads: its share of the cores (the engine sets the others')."""
     import torch
 
-    os.environ["OMP_NUM_THREADS"] = str(threads)
     torch.set_num_threads(threads)
-    o3d.utility.set_max_threads(threads)
 
 
 def write_summary(path: Path, rows: list[dict]) -> None:
@@ -152,7 +146,6 @@ def run_batch(args) -> int:
             check_outputs([job.args.out, sidecar(job.args.out)] + ([job.args.snapshot] if job.args.snapshot else []),
                           force=args.force)
             todo.append(job)
-    todo = [ScanJob(j.scan, j.name, j.args, engine.task_threads) for j in todo]
     summary = out_dir / SUMMARY
 
     def ordered():
@@ -162,7 +155,8 @@ def run_batch(args) -> int:
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="sc-reconstruct scans", unit="scan",
                file=sys.stderr, disable=not sys.stderr.isatty())
     with bar:
-        for _, record in run_tasks(reconstruct_scan, todo, engine, name="scan"):
+        threads = partial(torch_threads, engine.task_threads) if engine.task_threads else None
+        for _, record in run_tasks(reconstruct_scan, todo, engine, threads, name="scan"):
             rows[record["scan"]] = record
             write_summary(summary, ordered())
             bar.update()

@@ -22,6 +22,7 @@ Metrics, pooled over all scenes by summing, then dividing, and per scene:
 from __future__ import annotations
 
 import math
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -212,6 +213,18 @@ def _mean(values):
     return float(np.mean(values)) if values else None
 
 
+def mesh_sums(vertices, faces, to_reference, reference_points: np.ndarray, bounds, density: float = MESH_DENSITY,
+              threshold: float = MESH_THRESHOLD) -> MeshSums:
+    """:class:`MeshSums` of a mesh against a reference: points sampled on the mesh inside
+    ``bounds``, their distances ``to_reference(points)`` ((N,) metres), and the distances of the
+    reference's own samples ``reference_points`` to the mesh. A mesh with no sample inside the
+    bounds is an empty output."""
+    points = surface_samples(vertices, faces, bounds, density, seed=0) if len(faces) else np.zeros((0, 3))
+    if len(points) == 0:
+        return MeshSums(threshold, ref_points=len(reference_points), empty=1)
+    return distance_sums(to_reference(points), surface_distance(vertices, faces, reference_points), threshold)
+
+
 def _mesh_sums(pred: Path, name: str, entry: dict, seed: int, shard_path: Path, config, arrays: dict,
                density: float, threshold: float, prefix: str) -> tuple[MeshSums, MeshSums, dict]:
     """One scene's mesh metrics: points sampled on the output mesh and on the complete mesh, those
@@ -226,18 +239,15 @@ def _mesh_sums(pred: Path, name: str, entry: dict, seed: int, shard_path: Path, 
     ref_vertices, ref_faces = complete_mesh(seed, config, arrays, shard_path)
     ref = surface_samples(ref_vertices, ref_faces, bounds, density, seed=1)
     base = _input_sums(arrays, ref_vertices, ref_faces, ref, bounds, density, threshold)
-    points = np.zeros((0, 3))
-    completed = _completed_counts(None, ref_vertices, ref_faces, arrays, prefix, bounds, density, threshold)
-    if faces != 0:
-        from viz.export import read_mesh
-
-        mesh = read_mesh(ply)
-        points = surface_samples(mesh.vertices, mesh.faces, bounds, density, seed=0)
-        completed = _completed_counts(mesh, ref_vertices, ref_faces, arrays, prefix, bounds, density, threshold)
-    if len(points) == 0:
+    if faces == 0:
+        completed = _completed_counts(None, ref_vertices, ref_faces, arrays, prefix, bounds, density, threshold)
         return MeshSums(threshold, ref_points=len(ref), empty=1), base, completed
-    return (distance_sums(surface_distance(ref_vertices, ref_faces, points),
-                          surface_distance(mesh.vertices, mesh.faces, ref), threshold), base, completed)
+    from viz.export import read_mesh
+
+    mesh = read_mesh(ply)
+    completed = _completed_counts(mesh, ref_vertices, ref_faces, arrays, prefix, bounds, density, threshold)
+    return (mesh_sums(mesh.vertices, mesh.faces, partial(surface_distance, ref_vertices, ref_faces), ref, bounds,
+                      density, threshold), base, completed)
 
 
 #: The completed-surface scores that sc-eval pools over scenes (weighted by their points).
@@ -251,11 +261,8 @@ def _input_sums(arrays: dict, ref_vertices, ref_faces, ref: np.ndarray, bounds, 
     from viz.mesh import MeshConfig, extract_mesh
 
     mesh = extract_mesh(level_grid(arrays, 0), MeshConfig())
-    points = surface_samples(mesh.vertices, mesh.faces, bounds, density, seed=0) if len(mesh.faces) else np.zeros((0, 3))
-    if len(points) == 0:
-        return MeshSums(threshold, ref_points=len(ref), empty=1)
-    return distance_sums(surface_distance(ref_vertices, ref_faces, points),
-                         surface_distance(mesh.vertices, mesh.faces, ref), threshold)
+    return mesh_sums(mesh.vertices, mesh.faces, partial(surface_distance, ref_vertices, ref_faces), ref, bounds,
+                     density, threshold)
 
 
 def _completed_counts(mesh, ref_vertices, ref_faces, arrays: dict, prefix: str, bounds, density: float,

@@ -28,7 +28,6 @@ import os
 import sys
 import time
 from dataclasses import asdict, dataclass
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -143,14 +142,13 @@ def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers
     if len(todo) < scenes:
         log.info("%s: %d of %d scenes already there; generating the other %d", out, scenes - len(todo), scenes, len(todo))
     engine = engine or EngineConfig(workers=workers)
-    threads = engine.task_threads
-    jobs = [ShardJob(str(out.resolve()), i, scene_seed(base_seed, split, i), split, config, threads) for i in todo]
+    jobs = [ShardJob(str(out.resolve()), i, scene_seed(base_seed, split, i), split, config, engine.task_threads)
+            for i in todo]
     bar = tqdm(total=scenes, initial=scenes - len(todo), desc=f"sc-datagen {split}", unit="scene", file=sys.stderr,
                disable=(not sys.stderr.isatty()) if progress is None else not progress, dynamic_ncols=True)
     manifest_every = max(1, len(jobs) // 100)
     with bar:
-        results = run_tasks(generate_shard, jobs, engine, partial(limit_threads, threads) if threads else None,
-                            name="scene")
+        results = run_tasks(generate_shard, jobs, engine, name="scene")
         for done, (_, meta) in enumerate(results, 1):
             bar.update()
             bar.set_postfix_str(f"{meta['file']}: {sum(meta['crops'])} crops")
@@ -177,11 +175,3 @@ def remove_stale_partials(out: Path) -> list[Path]:
         log.info("%s: removed %d half-written shard(s) of killed runs", out, len(removed))
     return removed
 
-
-def limit_threads(threads: int) -> None:
-    """A worker process's threads (OpenMP and Open3D's TBB): its share of the cores, so that K
-    workers on one machine do not each use all of them."""
-    os.environ["OMP_NUM_THREADS"] = str(threads)
-    import open3d as o3d
-
-    o3d.utility.set_max_threads(threads)

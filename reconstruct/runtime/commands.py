@@ -24,29 +24,34 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
     try:
         with _signals_raise():
             return run(args)
-    except (InputError, CheckpointError) as err:  # a weights or checkpoint file is the user's input too
-        print(f"{prog}: error: {err}", file=sys.stderr)
-        return 2
-    except DependencyError as err:
-        print(f"{prog}: missing dependency: {err}", file=sys.stderr)
-        return 3
-    except ScanCompleteError as err:
-        print(f"{prog}: error: {err}", file=sys.stderr)
-        return 1
-    except OSError as err:  # what no check foresaw (a disk that fails mid-run): one line, not a traceback
-        where = f"{err.filename}: " if err.filename else ""
-        print(f"{prog}: error: {where}{err.strerror or err}", file=sys.stderr)
-        return 1
-    except MemoryError as err:
-        print(f"{prog}: error: out of memory ({err or 'an allocation failed'}); use a larger voxel size or "
-              f"fewer frames", file=sys.stderr)
-        return 1
+    except (ScanCompleteError, OSError, MemoryError) as err:
+        code, kind, message = error_report(err)
+        print(f"{prog}: {kind}: {message}", file=sys.stderr)
+        return code
     except KeyboardInterrupt:
         print(f"{prog}: {interrupted}", file=sys.stderr)
         return 130
     except Terminated:
         print(f"{prog}: {interrupted} (SIGTERM)", file=sys.stderr)
         return 143
+
+
+def error_report(err: BaseException) -> tuple[int, str, str]:
+    """``(exit code, kind, message)`` of a toolkit error, an ``OSError`` or a ``MemoryError``: the
+    one line a command prints is ``PROG: KIND: MESSAGE``. 2 for bad input (weights and checkpoints
+    included), 3 for a missing dependency, 1 for the rest."""
+    if isinstance(err, (InputError, CheckpointError)):  # a weights or checkpoint file is the user's input too
+        return 2, "error", str(err)
+    if isinstance(err, DependencyError):
+        return 3, "missing dependency", str(err)
+    if isinstance(err, ScanCompleteError):
+        return 1, "error", str(err)
+    if isinstance(err, OSError):  # what no check foresaw (a disk that fails mid-run): one line, not a traceback
+        where = f"{err.filename}: " if err.filename else ""
+        return 1, "error", f"{where}{err.strerror or err}"
+    if isinstance(err, MemoryError):
+        return 1, "error", f"out of memory ({err or 'an allocation failed'}); use a larger voxel size or fewer frames"
+    raise TypeError(f"not an error a command reports in one line: {type(err).__name__}")
 
 
 @contextlib.contextmanager

@@ -28,6 +28,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from functools import partial
 from multiprocessing import get_context
 
 from reconstruct.runtime.errors import DependencyError, InputError, ScanCompleteError
@@ -109,13 +110,17 @@ def run_tasks(fn: Callable, tasks: Sequence, engine: EngineConfig | None = None,
               initializer: Callable[[], None] | None = None, name: str = "task") -> Iterator[tuple[int, object]]:
     """``(index, fn(tasks[index]))`` for every task, as they finish, on ``engine``.
 
-    ``initializer()`` runs once in each process that runs tasks, before its first (this process
-    too, when ``engine`` runs them here): limiting a worker's threads, say. ``name`` prefixes the
-    tasks' keys on a Dask cluster (its dashboard shows them)."""
+    Each process that runs tasks on this machine beside others is held to its share of the cores
+    first (:func:`limit_threads` with ``engine.task_threads``); then ``initializer()`` runs in it
+    once, before its first task (in this process too, when ``engine`` runs them here): the
+    threads of a library the engine does not know, say. ``name`` prefixes the tasks' keys on a
+    Dask cluster (its dashboard shows them)."""
     engine = engine or EngineConfig()
     tasks = list(tasks)
     if not tasks:
         return
+    if engine.task_threads:
+        initializer = partial(_start_worker, engine.task_threads, initializer)
     if engine.address is not None:
         yield from _dask(fn, tasks, engine, initializer, name)
     elif engine.workers == 1:
@@ -137,6 +142,22 @@ def _pool(fn, tasks, workers: int, initializer) -> Iterator[tuple[int, object]]:
                 yield pending.pop(future), future.result()
     finally:
         pool.shutdown(cancel_futures=True)
+
+
+def limit_threads(threads: int) -> None:
+    """This process's threads: OpenMP's, MKL's and OpenBLAS's (for the libraries that start their
+    pools later) and Open3D's, ``threads`` each."""
+    import open3d as o3d
+
+    for name in THREAD_VARIABLES:
+        os.environ[name] = str(threads)
+    o3d.utility.set_max_threads(threads)
+
+
+def _start_worker(threads: int, initializer) -> None:
+    limit_threads(threads)
+    if initializer is not None:
+        initializer()
 
 
 _INITIALIZED: set = set()
