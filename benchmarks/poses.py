@@ -7,7 +7,9 @@ On the real sequences in ``../shared/data``:
   ATE (RMSE of the camera positions after the best rigid alignment, metres) and RPE (frame to
   frame: RMSE of the translation, metres; mean rotation, degrees); the frames tracked; seconds
   per frame; and the mesh fused with the estimated poses (aligned as for the ATE) against the mesh
-  fused with the given ones, at 5 cm: accuracy, completeness, F-score.
+  fused with the given ones, at 5 cm: accuracy, completeness, F-score. Beside the ATE, the ATE after
+  a similarity alignment (one scale more) and that scale: how much of the error is a trajectory
+  uniformly too short or too long.
 * **Virtual handheld scans** of the first validation-split scenes (``sc-datagen --scan handheld``:
   walking loops through a room or a few, 12 cm between frames, the handheld sensor's noise,
   dropouts and flying pixels, exact poses): ATE, RPE and frames tracked.
@@ -15,8 +17,9 @@ On the real sequences in ``../shared/data``:
   pose of each pair against the motion-capture poses.
 
 Methods: ``ours`` (:func:`reconstruct.poses.estimate_trajectory`, the default
-:class:`~reconstruct.poses.TrackingConfig`), ``ours, no pose graph`` (the chained registrations
-alone), and two anchors from Open3D: ``Open3D odometry``, frame-to-frame legacy RGB-D odometry
+:class:`~reconstruct.poses.TrackingConfig`; run 3 times on the HoloLens room, for the spread of its
+ATE), ``ours, no pose graph`` (the chained registrations alone), ``ours, no keypoints`` (without
+the ORB candidates and checks, as the tracker was before them), and two anchors from Open3D: ``Open3D odometry``, frame-to-frame legacy RGB-D odometry
 (hybrid term, from the identity), which is what Open3D's reconstruction system
 (``make_fragments.py``) chains between consecutive frames before its pose graphs; and ``Open3D
 dense SLAM``, its frame-to-model tracker (:func:`open3d_slam`; 2 cm voxels and a 20 cm depth
@@ -45,6 +48,8 @@ OUT = ROOT / "benchmarks" / "results" / "poses.json"
 THRESHOLD = 0.05
 #: A trajectory off by more than this somewhere is not fused (its mesh would span a smeared, far larger box).
 MAX_MESHED_ATE_M = 3.0
+#: Runs of ``ours`` on the HoloLens room, for the spread of its ATE.
+REPEATS = 3
 
 
 def open3d_odometry(frames) -> np.ndarray:
@@ -103,6 +108,19 @@ def open3d_slam(frames, voxel_size: float = 0.02, depth_diff: float = 0.2, depth
     return np.stack(poses)
 
 
+def similarity_ate(estimate: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
+    """(scale, ATE RMSE in metres) after the similarity alignment (Umeyama 1991: rotation,
+    translation and one scale) of the camera positions of ``estimate`` onto ``reference``."""
+    a, b = estimate[:, :3, 3], reference[:, :3, 3]
+    ca, cb = a.mean(0), b.mean(0)
+    u, sigma, vt = np.linalg.svd((b - cb).T @ (a - ca) / len(a))
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rotation = u @ d @ vt
+    scale = float(np.trace(np.diag(sigma) @ d) / ((a - ca) ** 2).sum(1).mean())
+    moved = scale * (a - ca) @ rotation.T + cb
+    return scale, float(np.sqrt(((moved - b) ** 2).sum(1).mean()))
+
+
 def fused_mesh(frames, poses):
     from complete.pipeline import Pipeline, PipelineConfig
 
@@ -121,8 +139,13 @@ def hololens(report: dict) -> None:
     given = seq.poses
     reference = fused_mesh(frames, given)
     rows = {}
+    repeats = []
+    for _ in range(REPEATS - 1):  # Open3D's ICP and RANSAC run on several threads: runs differ a little
+        trajectory = estimate_trajectory(frames)
+        repeats.append(trajectory_errors(trajectory.poses, given[trajectory.index])["ate_rmse_m"])
     for name, run in (("ours", lambda: estimate_trajectory(frames)),
                       ("ours, no pose graph", lambda: estimate_trajectory(frames, TrackingConfig(optimise=False))),
+                      ("ours, no keypoints", lambda: estimate_trajectory(frames, TrackingConfig(features=0))),
                       ("Open3D odometry", lambda: open3d_odometry(frames)),
                       ("Open3D dense SLAM", lambda: open3d_slam(frames))):
         t = time.perf_counter()
@@ -130,6 +153,9 @@ def hololens(report: dict) -> None:
         seconds = time.perf_counter() - t
         poses, index = (out.poses, out.index) if hasattr(out, "poses") else (out, np.arange(len(frames)))
         errors = trajectory_errors(poses, given[index])
+        errors["scale"], errors["ate_similarity_m"] = similarity_ate(poses, given[index])
+        if name == "ours":
+            errors["ate_runs_m"] = sorted(repeats + [errors["ate_rmse_m"]])
         metrics = {"accuracy": None, "completeness": None, "fscore": None}
         if errors["ate_max_m"] < MAX_MESHED_ATE_M:
             m = align_rigid(poses[:, :3, 3], given[index][:, :3, 3])

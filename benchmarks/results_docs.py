@@ -479,13 +479,21 @@ def poses_page(doc) -> str:
             "frame that sees one wall constrains half of the pose, by geometry or colour; their figures say more "
             "about such views than about real rooms.", ""]
     rows = []
-    for name, r in doc.get("hololens2_000", {}).items():
-        rows.append([name, cm(r["ate_rmse_m"]), cm(r["ate_max_m"]), cm(r["rpe_rmse_m"]), f(r["rpe_mean_deg"], 2),
-                     f"{r['tracked']}/{r['of']}", f(r["seconds_per_frame"], 2), cm(r["mesh_accuracy_m"]),
-                     cm(r["mesh_completeness_m"]), f(r["mesh_fscore"], percent=True)])
+    hololens = doc.get("hololens2_000", {})
+    for name, r in hololens.items():
+        similar = (f"{cm(r['ate_similarity_m'])} (x{r['scale']:.3f})" if r.get("ate_similarity_m") is not None
+                   else "—")
+        rows.append([name, cm(r["ate_rmse_m"]), cm(r["ate_max_m"]), similar, cm(r["rpe_rmse_m"]),
+                     f(r["rpe_mean_deg"], 2), f"{r['tracked']}/{r['of']}", f(r["seconds_per_frame"], 2),
+                     cm(r["mesh_accuracy_m"]), cm(r["mesh_completeness_m"]), f(r["mesh_fscore"], percent=True)])
     body += ["HoloLens room (`hololens2_000`, 187 frames, about 16 cm and 8 degrees apart):", ""]
-    body += table(["method", "ATE RMSE", "ATE max", "RPE", "RPE (deg)", "tracked", "s/frame",
-                   "mesh accuracy", "mesh completeness", "mesh F-score at 5 cm"], rows)
+    body += table(["method", "ATE RMSE", "ATE max", "ATE, similarity (scale)", "RPE", "RPE (deg)", "tracked",
+                   "s/frame", "mesh accuracy", "mesh completeness", "mesh F-score at 5 cm"], rows)
+    runs = hololens.get("ours", {}).get("ate_runs_m")
+    if runs:
+        body += ["", f"\"ours\" in {len(runs)} runs: ATE {', '.join(cm(v) for v in runs)} (Open3D's ICP and RANSAC run "
+                     "on several threads, so runs differ). \"ATE, similarity\" aligns with one scale more, and so leaves out "
+                     "the part of the error that a path uniformly shorter or longer than the given one makes."]
     rows = [[name, cm(r["ate_rmse_m"]), cm(r["ate_max_m"]), cm(r["rpe_rmse_m"]), f(r["rpe_mean_deg"], 2),
              f"{r['tracked']}/{r['of']}", f(r["seconds_per_frame"], 2), f(r["path_m"], 1)]
             for name, r in doc.get("virtual_handheld", {}).items()]

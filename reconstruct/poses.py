@@ -4,24 +4,30 @@
 whose poses are not trusted) and returns a :class:`Trajectory`; ``Pipeline`` runs it before the
 survey with ``PipelineConfig(poses="estimate")``, and ``sc-reconstruct --poses estimate``.
 
-1. **Pairs.** Each frame is registered to the last tracked one: Open3D's multi-scale tensor RGB-D
-   odometry (hybrid: depth and intensity) from a constant-velocity guess. Dense odometry converges
-   only within a few centimetres and degrees; when its fitness (the share of the frame's points
-   with a counterpart) stays below ``accept_fitness`` or the step is a jump (beyond ``max_step_m``
-   or ``max_step_deg``), the pair is also registered globally (FPFH features and RANSAC). Each
-   candidate is refined by coloured ICP against the merged clouds of the last ``model_frames``
-   tracked frames (frame-to-model), and the plausible one that fits best (less a cost for
-   departing from the predicted step, ``prior_weight``), with at least ``min_fitness``, is kept.
+1. **Pairs.** Each frame is registered to the last tracked one. Candidates: Open3D's multi-scale
+   tensor RGB-D odometry (hybrid: depth and intensity) from a constant-velocity guess, which
+   converges only within a few centimetres and degrees; and ORB keypoints (scikit-image) with
+   depth, matched between the two frames and fitted by RANSAC, which hold across fast turns. When
+   the keypoints give nothing and dense odometry fits poorly (``accept_fitness``: the share of the
+   frame's points with a counterpart) or jumps (beyond ``max_step_m`` or ``max_step_deg``), the
+   pair is also registered globally (FPFH features and RANSAC). Each candidate is refined by
+   coloured ICP against the merged clouds of the last ``model_frames`` tracked frames
+   (frame-to-model). The plausible one with the best score is kept (at least ``min_fitness``): its
+   fitness, less ``prior_weight`` per metre of departure from the predicted step, plus
+   ``feature_weight`` times the share of matched keypoints it agrees with. That last term is what
+   keeps a frame that sees little but a floor or a wall, along which ICP slides to a better
+   geometric fit, where the floor's texture puts it.
 2. **Re-localisation.** A frame that does not register is tried against the ``relocalise``
    tracked frames before that one; a frame that none of them takes is dropped and noted in the
    folded per-frame warnings. When more than ``max_lost_share`` of the frames are lost, tracking
    has failed and :class:`~reconstruct.runtime.errors.InputError` says so (exit 2), rather than a
    smeared mesh being fused.
 3. **Loop closures.** Every ``keyframe_every``-th tracked frame is a keyframe; each is registered
-   (ICP from the current estimate) to earlier keyframes whose cameras stand within
-   ``loop_radius_m`` and ``loop_angle_deg`` of it, skipping the ``loop_skip`` keyframes just before;
-   registrations with a fitness of at least ``min_loop_fitness`` join the pose graph as uncertain
-   edges beside the certain ones of step 1.
+   (ICP from the current estimate and from its keypoints' fit) to earlier keyframes whose cameras
+   stand within ``loop_radius_m`` and ``loop_angle_deg`` of it, skipping the ``loop_skip``
+   keyframes just before; registrations with a fitness of at least ``min_loop_fitness``, whose
+   matched keypoints agree (``min_loop_agreement``), join the pose graph as uncertain edges beside
+   the certain ones of step 1.
 4. **Pose graph.** Open3D's global optimisation (Levenberg-Marquardt with line processes, which
    prune the loop edges that disagree) bends the trajectory so that revisited places meet.
 
@@ -109,8 +115,21 @@ class TrackingConfig:
     """Loop closures tried per keyframe at most (the nearest cameras first)."""
     min_loop_fitness: float = 0.4
     """A loop registration joins the pose graph with at least this fitness."""
+    min_loop_agreement: float = 0.3
+    """... and, where the two keyframes' keypoints match, with at least this share of them agreeing."""
     optimise: bool = True
     """Optimise the pose graph (False: the chained pair registrations alone)."""
+    features: int = 600
+    """ORB keypoints detected per frame (scikit-image), each with its depth: matched between frames and
+    fitted by RANSAC, they give a candidate that holds across fast turns, where dense odometry has
+    left its basin, and a texture check that a floor or a wall cannot slide along; 0: none."""
+    feature_weight: float = 1.0
+    """When candidates are compared, the share of the matched keypoints that a candidate brings
+    within ``feature_distance`` of their counterparts adds this much (times the share) to its fitness."""
+    feature_distance: float = 0.05
+    """A matched keypoint pair agrees with a transform when it brings them within this."""
+    min_matches: int = 12
+    """Keypoint matches a pair needs for its feature candidate and check."""
 
     def __post_init__(self):
         if self.odometry not in ODOMETRY_METHODS:
@@ -127,7 +146,12 @@ class TrackingConfig:
             raise InputError(f"tracking prior_weight must be 0 or more, got {self.prior_weight}")
         if int(self.pixel_stride) < 0:
             raise InputError(f"tracking pixel_stride must be 0 (automatic) or more, got {self.pixel_stride}")
-        for name in ("keyframe_every", "min_points"):
+        if not self.feature_weight >= 0 or not self.feature_distance > 0:
+            raise InputError(f"tracking feature_weight must be 0 or more and feature_distance positive, got "
+                             f"{self.feature_weight} and {self.feature_distance}")
+        if int(self.features) < 0:
+            raise InputError(f"tracking features must be 0 (none) or more, got {self.features}")
+        for name in ("keyframe_every", "min_points", "min_matches"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"tracking {name} must be at least 1, got {getattr(self, name)}")
 
@@ -264,6 +288,27 @@ def trajectory_errors(estimate: np.ndarray, reference: np.ndarray, delta: int = 
             "rpe_mean_deg": float(np.mean(rot)) if rot else 0.0, "frames": int(len(est))}
 
 
+#: A keypoint whose 3x3 pixels' depths spread more than this share of its depth sits on a depth edge (unused).
+EDGE_DEPTH = 0.05
+#: Triples of matched keypoints that the feature RANSAC tries per pair.
+RANSAC_TRIALS = 200
+
+
+def _rigid(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) least-squares rigid transforms taking the points ``a`` onto ``b`` ((T, N, 3) each;
+    Kabsch, reflections excluded)."""
+    ca, cb = a.mean(1, keepdims=True), b.mean(1, keepdims=True)
+    u, _, vt = np.linalg.svd(np.swapaxes(a - ca, 1, 2) @ (b - cb))
+    d = np.sign(np.linalg.det(np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)))
+    fix = np.ones(u.shape[:1] + (3,))
+    fix[:, 2] = d
+    r = np.swapaxes(vt, 1, 2) @ (fix[:, :, None] * np.swapaxes(u, 1, 2))
+    out = np.tile(np.eye(4), (len(a), 1, 1))
+    out[:, :3, :3] = r
+    out[:, :3, 3] = cb[:, 0] - np.einsum("tij,tj->ti", r, ca[:, 0])
+    return out
+
+
 def _angle_deg(rotation: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0))))
 
@@ -280,6 +325,8 @@ class _Tracked:
     cloud: object  #: open3d.geometry.PointCloud, downsampled, with normals
     image: object | None = None  #: open3d.t.geometry.RGBDImage (the last frames only)
     features: object | None = None  #: FPFH, computed when a global registration needs it
+    keypoints: np.ndarray | None = None  #: (N, 3) ORB keypoints' points, camera frame, metres
+    descriptors: np.ndarray | None = None  #: (N, 256) their binary descriptors
     pose: np.ndarray = field(default_factory=lambda: np.eye(4))  #: camera-to-world, current estimate
     #: (index of the tracked frame it was registered to, transform onto it, information matrix)
     edge: tuple | None = None
@@ -300,7 +347,7 @@ class _Tracker:
         self.k = o3d.core.Tensor(intrinsics.matrix)
         self.distance = 1.5 * config.voxel_size
         self.stride = config.pixel_stride or max(1, round(intrinsics.width / 320))
-        self.counts = {"odometry": 0, "global": 0, "relocalised": 0, "loops_tried": 0}
+        self.counts = {"odometry": 0, "features": 0, "global": 0, "relocalised": 0, "loops_tried": 0}
 
     def prepare(self, frame: RGBDFrame, position: int) -> _Tracked | None:
         """The frame's downsampled cloud (camera frame) and RGBD image; None with too little depth."""
@@ -316,7 +363,73 @@ class _Tracker:
             return None
         cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * cfg.voxel_size, max_nn=30))
         cloud.orient_normals_towards_camera_location(np.zeros(3))
-        return _Tracked(position, frame.name, cloud, image)
+        tracked = _Tracked(position, frame.name, cloud, image)
+        if cfg.features:
+            tracked.keypoints, tracked.descriptors = self.keypoints(frame, depth)
+        return tracked
+
+    def keypoints(self, frame: RGBDFrame, depth: np.ndarray):
+        """ORB keypoints of the frame's colour image with valid depth: ((N, 3) points in the camera
+        frame, (N, 256) descriptors); empty arrays where the image has too little texture."""
+        from skimage.color import rgb2gray
+        from skimage.feature import ORB
+
+        f = self.stride  # the image binned to about 320 pixels across, as the point cloud is sampled
+        gray = rgb2gray(np.asarray(frame.color))
+        h, w = gray.shape[0] // f * f, gray.shape[1] // f * f
+        gray = gray[:h, :w].reshape(h // f, f, w // f, f).mean((1, 3))
+        orb = ORB(n_keypoints=self.config.features, fast_threshold=0.05, n_scales=5)
+        try:
+            orb.detect_and_extract(gray)
+        except RuntimeError:  # too few corners for ORB
+            return np.zeros((0, 3)), np.zeros((0, 256), bool)
+        rows, cols = np.clip(np.round(orb.keypoints * f + (f - 1) / 2).astype(int), 1, [h - 2, w - 2]).T
+        z = depth[rows, cols].astype(np.float64)
+        near = np.stack([depth[rows + i, cols + j] for i in (-1, 0, 1) for j in (-1, 0, 1)])
+        # on a surface, not on a depth edge (where a keypoint's depth is the one side's or a flying pixel's)
+        ok = (z > 0) & (near.min(0) > 0) & (near.max(0) - near.min(0) < EDGE_DEPTH * z)
+        k = self.k.numpy()
+        u, v, z = cols[ok], rows[ok], z[ok]
+        points = np.stack([(u - k[0, 2]) * z / k[0, 0], (v - k[1, 2]) * z / k[1, 1], z], 1)
+        return points, orb.descriptors[ok]
+
+    def matches(self, source: _Tracked, target: _Tracked):
+        """Matched keypoints of ``source`` and ``target`` ((M, 3) each, their camera frames), mutual
+        nearest descriptors passing the ratio test; None with fewer than ``min_matches``."""
+        from skimage.feature import match_descriptors
+
+        if source.descriptors is None or target.descriptors is None or \
+                min(len(source.descriptors), len(target.descriptors)) < self.config.min_matches:
+            return None
+        pairs = match_descriptors(source.descriptors, target.descriptors, cross_check=True, max_ratio=0.8)
+        if len(pairs) < self.config.min_matches:
+            return None
+        return source.keypoints[pairs[:, 0]], target.keypoints[pairs[:, 1]]
+
+    def feature_candidate(self, matches, seed: int) -> np.ndarray | None:
+        """The rigid transform of the matched keypoints (RANSAC over triples, then a least-squares
+        fit to its inliers), None when fewer than ``min_matches`` agree with it."""
+        a, b = matches
+        d = self.config.feature_distance
+        rng = np.random.default_rng(seed)
+        picks = np.stack([rng.choice(len(a), 3, replace=False) for _ in range(RANSAC_TRIALS)])
+        transforms = _rigid(a[picks], b[picks])
+        moved = np.einsum("tij,nj->tni", transforms[:, :3, :3], a) + transforms[:, None, :3, 3]
+        inliers = np.linalg.norm(moved - b, axis=2) < d
+        best = inliers[inliers.sum(1).argmax()]
+        if best.sum() < self.config.min_matches:
+            return None
+        transform = _rigid(a[best][None], b[best][None])[0]
+        return transform if self.agreement(matches, transform) * len(a) >= self.config.min_matches else None
+
+    def agreement(self, matches, transform: np.ndarray) -> float:
+        """The share of the matched keypoints that ``transform`` (source onto target) brings within
+        ``feature_distance`` of their counterparts (0 without matches)."""
+        if matches is None:
+            return 0.0
+        a, b = matches
+        moved = a @ transform[:3, :3].T + transform[:3, 3]
+        return float(np.mean(np.linalg.norm(moved - b, axis=1) < self.config.feature_distance))
 
     def _features(self, t: _Tracked):
         if t.features is None:
@@ -383,7 +496,11 @@ class _Tracker:
         cfg = self.config
         dense = self.dense(source, target, guess)
         candidates = [(dense, "odometry")]
-        if self.fitness(source, target, dense) < cfg.accept_fitness or not self.plausible(dense):
+        matches = self.matches(source, target) if cfg.features else None
+        featured = self.feature_candidate(matches, seed) if matches is not None else None
+        if featured is not None:
+            candidates.append((featured, "features"))
+        if featured is None and (self.fitness(source, target, dense) < cfg.accept_fitness or not self.plausible(dense)):
             candidates.append((self.global_(source, target, seed), "global"))
         best = None
         for transform, how in candidates:
@@ -392,10 +509,39 @@ class _Tracker:
             else:
                 pose, fitness = self.icp(source, model, target.pose @ transform)
                 refined = np.linalg.inv(target.pose) @ pose
-            score = fitness - cfg.prior_weight * float(np.linalg.norm((np.linalg.inv(guess) @ refined)[:3, 3]))
-            if fitness >= cfg.min_fitness and self.plausible(refined) and (best is None or score > best[1]):
-                best = (refined, score, how)
+            tried = [(refined, fitness)]
+            if how == "features" and self.agreement(matches, refined) < 0.5 * self.agreement(matches, transform):
+                # ICP slid along a floor or a wall, away from the keypoints: their own fit stays a candidate
+                tried.append((transform, self.fitness(source, model or target,
+                                                      transform if model is None else target.pose @ transform)))
+            for result, fit in tried:
+                score = (fit - cfg.prior_weight * float(np.linalg.norm((np.linalg.inv(guess) @ result)[:3, 3]))
+                         + cfg.feature_weight * self.agreement(matches, result))
+                if fit >= cfg.min_fitness and self.plausible(result) and (best is None or score > best[1]):
+                    best = (result, score, how)
         return None if best is None else (best[0], best[2])
+
+    def loop(self, source: _Tracked, target: _Tracked, guess: np.ndarray, seed: int) -> np.ndarray | None:
+        """A loop closure of keyframe ``source`` onto the earlier keyframe ``target``: ICP (coarse,
+        then fine) from ``guess`` (the current estimate) and, where their keypoints match, from the
+        feature candidate; the one with the best fitness and keypoint agreement, or None when it
+        fits less than ``min_loop_fitness`` or its keypoints disagree (``min_loop_agreement``)."""
+        cfg = self.config
+        matches = self.matches(source, target) if cfg.features else None
+        inits = [guess]
+        featured = self.feature_candidate(matches, seed) if matches is not None else None
+        if featured is not None:
+            inits.append(featured)
+        best = None
+        for init in inits:
+            transform, _ = self.icp(source, target, init, 2 * self.distance)
+            transform, fitness = self.icp(source, target, transform)
+            agree = self.agreement(matches, transform)
+            score = fitness + cfg.feature_weight * agree
+            if fitness >= cfg.min_loop_fitness and (matches is None or agree >= cfg.min_loop_agreement) \
+                    and (best is None or score > best[1]):
+                best = (transform, score)
+        return None if best is None else best[0]
 
     def information(self, source: _Tracked, target: _Tracked, transform: np.ndarray) -> np.ndarray:
         return np.asarray(self.reg.get_information_matrix_from_point_clouds(
@@ -468,12 +614,14 @@ def estimate_trajectory(frames: Sequence[RGBDFrame], config: TrackingConfig | No
         anchor = _given_anchor(frames, tracked[0].position)
     poses = np.asarray(anchor, np.float64) @ np.linalg.inv(poses[0]) @ poses
     poses[:, 3] = [0, 0, 0, 1]
-    stats = {"odometry_pairs": tracker.counts["odometry"], "global_pairs": tracker.counts["global"],
+    stats = {"odometry_pairs": tracker.counts["odometry"], "feature_pairs": tracker.counts["features"],
+             "global_pairs": tracker.counts["global"],
              "relocalised": tracker.counts["relocalised"], "lost": lost, "no_depth": no_depth,
              "loops_tried": tracker.counts["loops_tried"], "loop_closures": len(loops),
              "seconds": round(time.perf_counter() - start, 3), "seconds_tracking": round(seconds_tracking, 3)}
-    log.info("poses: %d of %d frames tracked (%d by odometry, %d globally, %d re-localised), %d loop closures, %.1f s",
-             len(tracked), len(frames), stats["odometry_pairs"], stats["global_pairs"], stats["relocalised"],
+    log.info("poses: %d of %d frames tracked (%d by odometry, %d by keypoints, %d globally, %d re-localised), "
+             "%d loop closures, %.1f s", len(tracked), len(frames), stats["odometry_pairs"], stats["feature_pairs"],
+             stats["global_pairs"], stats["relocalised"],
              len(loops), stats["seconds"])
     return Trajectory(tuple(t.name for t in tracked), poses, np.array([t.position for t in tracked]), "estimate",
                       tuple(dropped), stats)
@@ -530,11 +678,9 @@ def _close_loops(tracker: _Tracker, tracked: list[_Tracked]) -> list[tuple[int, 
         for b in near[np.argsort(distance[near])][: cfg.loops_per_keyframe]:
             source, target = tracked[keys[a]], tracked[keys[b]]
             tracker.counts["loops_tried"] += 1
-            guess = np.linalg.inv(target.pose) @ source.pose
-            transform, _ = tracker.icp(source, target, guess, 2 * tracker.distance)
-            transform, fitness = tracker.icp(source, target, transform)
-            if fitness >= cfg.min_loop_fitness:
-                loops.append((keys[a], keys[b], transform, tracker.information(source, target, transform)))
+            found = tracker.loop(source, target, np.linalg.inv(target.pose) @ source.pose, keys[a])
+            if found is not None:
+                loops.append((keys[a], keys[b], found, tracker.information(source, target, found)))
     return loops
 
 

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from reconstruct.frame_warnings import FrameWarnings
-from reconstruct.poses import (LOST, NO_DEPTH, TrackingConfig, Trajectory, align_rigid, estimate_trajectory,
-                               read_trajectory, trajectory_errors, write_trajectory)
+from reconstruct.poses import (LOST, NO_DEPTH, TrackingConfig, Trajectory, _angle_deg, _rigid, _Tracker,
+                               align_rigid, estimate_trajectory, read_trajectory, trajectory_errors,
+                               write_trajectory)
 from reconstruct.runtime.errors import InputError
 from reconstruct.synthetic import RenderedSequence, demo_intrinsics, demo_room, look_at, orbit
 from tests.reconstruct.layouts import write_scan
@@ -38,7 +39,7 @@ def test_the_estimated_trajectory_is_the_rendered_one(sweep, tracked):
     assert len(tracked) == len(sweep) and not tracked.dropped
     assert errors["ate_rmse_m"] < ATE_TOLERANCE_M and errors["rpe_rmse_m"] < ATE_TOLERANCE_M
     assert errors["rpe_mean_deg"] < 0.5
-    assert tracked.source == "estimate" and tracked.stats["odometry_pairs"] + tracked.stats["global_pairs"] >= 30
+    assert tracked.source == "estimate" and sum(tracked.stats[k] for k in ("odometry_pairs", "feature_pairs", "global_pairs")) >= 30
 
 
 def test_the_trajectory_starts_at_the_anchor(sweep):
@@ -79,6 +80,35 @@ def test_frames_that_cannot_be_tracked_fail_in_one_line(sweep):
         estimate_trajectory([seq[i] for i in range(len(seq))], TrackingConfig(optimise=False))
 
 
+def test_keypoint_ransac_recovers_a_motion_among_false_matches():
+    rng = np.random.default_rng(3)
+    motion = look_at((0.1, -0.05, 0.2), (1.0, 0.3, 2.0))
+    a = rng.uniform(-1.5, 1.5, (80, 3)) + [0, 0, 3]
+    b = a @ motion[:3, :3].T + motion[:3, 3] + rng.normal(0, 0.004, a.shape)
+    b[:30] = rng.uniform(-1.5, 1.5, (30, 3)) + [0, 0, 3]  # 30 of 80 matches are wrong
+    np.testing.assert_allclose(_rigid(a[None, 30:], b[None, 30:])[0], motion, atol=0.01)
+    tracker = _Tracker(TrackingConfig(), demo_intrinsics(160, 120))
+    found = tracker.feature_candidate((a, b), seed=0)
+    np.testing.assert_allclose(found, motion, atol=0.01)
+    assert tracker.agreement((a, b), found) == pytest.approx(50 / 80, abs=0.02)
+    assert tracker.feature_candidate((a[:30], b[:30]), seed=0) is None  # no motion explains random matches
+
+
+def test_a_fast_turn_over_a_bare_floor_is_held_by_keypoints(hololens_dir):
+    """HoloLens frames 120-133: at the last but one the camera turns 19 degrees between frames and
+    sees little but the floor, along which ICP slides; the floor's texture holds it."""
+    from reconstruct.readers import load_frames
+
+    seq = load_frames(hololens_dir)
+    frames = [seq[i] for i in range(120, 134)]
+    trajectory = estimate_trajectory(frames, TrackingConfig(optimise=False))
+    assert len(trajectory) == 14
+    given = seq.poses[120:134]
+    step = np.linalg.inv(trajectory.poses[12]) @ trajectory.poses[13]
+    error = np.linalg.inv(np.linalg.inv(given[12]) @ given[13]) @ step
+    assert np.linalg.norm(error[:3, 3]) < 0.05 and _angle_deg(error[:3, :3]) < 1.0
+
+
 def test_tracking_config_is_checked():
     with pytest.raises(InputError, match="odometry must be one of hybrid"):
         TrackingConfig(odometry="sift")
@@ -86,6 +116,8 @@ def test_tracking_config_is_checked():
         TrackingConfig(min_fitness=2.0)
     with pytest.raises(InputError, match="prior_weight must be 0 or more"):
         TrackingConfig(prior_weight=-1.0)
+    with pytest.raises(InputError, match="features must be 0"):
+        TrackingConfig(features=-5)
 
 
 def test_trajectory_errors_are_those_of_the_perturbation():
