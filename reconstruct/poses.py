@@ -16,7 +16,8 @@ survey with ``PipelineConfig(poses="estimate")``, and ``sc-reconstruct --poses e
    fitness, less ``prior_weight`` per metre of departure from the predicted step, plus
    ``feature_weight`` times the share of matched keypoints it agrees with. That last term is what
    keeps a frame that sees little but a floor or a wall, along which ICP slides to a better
-   geometric fit, where the floor's texture puts it.
+   geometric fit, where the floor's texture puts it. The registration kept is refined by coloured
+   ICP between the two frames' clouds at ``fine_voxel_size``, checked by the keypoints again.
 2. **Re-localisation.** A frame that does not register is tried against the ``relocalise``
    tracked frames before that one; a frame that none of them takes is dropped and noted in the
    folded per-frame warnings. When more than ``max_lost_share`` of the frames are lost, tracking
@@ -73,6 +74,9 @@ class TrackingConfig:
     'point-to-plane'."""
     voxel_size: float = 0.05
     """Each frame's point cloud is downsampled to this for ICP and global registration."""
+    fine_voxel_size: float = 0.02
+    """The registration kept for a pair is refined by coloured ICP between the two frames' clouds
+    downsampled to this (1.5 voxels' reach), which halves the error per pair; 0: not refined."""
     pixel_stride: int = 0
     """Every this-many-th pixel of the depth image makes the point cloud; 0: about 320 pixels
     across the image (2 for VGA, 1 for smaller images)."""
@@ -136,6 +140,8 @@ class TrackingConfig:
             raise InputError(f"tracking odometry must be one of {', '.join(ODOMETRY_METHODS)}, got {self.odometry!r}")
         if self.icp not in ("colored", "point-to-plane"):
             raise InputError(f"tracking icp must be 'colored' or 'point-to-plane', got {self.icp!r}")
+        if not self.fine_voxel_size >= 0:
+            raise InputError(f"tracking fine_voxel_size must be 0 (none) or positive, got {self.fine_voxel_size}")
         for name in ("voxel_size", "max_depth", "max_step_m", "max_step_deg", "loop_radius_m", "loop_angle_deg"):
             if not getattr(self, name) > 0:
                 raise InputError(f"tracking {name} must be positive, got {getattr(self, name)}")
@@ -290,6 +296,10 @@ def trajectory_errors(estimate: np.ndarray, reference: np.ndarray, delta: int = 
 
 #: A keypoint whose 3x3 pixels' depths spread more than this share of its depth sits on a depth edge (unused).
 EDGE_DEPTH = 0.05
+#: A pair's fine refinement is kept only where it keeps this share of the keypoints' agreement.
+FINE_AGREEMENT = 0.8
+#: Iterations of the fine refinement at most (it starts within a centimetre or two).
+FINE_ITERATIONS = 10
 #: Triples of matched keypoints that the feature RANSAC tries per pair.
 RANSAC_TRIALS = 200
 
@@ -325,6 +335,7 @@ class _Tracked:
     cloud: object  #: open3d.geometry.PointCloud, downsampled, with normals
     image: object | None = None  #: open3d.t.geometry.RGBDImage (the last frames only)
     features: object | None = None  #: FPFH, computed when a global registration needs it
+    fine: object | None = None  #: the cloud at ``fine_voxel_size`` (the last frames only)
     keypoints: np.ndarray | None = None  #: (N, 3) ORB keypoints' points, camera frame, metres
     descriptors: np.ndarray | None = None  #: (N, 256) their binary descriptors
     pose: np.ndarray = field(default_factory=lambda: np.eye(4))  #: camera-to-world, current estimate
@@ -358,15 +369,53 @@ class _Tracker:
         image = o3d.t.geometry.RGBDImage(color, tdepth)
         points = o3d.t.geometry.PointCloud.create_from_rgbd_image(
             image, self.k, depth_scale=1.0, depth_max=cfg.max_depth, stride=self.stride)
-        cloud = points.to_legacy().voxel_down_sample(cfg.voxel_size)
+        cloud = self._cloud(points, cfg.voxel_size)
         if len(cloud.points) < cfg.min_points:
             return None
-        cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * cfg.voxel_size, max_nn=30))
-        cloud.orient_normals_towards_camera_location(np.zeros(3))
         tracked = _Tracked(position, frame.name, cloud, image)
+        if cfg.fine_voxel_size:  # every pixel: the coarse cloud's stride is too sparse for it
+            tracked.fine = self._cloud(o3d.t.geometry.PointCloud.create_from_rgbd_image(
+                image, self.k, depth_scale=1.0, depth_max=cfg.max_depth), cfg.fine_voxel_size)
         if cfg.features:
             tracked.keypoints, tracked.descriptors = self.keypoints(frame, depth)
         return tracked
+
+    def _cloud(self, points, voxel_size: float):
+        """A frame's points (tensor cloud, camera frame) downsampled to ``voxel_size``, with normals
+        turned towards the camera."""
+        cloud = points.to_legacy().voxel_down_sample(voxel_size)
+        if not len(cloud.points):
+            return cloud
+        cloud.estimate_normals(self.o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel_size, max_nn=30))
+        cloud.orient_normals_towards_camera_location(np.zeros(3))
+        return cloud
+
+    def refine(self, source: _Tracked, target: _Tracked, transform: np.ndarray, matches) -> np.ndarray:
+        """``transform`` (source onto target) refined by coloured ICP between the two frames' clouds
+        at ``fine_voxel_size``; kept where it fits (``min_fitness``) and passes a check, else
+        ``transform`` as it is. The check: where the frames' keypoints match, it keeps at least
+        :data:`FINE_AGREEMENT` of their agreement with ``transform``; elsewhere the fine clouds fit
+        it better than ``transform``. At that scale the colour term can pull a view
+        of flat-coloured faces centimetres astray."""
+        fine = self.config.fine_voxel_size
+        if not fine or source.fine is None or target.fine is None:
+            return transform
+        agreed = self.agreement(matches, transform)
+        reg = self.reg
+        try:
+            result = reg.registration_colored_icp(source.fine, target.fine, 1.5 * fine, transform,
+                                                  reg.TransformationEstimationForColoredICP(),
+                                                  reg.ICPConvergenceCriteria(max_iteration=FINE_ITERATIONS))
+        except RuntimeError:  # too few correspondences for the colour term
+            return transform
+        refined = np.asarray(result.transformation)
+        if result.fitness < self.config.min_fitness or not self.plausible(np.linalg.inv(transform) @ refined):
+            return transform
+        if matches is not None:
+            keep = self.agreement(matches, refined) >= FINE_AGREEMENT * agreed
+        else:  # too few keypoints to check it: the fine clouds must fit it better than before
+            keep = result.fitness > reg.evaluate_registration(source.fine, target.fine, 1.5 * fine, transform).fitness
+        return refined if keep else transform
 
     def keypoints(self, frame: RGBDFrame, depth: np.ndarray):
         """ORB keypoints of the frame's colour image with valid depth: ((N, 3) points in the camera
@@ -519,7 +568,7 @@ class _Tracker:
                          + cfg.feature_weight * self.agreement(matches, result))
                 if fit >= cfg.min_fitness and self.plausible(result) and (best is None or score > best[1]):
                     best = (result, score, how)
-        return None if best is None else (best[0], best[2])
+        return None if best is None else (self.refine(source, target, best[0], matches), best[2])
 
     def loop(self, source: _Tracked, target: _Tracked, guess: np.ndarray, seed: int) -> np.ndarray | None:
         """A loop closure of keyframe ``source`` onto the earlier keyframe ``target``: ICP (coarse,
@@ -656,6 +705,8 @@ def _release(tracked: list[_Tracked], cfg: TrackingConfig) -> None:
     """Drops the cloud of the frame that has just left the re-localisation window, unless it is a
     keyframe (loop closures register keyframes only)."""
     i = len(tracked) - 2 - max(cfg.relocalise, cfg.model_frames)
+    if i >= 0:
+        tracked[i].fine = None
     if i > 0 and i % cfg.keyframe_every:
         tracked[i].cloud = tracked[i].features = None
 

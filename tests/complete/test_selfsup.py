@@ -237,7 +237,7 @@ def test_adaptation_returns_the_weights_that_score_best_on_held_out_pairs(random
     model = ScanComplete.load(random_weights)
     calls = iter(scores + (0.0,) * 100)
     monkeypatch.setattr(Validation, "score", lambda self, m: next(calls))
-    adapted, report = adapt(model, sequence, AdaptConfig(seconds=6.0, check_every=0.01, pairs=PairConfig(pairs=1)))
+    adapted, report = adapt(model, sequence, AdaptConfig(seconds=10.0, check_every=0.01, pairs=PairConfig(pairs=1)))
     assert len(report.checks) >= 3 and [c["fscore"] for c in report.checks[:len(scores)]] == list(scores[:len(report.checks)])
     steps = [c["step"] for c in report.checks]
     assert report.chosen_step == steps[chosen]

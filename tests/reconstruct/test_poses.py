@@ -109,6 +109,18 @@ def test_a_fast_turn_over_a_bare_floor_is_held_by_keypoints(hololens_dir):
     assert np.linalg.norm(error[:3, 3]) < 0.05 and _angle_deg(error[:3, :3]) < 1.0
 
 
+def test_the_fine_refinement_brings_real_pairs_closer(hololens_dir):
+    """HoloLens frames 0-24 (16 cm and 8 degrees apart): refined at 2 cm, each pair is nearer its
+    given relative pose than at the 5 cm of the frame-to-model registration."""
+    from reconstruct.readers import load_frames
+
+    seq = load_frames(hololens_dir)
+    frames = [seq[i] for i in range(25)]
+    rpe = {fine: trajectory_errors(t.poses, seq.poses[t.index])["rpe_rmse_m"]
+           for fine in (0.0, 0.02) for t in [estimate_trajectory(frames, TrackingConfig(fine_voxel_size=fine))]}
+    assert rpe[0.02] < 0.8 * rpe[0.0] and rpe[0.02] < 0.02
+
+
 def test_tracking_config_is_checked():
     with pytest.raises(InputError, match="odometry must be one of hybrid"):
         TrackingConfig(odometry="sift")
@@ -118,6 +130,8 @@ def test_tracking_config_is_checked():
         TrackingConfig(prior_weight=-1.0)
     with pytest.raises(InputError, match="features must be 0"):
         TrackingConfig(features=-5)
+    with pytest.raises(InputError, match="fine_voxel_size must be 0"):
+        TrackingConfig(fine_voxel_size=-0.01)
 
 
 def test_trajectory_errors_are_those_of_the_perturbation():
