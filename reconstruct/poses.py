@@ -298,8 +298,8 @@ def trajectory_errors(estimate: np.ndarray, reference: np.ndarray, delta: int = 
 EDGE_DEPTH = 0.05
 #: A pair's fine refinement is kept only where it keeps this share of the keypoints' agreement.
 FINE_AGREEMENT = 0.8
-#: Iterations of the fine refinement at most (it starts within a centimetre or two).
-FINE_ITERATIONS = 10
+#: Iterations of the fine refinement at most.
+FINE_ITERATIONS = 30
 #: Triples of matched keypoints that the feature RANSAC tries per pair.
 RANSAC_TRIALS = 200
 
