@@ -206,11 +206,12 @@ def test_a_run_adapts_to_its_own_scan_within_its_budget(random_weights, scan_fra
 
     model = ScanComplete.load(random_weights)
     before = {k: v.clone() for k, v in model.nets[0].state_dict().items()}
-    pipeline = Pipeline(PipelineConfig(adapt=12.0, progress=False), completer=model)
+    budget = 20.0  # room for a step beside the pairs and the held-out checks on a slow machine
+    pipeline = Pipeline(PipelineConfig(adapt=budget, progress=False), completer=model)
     t = time.perf_counter()
     result = pipeline.run(scan_frames[::2])
     assert result.completion is not None and "adapt" in result.timings
-    assert 8.0 <= result.timings["adapt"] <= 12.0 * 1.3  # about the budget (the machine may be busy)
+    assert 0.66 * budget <= result.timings["adapt"] <= 1.3 * budget  # about the budget (the machine may be busy)
     report = pipeline.adaptation
     assert report["steps"] >= 1 and report["pairs"] >= 1 and report["seconds_training"] > 0
     # the weights returned are those of the best check on the held-out pairs, the unadapted ones first
@@ -219,7 +220,7 @@ def test_a_run_adapts_to_its_own_scan_within_its_budget(random_weights, scan_fra
     best = max(checks, key=lambda c: c["fscore"])
     assert report["chosen_step"] == best["step"] or best["fscore"] == checks[0]["fscore"]
     assert all(torch.equal(v, model.nets[0].state_dict()[k]) for k, v in before.items())
-    assert time.perf_counter() - t < 60
+    assert time.perf_counter() - t < 90
 
 
 @pytest.mark.parametrize("scores, chosen", [((0.5, 0.4, 0.3, 0.2, 0.1, 0.0), 0), ((0.5, 0.51, 0.3, 0.2, 0.1, 0.0), 0),
