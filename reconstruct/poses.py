@@ -263,14 +263,7 @@ def read_trajectory(path) -> Trajectory:
 def align_rigid(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """The (4, 4) rigid transform that best maps the (N, 3) ``estimate`` points onto ``reference``
     in the least-squares sense (Horn / Umeyama without scale)."""
-    a, b = np.asarray(estimate, np.float64), np.asarray(reference, np.float64)
-    ma, mb = a.mean(0), b.mean(0)
-    u, _, vt = np.linalg.svd((b - mb).T @ (a - ma))
-    d = np.sign(np.linalg.det(u @ vt))
-    r = u @ np.diag([1.0, 1.0, d]) @ vt
-    m = np.eye(4)
-    m[:3, :3], m[:3, 3] = r, mb - r @ ma
-    return m
+    return _rigid(np.asarray(estimate, np.float64)[None], np.asarray(reference, np.float64)[None])[0]
 
 
 def trajectory_errors(estimate: np.ndarray, reference: np.ndarray, delta: int = 1) -> dict:
