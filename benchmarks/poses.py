@@ -18,7 +18,8 @@ On the real sequences in ``../shared/data``:
 
 Methods: ``ours`` (:func:`reconstruct.poses.estimate_trajectory`, the default
 :class:`~reconstruct.poses.TrackingConfig`; run 3 times on the HoloLens room, for the spread of its
-ATE), ``ours, no pose graph`` (the chained registrations alone), ``ours, no keypoints`` (without
+ATE), ``ours, no pose graph`` (the chained registrations alone), ``ours, no span edges`` (the pose
+graph without the edges to the frames 3 and 6 before each), ``ours, no keypoints`` (without
 the ORB candidates and checks, as the tracker was before them), and two anchors from Open3D: ``Open3D odometry``, frame-to-frame legacy RGB-D odometry
 (hybrid term, from the identity), which is what Open3D's reconstruction system
 (``make_fragments.py``) chains between consecutive frames before its pose graphs; and ``Open3D
@@ -145,6 +146,7 @@ def hololens(report: dict) -> None:
         repeats.append(trajectory_errors(trajectory.poses, given[trajectory.index])["ate_rmse_m"])
     for name, run in (("ours", lambda: estimate_trajectory(frames)),
                       ("ours, no pose graph", lambda: estimate_trajectory(frames, TrackingConfig(optimise=False))),
+                      ("ours, no span edges", lambda: estimate_trajectory(frames, TrackingConfig(span_edges=()))),
                       ("ours, no keypoints", lambda: estimate_trajectory(frames, TrackingConfig(features=0))),
                       ("Open3D odometry", lambda: open3d_odometry(frames)),
                       ("Open3D dense SLAM", lambda: open3d_slam(frames))):

@@ -18,6 +18,8 @@ survey with ``PipelineConfig(poses="estimate")``, and ``sc-reconstruct --poses e
    keeps a frame that sees little but a floor or a wall, along which ICP slides to a better
    geometric fit, where the floor's texture puts it. The registration kept is refined by coloured
    ICP between the two frames' clouds at ``fine_voxel_size``, checked by the keypoints again.
+   The frame is also registered so, from the chained estimate, to the frames ``span_edges``
+   before it (span edges).
 2. **Re-localisation.** A frame that does not register is tried against the ``relocalise``
    tracked frames before that one; a frame that none of them takes is dropped and noted in the
    folded per-frame warnings. When more than ``max_lost_share`` of the frames are lost, tracking
@@ -27,10 +29,11 @@ survey with ``PipelineConfig(poses="estimate")``, and ``sc-reconstruct --poses e
    (ICP from the current estimate and from its keypoints' fit) to earlier keyframes whose cameras
    stand within ``loop_radius_m`` and ``loop_angle_deg`` of it, skipping the ``loop_skip``
    keyframes just before; registrations with a fitness of at least ``min_loop_fitness``, whose
-   matched keypoints agree (``min_loop_agreement``), join the pose graph as uncertain edges beside
-   the certain ones of step 1.
+   matched keypoints agree (``min_loop_agreement``), are refined at ``fine_voxel_size`` as the
+   pairs are, and join the pose graph as uncertain edges beside the certain ones of step 1.
 4. **Pose graph.** Open3D's global optimisation (Levenberg-Marquardt with line processes, which
-   prune the loop edges that disagree) bends the trajectory so that revisited places meet.
+   prune the uncertain edges that disagree) bends the trajectory so that revisited places meet;
+   the span edges average each pair's error with its neighbours'.
 
 Conventions: the trajectory's poses are camera-to-world, metres (:mod:`reconstruct.types`). The
 world frame is that of the first tracked frame's given pose where the layout has poses, else the
@@ -134,6 +137,13 @@ class TrackingConfig:
     """A matched keypoint pair agrees with a transform when it brings them within this."""
     min_matches: int = 12
     """Keypoint matches a pair needs for its feature candidate and check."""
+    span_edges: tuple[int, ...] = (3, 6)
+    """Each frame is also registered to the tracked frames this many before it: the fine
+    refinement from the chained estimate, kept where its check keeps it. Those registrations join
+    the pose graph as uncertain edges, so that the pairs' errors average out over a few frames
+    instead of adding up along the chain; (): none. Each at least 2 and at most
+    ``max(relocalise, model_frames) + 1`` (the frames whose fine clouds are still kept); none
+    without ``fine_voxel_size`` or ``optimise``."""
 
     def __post_init__(self):
         if self.odometry not in ODOMETRY_METHODS:
@@ -157,6 +167,10 @@ class TrackingConfig:
                              f"{self.feature_weight} and {self.feature_distance}")
         if int(self.features) < 0:
             raise InputError(f"tracking features must be 0 (none) or more, got {self.features}")
+        reach = max(int(self.relocalise), int(self.model_frames)) + 1
+        if not all(isinstance(k, (int, np.integer)) and 2 <= k <= reach for k in self.span_edges):
+            raise InputError(f"tracking span_edges must be frame offsets from 2 to {reach} "
+                             f"(max(relocalise, model_frames) + 1), got {self.span_edges!r}")
         for name in ("keyframe_every", "min_points", "min_matches"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"tracking {name} must be at least 1, got {getattr(self, name)}")
@@ -328,7 +342,7 @@ class _Tracked:
     cloud: object  #: open3d.geometry.PointCloud, downsampled, with normals
     image: object | None = None  #: open3d.t.geometry.RGBDImage (the last frames only)
     features: object | None = None  #: FPFH, computed when a global registration needs it
-    fine: object | None = None  #: the cloud at ``fine_voxel_size`` (the last frames only)
+    fine: object | None = None  #: the cloud at ``fine_voxel_size`` (the last frames and the keyframes)
     keypoints: np.ndarray | None = None  #: (N, 3) ORB keypoints' points, camera frame, metres
     descriptors: np.ndarray | None = None  #: (N, 256) their binary descriptors
     pose: np.ndarray = field(default_factory=lambda: np.eye(4))  #: camera-to-world, current estimate
@@ -351,7 +365,7 @@ class _Tracker:
         self.k = o3d.core.Tensor(intrinsics.matrix)
         self.distance = 1.5 * config.voxel_size
         self.stride = config.pixel_stride or max(1, round(intrinsics.width / 320))
-        self.counts = {"odometry": 0, "features": 0, "global": 0, "relocalised": 0, "loops_tried": 0}
+        self.counts = {"odometry": 0, "features": 0, "global": 0, "relocalised": 0, "loops_tried": 0, "span": 0}
 
     def prepare(self, frame: RGBDFrame, position: int) -> _Tracked | None:
         """The frame's downsampled cloud (camera frame) and RGBD image; None with too little depth."""
@@ -583,7 +597,7 @@ class _Tracker:
             if fitness >= cfg.min_loop_fitness and (matches is None or agree >= cfg.min_loop_agreement) \
                     and (best is None or score > best[1]):
                 best = (transform, score)
-        return None if best is None else best[0]
+        return None if best is None else self.refine(source, target, best[0], matches)
 
     def information(self, source: _Tracked, target: _Tracked, transform: np.ndarray) -> np.ndarray:
         return np.asarray(self.reg.get_information_matrix_from_point_clouds(
@@ -613,6 +627,7 @@ def estimate_trajectory(frames: Sequence[RGBDFrame], config: TrackingConfig | No
     dropped: list[str] = []
     no_depth = 0
     velocity = np.eye(4)
+    spans = []
     for position, frame in enumerate(tqdm(frames, desc="poses", total=len(frames), file=sys.stderr,
                                           unit="frame", leave=False, disable=not progress, dynamic_ncols=True)):
         if frame.intrinsics != intrinsics:
@@ -639,6 +654,8 @@ def estimate_trajectory(frames: Sequence[RGBDFrame], config: TrackingConfig | No
             velocity = transform
         tracked[-1].image = None  # dense odometry only needs the last frame's image
         current.edge = (target, transform, tracker.information(current, tracked[target], transform))
+        if cfg.optimise:
+            spans += _span_edges(tracker, current, tracked, target)
         tracked.append(current)
         _release(tracked, cfg)
     with_depth = len(frames) - no_depth
@@ -651,7 +668,7 @@ def estimate_trajectory(frames: Sequence[RGBDFrame], config: TrackingConfig | No
     loops = _close_loops(tracker, tracked) if cfg.optimise else []
     poses = np.stack([t.pose for t in tracked])
     if cfg.optimise and len(tracked) > 1:
-        poses = _optimise(tracker, tracked, loops)
+        poses = _optimise(tracker, tracked, loops, spans)
     if anchor is None:
         anchor = _given_anchor(frames, tracked[0].position)
     poses = np.asarray(anchor, np.float64) @ np.linalg.inv(poses[0]) @ poses
@@ -660,6 +677,7 @@ def estimate_trajectory(frames: Sequence[RGBDFrame], config: TrackingConfig | No
              "global_pairs": tracker.counts["global"],
              "relocalised": tracker.counts["relocalised"], "lost": lost, "no_depth": no_depth,
              "loops_tried": tracker.counts["loops_tried"], "loop_closures": len(loops),
+             "span_edges": tracker.counts["span"],
              "seconds": round(time.perf_counter() - start, 3), "seconds_tracking": round(seconds_tracking, 3)}
     log.info("poses: %d of %d frames tracked (%d by odometry, %d by keypoints, %d globally, %d re-localised), "
              "%d loop closures, %.1f s", len(tracked), len(frames), stats["odometry_pairs"], stats["feature_pairs"],
@@ -682,6 +700,24 @@ def _track(tracker: _Tracker, current: _Tracked, tracked: list[_Tracked], veloci
     return None
 
 
+def _span_edges(tracker: _Tracker, current: _Tracked, tracked: list[_Tracked], target: int):
+    """Edges (source index, target index, transform, information) from ``current``, about to join
+    ``tracked`` after ``tracked[target]``, to the frames ``span_edges`` before it: the fine
+    refinement from the chained estimate, where its check keeps it."""
+    edges = []
+    for span in tracker.config.span_edges:
+        j = len(tracked) - span
+        if j < 0 or j == target or tracked[j].fine is None:
+            continue
+        other = tracked[j]
+        guess = np.linalg.inv(other.pose) @ current.pose
+        transform = tracker.refine(current, other, guess, tracker.matches(current, other))
+        if transform is not guess:  # refined and checked, else the chain alone says nothing new
+            edges.append((len(tracked), j, transform, tracker.information(current, other, transform)))
+    tracker.counts["span"] += len(edges)
+    return edges
+
+
 def _model(tracker: _Tracker, tracked: list[_Tracked]) -> _Tracked | None:
     """The merged clouds of the last ``model_frames`` tracked frames, in the world frame (the
     local model that each new frame's registration is refined against); None with 0."""
@@ -695,13 +731,11 @@ def _model(tracker: _Tracker, tracked: list[_Tracked]) -> _Tracked | None:
 
 
 def _release(tracked: list[_Tracked], cfg: TrackingConfig) -> None:
-    """Drops the cloud of the frame that has just left the re-localisation window, unless it is a
-    keyframe (loop closures register keyframes only)."""
+    """Drops the clouds of the frame that has just left the re-localisation window (and the span
+    edges' reach), unless it is a keyframe (loop closures register keyframes only)."""
     i = len(tracked) - 2 - max(cfg.relocalise, cfg.model_frames)
-    if i >= 0:
-        tracked[i].fine = None
     if i > 0 and i % cfg.keyframe_every:
-        tracked[i].cloud = tracked[i].features = None
+        tracked[i].cloud = tracked[i].features = tracked[i].fine = None
 
 
 def _close_loops(tracker: _Tracker, tracked: list[_Tracked]) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
@@ -728,9 +762,9 @@ def _close_loops(tracker: _Tracker, tracked: list[_Tracked]) -> list[tuple[int, 
     return loops
 
 
-def _optimise(tracker: _Tracker, tracked: list[_Tracked], loops) -> np.ndarray:
+def _optimise(tracker: _Tracker, tracked: list[_Tracked], loops, spans) -> np.ndarray:
     """Open3D's global optimisation of the pose graph: a node per tracked frame (camera-to-world),
-    the pair registrations as certain edges, the loop closures as uncertain ones."""
+    the pair registrations as certain edges, the loop closures and span edges as uncertain ones."""
     o3d, reg = tracker.o3d, tracker.reg
     graph = reg.PoseGraph()
     for t in tracked:
@@ -738,7 +772,7 @@ def _optimise(tracker: _Tracker, tracked: list[_Tracked], loops) -> np.ndarray:
     for i, t in enumerate(tracked[1:], 1):
         target, transform, information = t.edge
         graph.edges.append(reg.PoseGraphEdge(i, target, transform, information, uncertain=False))
-    for source, target, transform, information in loops:
+    for source, target, transform, information in [*loops, *spans]:
         graph.edges.append(reg.PoseGraphEdge(source, target, transform, information, uncertain=True))
     option = reg.GlobalOptimizationOption(max_correspondence_distance=tracker.distance, edge_prune_threshold=0.25,
                                           preference_loop_closure=0.1, reference_node=0)

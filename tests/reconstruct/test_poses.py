@@ -109,16 +109,23 @@ def test_a_fast_turn_over_a_bare_floor_is_held_by_keypoints(hololens_dir):
     assert np.linalg.norm(error[:3, 3]) < 0.05 and _angle_deg(error[:3, :3]) < 1.0
 
 
-def test_the_fine_refinement_brings_real_pairs_closer(hololens_dir):
+def test_the_fine_refinement_and_the_span_edges_bring_real_frames_closer(hololens_dir):
     """HoloLens frames 0-24 (16 cm and 8 degrees apart): refined at 2 cm, each pair is nearer its
-    given relative pose than at the 5 cm of the frame-to-model registration."""
+    given relative pose than at the 5 cm of the frame-to-model registration; with the span edges
+    to the frames 3 and 6 before, the pose graph averages the pairs' errors and the trajectory is
+    nearer the given one than the chain of refined pairs."""
     from reconstruct.readers import load_frames
 
     seq = load_frames(hololens_dir)
     frames = [seq[i] for i in range(25)]
-    rpe = {fine: trajectory_errors(t.poses, seq.poses[t.index])["rpe_rmse_m"]
-           for fine in (0.0, 0.02) for t in [estimate_trajectory(frames, TrackingConfig(fine_voxel_size=fine))]}
-    assert rpe[0.02] < 0.8 * rpe[0.0] and rpe[0.02] < 0.02
+    errors = {}
+    for name, config in (("coarse", TrackingConfig(fine_voxel_size=0.0)), ("fine", TrackingConfig(span_edges=())),
+                         ("spans", TrackingConfig())):
+        trajectory = estimate_trajectory(frames, config)
+        errors[name] = trajectory_errors(trajectory.poses, seq.poses[trajectory.index])
+        assert trajectory.stats["span_edges"] > 0 if name == "spans" else trajectory.stats["span_edges"] == 0
+    assert errors["fine"]["rpe_rmse_m"] < 0.8 * errors["coarse"]["rpe_rmse_m"] and errors["fine"]["rpe_rmse_m"] < 0.02
+    assert errors["spans"]["ate_rmse_m"] < 0.85 * errors["fine"]["ate_rmse_m"]
 
 
 def test_tracking_config_is_checked():
@@ -132,6 +139,10 @@ def test_tracking_config_is_checked():
         TrackingConfig(features=-5)
     with pytest.raises(InputError, match="fine_voxel_size must be 0"):
         TrackingConfig(fine_voxel_size=-0.01)
+    with pytest.raises(InputError, match=r"span_edges must be frame offsets from 2 to 9 \(max\(relocalise"):
+        TrackingConfig(span_edges=(1, 3))
+    with pytest.raises(InputError, match="span_edges must be frame offsets from 2 to 4"):
+        TrackingConfig(span_edges=(6,), model_frames=3)
 
 
 def test_trajectory_errors_are_those_of_the_perturbation():
