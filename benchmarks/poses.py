@@ -111,15 +111,15 @@ def open3d_slam(frames, voxel_size: float = 0.02, depth_diff: float = 0.2, depth
 
 def similarity_ate(estimate: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
     """(scale, ATE RMSE in metres) after the similarity alignment (Umeyama 1991: rotation,
-    translation and one scale) of the camera positions of ``estimate`` onto ``reference``."""
+    translation and one scale) of the camera positions of ``estimate`` onto ``reference``. Its
+    rotation is the rigid alignment's; the scale is the least-squares one for that rotation."""
+    from reconstruct.poses import align_rigid
+
     a, b = estimate[:, :3, 3], reference[:, :3, 3]
     ca, cb = a.mean(0), b.mean(0)
-    u, sigma, vt = np.linalg.svd((b - cb).T @ (a - ca) / len(a))
-    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    rotation = u @ d @ vt
-    scale = float(np.trace(np.diag(sigma) @ d) / ((a - ca) ** 2).sum(1).mean())
-    moved = scale * (a - ca) @ rotation.T + cb
-    return scale, float(np.sqrt(((moved - b) ** 2).sum(1).mean()))
+    turned = (a - ca) @ align_rigid(a, b)[:3, :3].T
+    scale = float((turned * (b - cb)).sum() / ((a - ca) ** 2).sum())
+    return scale, float(np.sqrt(((scale * turned + cb - b) ** 2).sum(1).mean()))
 
 
 def fused_mesh(frames, poses):

@@ -578,10 +578,11 @@ class _Tracker:
         return None if best is None else (self.refine(source, target, best[0], matches), best[2])
 
     def loop(self, source: _Tracked, target: _Tracked, guess: np.ndarray, seed: int) -> np.ndarray | None:
-        """A loop closure of keyframe ``source`` onto the earlier keyframe ``target``: ICP (coarse,
-        then fine) from ``guess`` (the current estimate) and, where their keypoints match, from the
-        feature candidate; the one with the best fitness and keypoint agreement, or None when it
-        fits less than ``min_loop_fitness`` or its keypoints disagree (``min_loop_agreement``)."""
+        """A loop closure of keyframe ``source`` onto the earlier keyframe ``target``: ICP (at twice
+        the reach, then at it) from ``guess`` (the current estimate) and, where their keypoints
+        match, from the feature candidate; the one with the best fitness and keypoint agreement,
+        refined at ``fine_voxel_size`` (:meth:`refine`), or None when it fits less than
+        ``min_loop_fitness`` or its keypoints disagree (``min_loop_agreement``)."""
         cfg = self.config
         matches = self.matches(source, target) if cfg.features else None
         inits = [guess]
