@@ -66,13 +66,14 @@ def variants(run) -> dict:
     from complete.restraint import RestraintConfig, restrain
     from viz.mesh import MeshConfig, extract_completion_mesh
 
-    plain = replace(run.completion, allowed=None, confidence=None)
+    plain = replace(run.completion, allowed=None, confidence=None, unsure=None)
     default = restrain(plain, run.config.restraint)
     return {OURS[0]: run.mesh,
             OURS[1]: extract_completion_mesh(restrain(plain, RestraintConfig(min_confidence=0.0, below_floor=False,
                                                                              behind_voxels=0, wall_height=0.0)),
                                              MeshConfig()),
-            OURS[2]: extract_completion_mesh(replace(default, allowed=np.zeros_like(default.allowed)), MeshConfig()),
+            OURS[2]: extract_completion_mesh(replace(default, allowed=np.zeros_like(default.allowed), unsure=None),
+                                             MeshConfig()),
             OURS[3]: extract_completion_mesh(default, MeshConfig(completion_surface="tdf"))}
 
 

@@ -122,12 +122,12 @@ def sweep(pools: dict, completion, input_mesh, ref_vertices, ref_faces, ref_grid
 
     ref_points = surface_samples(ref_vertices, ref_faces, bounds, DENSITY, seed=1)
     base, missed = base_counts(input_mesh, ref_vertices, ref_faces, ref_points, bounds)
-    plain = replace(completion, allowed=None, confidence=None)
+    plain = replace(completion, allowed=None, confidence=None, unsure=None)
     for name in list(THRESHOLDS) + ["observed only"]:
         cfg = RestraintConfig(min_confidence=name if name != "observed only" else 0.0)
         result = restrain(plain, cfg)
         if name == "observed only":
-            result = replace(result, allowed=np.zeros_like(result.allowed))
+            result = replace(result, allowed=np.zeros_like(result.allowed), unsure=None)
         mesh = extract_completion_mesh(result, MeshConfig())
         score(pools.setdefault(str(name), Pool()), mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world,
               ref_points, missed, base, bounds)

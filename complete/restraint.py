@@ -165,7 +165,8 @@ def sure_cells(confidence: np.ndarray, threshold: float) -> np.ndarray:
 
 def restrain(result, config: RestraintConfig):
     """``result`` (a :class:`~complete.types.CompletionResult`) with ``allowed`` set by ``config``'s
-    rules on its grid (combined with any ``allowed`` it had) and ``confidence`` (its own, or
+    rules on its grid (combined with any ``allowed`` it had), ``unsure`` (the voxels that the
+    confidence rule alone bars; None without it) and ``confidence`` (its own, or
     :func:`surface_confidence`)."""
     grid = result.grid
     allowed = np.ones(grid.shape, bool) if result.allowed is None else result.allowed.copy()
@@ -178,9 +179,12 @@ def restrain(result, config: RestraintConfig):
     if config.wall_height:
         allowed &= ~behind_walls(grid, config.wall_height)
     confidence = surface_confidence(result) if result.confidence is None else result.confidence
+    unsure = None
     if config.min_confidence > 0:
-        allowed &= sure_cells(confidence, config.min_confidence)
-    return replace(result, allowed=allowed, confidence=confidence)
+        sure = sure_cells(confidence, config.min_confidence)
+        unsure = allowed & ~sure
+        allowed &= sure
+    return replace(result, allowed=allowed, confidence=confidence, unsure=unsure)
 
 
 def _shifted(mask: np.ndarray, axis: int, sign: int, n: int) -> np.ndarray:

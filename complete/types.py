@@ -43,12 +43,16 @@ class CompletionResult:
     #: (X, Y, Z) bool voxels where completed surface may stand (:func:`complete.restraint.restrain`);
     #: None: everywhere. Meshing drops completed faces elsewhere; observed surface always stays.
     allowed: np.ndarray | None = None
+    #: (X, Y, Z) bool voxels that ``allowed`` bars by the confidence rule alone (set by
+    #: :func:`~complete.restraint.restrain`), or None. Meshing keeps the completed faces there that
+    #: fill a small hole in the surface it keeps (``viz.mesh.MeshConfig.max_hole_faces``).
+    unsure: np.ndarray | None = None
 
     def __post_init__(self):
         if self.tdf.shape != self.grid.shape or self.labels.shape != self.grid.shape:
             raise ValueError(f"tdf {self.tdf.shape} and labels {self.labels.shape} must match the "
                              f"grid's shape {self.grid.shape}")
-        for name in ("confidence", "allowed"):
+        for name in ("confidence", "allowed", "unsure"):
             value = getattr(self, name)
             if value is not None and value.shape != self.grid.shape:
                 raise ValueError(f"{name} {value.shape} must match the grid's shape {self.grid.shape}")

@@ -35,6 +35,12 @@ class MeshConfig:
     """Pieces of completed surface (the faces with a completed vertex, connected among themselves)
     with fewer faces (about 0.1 m^2 at 4.7 cm) are dropped, whether or not they touch observed
     surface: the specks a restrained completion leaves (0 keeps them)."""
+    max_hole_voxels: float = 2.0
+    """Completed faces that the confidence rule alone drops (``CompletionResult.unsure``) are kept
+    where they form a piece enclosed by the surface that is kept and no vertex of it lies farther
+    than this (voxels, along the surface) from that surface: the holes and slits that a confidence
+    wavering about its threshold punches into a surface the rest of the network places, which
+    follow the voxel groups (0: every such face is dropped)."""
     color: str = "rgb"
     """Vertex colours of a completed mesh: 'rgb' (the fused colour, carried from the nearest fused
     voxel into completed regions) or 'semantic' (``semantics.PALETTE`` by vertex label). A fused
@@ -423,6 +429,53 @@ def drop_small_components(faces: np.ndarray, n_vertices: int, min_faces: int) ->
     return faces[sizes[piece[faces[:, 0]]] >= min_faces]
 
 
+def enclosed_holes(vertices: np.ndarray, faces: np.ndarray, dropped: np.ndarray, fixed: np.ndarray,
+                   max_width: float) -> np.ndarray:
+    """(F,) bool: the ``dropped`` faces that fill a hole in the rest. A hole is a piece of dropped
+    faces (connected by shared edges) with none of them ``fixed``, no edge that only one face of
+    the whole mesh uses (its rim is kept surface all round), and no vertex farther than
+    ``max_width`` (the units of ``vertices``, along the piece's edges) from a vertex of a kept face."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components, dijkstra
+
+    holes = np.zeros(len(faces), bool)
+    chosen = np.flatnonzero(dropped)
+    if len(chosen) == 0 or len(chosen) == len(faces):
+        return holes
+    n = np.int64(len(vertices))
+    corners = np.asarray(faces, np.int64)
+    pairs = np.sort(np.stack([corners[:, [0, 1]], corners[:, [1, 2]], corners[:, [2, 0]]], axis=1), axis=2)
+    unique, edge, uses = np.unique(pairs[..., 0] * n + pairs[..., 1], return_inverse=True, return_counts=True)
+    edge = edge.reshape(len(faces), 3)  # the edge ids of each face
+    # dropped faces joined through their shared edges: a graph of those faces and their edges
+    local = edge[chosen]
+    ids, slot = np.unique(local, return_inverse=True)
+    rows = np.repeat(np.arange(len(chosen)), 3)
+    size = len(chosen) + len(ids)
+    links = coo_matrix((np.ones(rows.size, np.int8), (rows, len(chosen) + slot.ravel())), shape=(size, size))
+    _, piece = connected_components(links, directed=False)
+    piece = piece[: len(chosen)]
+    bad = np.bincount(piece, weights=fixed[chosen] | (uses[local] == 1).any(axis=1)) > 0
+    candidate = chosen[~bad[piece]]
+    if len(candidate) == 0:
+        return holes
+    # the distance of each candidate vertex from the kept surface, along the candidates' edges
+    code = unique[np.unique(edge[candidate])]
+    pairs = np.stack([code // n, code % n], axis=1)
+    kept = np.zeros(len(vertices), bool)
+    kept[faces[~dropped].ravel()] = True
+    length = np.linalg.norm(vertices[pairs[:, 0]] - vertices[pairs[:, 1]], axis=1) + 1e-9
+    graph = coo_matrix((length, (pairs[:, 0], pairs[:, 1])), shape=(len(vertices), len(vertices))).tocsr()
+    seeds = np.intersect1d(np.flatnonzero(kept), pairs.ravel())
+    distance = np.full(len(vertices), np.inf)
+    if len(seeds):
+        distance = dijkstra(graph, directed=False, indices=seeds, min_only=True, limit=max_width + 1e-6)
+    far = np.zeros(len(piece), bool)
+    np.logical_or.at(far, piece[~bad[piece]].repeat(3), ~(distance[faces[candidate].ravel()] <= max_width))
+    holes[candidate] = ~far[piece[~bad[piece]]]
+    return holes
+
+
 def extract_completion_mesh(result, config: MeshConfig | None = None) -> Mesh:
     """The completed surface of a :class:`complete.CompletionResult` as a mesh in the world frame,
     with a label, an ``observed`` flag and a colour per vertex, finished like the fused meshes
@@ -446,8 +499,10 @@ def extract_completion_mesh(result, config: MeshConfig | None = None) -> Mesh:
       'semantic', the palette colour of the label.
 
     Where ``result.allowed`` is set (:func:`complete.restraint.restrain`), the faces with a
-    completed vertex whose voxel it does not allow are dropped; then the pieces of completed
-    surface smaller than ``config.min_completed_faces``.
+    completed vertex whose voxel it does not allow are dropped, except the small holes that the
+    confidence rule alone would punch into kept surface (:func:`enclosed_holes`,
+    ``config.max_hole_voxels``); then the pieces of completed surface smaller than
+    ``config.min_completed_faces``.
     """
     from skimage.measure import marching_cubes
 
@@ -468,7 +523,12 @@ def extract_completion_mesh(result, config: MeshConfig | None = None) -> Mesh:
     if allowed is not None:
         # a completed vertex where the completion may not add surface drops every face it is on
         barred = ~observed & ~np.asarray(allowed, bool)[voxel]
-        faces = faces[~barred[faces].any(axis=1)]
+        dropped = barred[faces].any(axis=1)
+        unsure = getattr(result, "unsure", None)
+        if unsure is not None and config.max_hole_voxels > 0:
+            fixed = (barred & ~np.asarray(unsure, bool)[voxel])[faces].any(axis=1)
+            dropped &= ~enclosed_holes(vertices, faces, dropped, fixed, config.max_hole_voxels)
+        faces = faces[~dropped]
     if config.min_completed_faces > 0:
         completed = (~observed)[faces].any(axis=1)
         kept = drop_small_components(faces[completed], len(vertices), config.min_completed_faces)
@@ -569,6 +629,53 @@ def carried_colors(grid: VoxelGrid, voxel: tuple[np.ndarray, np.ndarray, np.ndar
     return colors
 
 
+#: A TDF (voxels) below this at a minimum along an axis marks a surface that the network places
+#: without reaching 0 (:func:`signed_completion_field`).
+HEDGED_SURFACE_VOXELS = 0.75
+#: How much higher the TDF must be on both sides of such a minimum, voxels.
+HEDGED_RISE_VOXELS = 0.25
+
+
+#: A pocket of the predicted TDF (voxels at or above the iso-level, enclosed by lower ones) that
+#: stays under iso + this and touches space outside is outside too (:func:`signed_completion_field`).
+HEDGED_POCKET_VOXELS = 0.5
+
+
+def _descend(outside: np.ndarray, tdf: np.ndarray, iso: float) -> np.ndarray:
+    """``outside`` grown down to the surface: the voxels in front of it (TDF below ``iso``) are
+    reached from outside by steps on which the TDF falls, so the sign changes near the surface,
+    not a voxel before it. A unit step that crosses the surface joins two voxels whose distances
+    sum to at most 1, so stopping at 0.5 voxels never crosses it."""
+    for _ in range(3 * int(np.ceil(iso)) + 3):
+        grown = outside.copy()
+        for axis in range(3):
+            for step in (1, -1):
+                src = [slice(None)] * 3
+                dst = [slice(None)] * 3
+                src[axis], dst[axis] = (slice(None, -1), slice(1, None)) if step == 1 else (slice(1, None), slice(None, -1))
+                src, dst = tuple(src), tuple(dst)
+                grown[dst] |= outside[src] & (tdf[src] > tdf[dst]) & (tdf[dst] >= 0.5)
+        if (grown == outside).all():
+            break
+        outside = grown
+    return outside
+
+
+def _axis_minimum(tdf: np.ndarray) -> np.ndarray:
+    """(X, Y, Z) bool voxels where ``tdf`` is at a minimum along some axis, both neighbours on it
+    at least :data:`HEDGED_RISE_VOXELS` higher (never at the grid's border). Across a surface
+    the TDF rises a voxel a voxel on both sides; past a convex surface, along it, far less."""
+    minimum = np.zeros(tdf.shape, bool)
+    for axis in range(3):
+        inner = [slice(None)] * 3
+        inner[axis] = slice(1, -1)
+        before, after = list(inner), list(inner)
+        before[axis], after[axis] = slice(None, -2), slice(2, None)
+        mid, lo, hi = tdf[tuple(inner)], tdf[tuple(before)], tdf[tuple(after)]
+        minimum[tuple(inner)] |= (lo - mid >= HEDGED_RISE_VOXELS) & (hi - mid >= HEDGED_RISE_VOXELS)
+    return minimum
+
+
 def signed_completion_field(tdf: np.ndarray, tsdf: np.ndarray, known: np.ndarray, iso: float = 1.0) -> np.ndarray:
     """A signed distance (voxels, positive in free space) whose zero level is one surface, from a
     completion's unsigned TDF and the fused input it completed.
@@ -579,7 +686,14 @@ def signed_completion_field(tdf: np.ndarray, tsdf: np.ndarray, known: np.ndarray
     observed as free (``known`` and ``tsdf >= iso``) or to the grid's border (the space around the
     scan, which no solid encloses) are outside (+TDF), and so are the voxels
     reached from them by steps on which the TDF falls, down to 0.5 voxels; every other voxel is
-    inside or behind a surface (-TDF). Where the input observed the surface (``known`` and
+    inside or behind a surface (-TDF), and so is a voxel of a hedged surface: one where the TDF is
+    below :data:`HEDGED_SURFACE_VOXELS` and at a minimum along one of the grid's axes
+    (:func:`_axis_minimum`), where the network places a surface but not sharply
+    (its voxel groups disagree by a few tenths of a voxel), and which would otherwise read
+    outside on both sides, a hole in the surface. A free piece that touches the outside and
+    whose TDF stays under ``iso`` + :data:`HEDGED_POCKET_VOXELS` is outside too: a pocket that a
+    hedged surface cuts off (the interior of a solid reaches deeper), which would otherwise
+    stand as a bubble on that surface. Where the input observed the surface (``known`` and
     ``|tsdf| < 3``), the fused TSDF itself is used, so observed surfaces keep their place and
     observed free space never holds a completed surface; both fields read positive in front of
     a surface and negative behind it, so no seam or second layer forms where they meet.
@@ -594,22 +708,20 @@ def signed_completion_field(tdf: np.ndarray, tsdf: np.ndarray, known: np.ndarray
     border[[0, -1]] = border[:, [0, -1]] = border[:, :, [0, -1]] = True
     seeds = np.unique(pieces[free & ((known & (tsdf >= iso)) | border)])
     outside = np.isin(pieces, seeds[seeds > 0])
-    # Down to the surface: the voxels in front of it (TDF below ``iso``) are reached from outside
-    # by steps on which the TDF falls, so the sign changes near the surface, not a voxel before
-    # it. A unit step that crosses the surface joins two voxels whose distances sum to at most 1,
-    # so stopping at 0.5 voxels never crosses it.
-    for _ in range(3 * int(np.ceil(iso)) + 3):
-        grown = outside.copy()
-        for axis in range(3):
-            for step in (1, -1):
-                src = [slice(None)] * 3
-                dst = [slice(None)] * 3
-                src[axis], dst[axis] = (slice(None, -1), slice(1, None)) if step == 1 else (slice(1, None), slice(None, -1))
-                src, dst = tuple(src), tuple(dst)
-                grown[dst] |= outside[src] & (tdf[src] > tdf[dst]) & (tdf[dst] >= 0.5)
-        if (grown == outside).all():
-            break
-        outside = grown
+    outside = _descend(outside, tdf, iso)
+    # A shallow pocket (TDF under iso + HEDGED_POCKET_VOXELS throughout) that only a hedged surface
+    # cuts off from the outside is part of it: the interior of a solid reaches deeper.
+    pocket = free & ~outside
+    if pocket.any():
+        touching = pocket & ndimage.binary_dilation(outside, structure=ndimage.generate_binary_structure(3, 1))
+        index = np.arange(pieces.max() + 1)
+        deepest = ndimage.maximum(tdf, pieces, index)
+        touches = ndimage.maximum(touching, pieces, index) > 0
+        shallow = touches & (deepest < iso + HEDGED_POCKET_VOXELS)
+        shallow[0] = False
+        if shallow.any():
+            outside = _descend(outside | (pocket & shallow[pieces]), tdf, iso)
+    outside &= ~(_axis_minimum(tdf) & (tdf < HEDGED_SURFACE_VOXELS))
     field = np.where(outside, tdf, -tdf)
     observed = known & (np.abs(tsdf) < TRUNCATION_VOXELS)
     field[observed] = tsdf[observed]

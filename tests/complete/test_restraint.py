@@ -106,6 +106,11 @@ def test_restrain_bars_below_the_floor_and_keeps_observed_space():
     assert off.allowed.all()
     sure = restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0, min_confidence=0.5))
     assert np.array_equal(sure.allowed, sure_cells(sure.confidence, 0.5)) and not sure.allowed.all()
+    assert np.array_equal(sure.unsure, ~sure.allowed)  # what the confidence rule alone bars
+    both = restrain(slab_completion(grid), RestraintConfig(behind_voxels=0, min_confidence=0.5))
+    assert not both.unsure[:, : FLOOR - 1].any()  # below the floor is barred by a hard rule
+    assert np.array_equal(both.unsure, result.allowed & ~sure_cells(both.confidence, 0.5))
+    assert result.unsure is None  # no confidence rule, nothing unsure
 
 
 @pytest.mark.parametrize("bad", [dict(min_confidence=1.5), dict(behind_voxels=-1), dict(floor_margin=-1.0),

@@ -70,8 +70,10 @@ def test_the_shipped_weights_improve_the_hololens_room(hololens_dir):
     """What a user needs from completion, on a real scan: half the HoloLens room's frames (every
     other frame of the first half), completed with the shipped weights and the default options,
     against the fusion of all 187 frames. The completed mesh's F-score at 5 cm is above the fused
-    mesh's, and at most 2% of its completed surface lies in space the whole scan saw through."""
-    from complete.evaluation.completed import completed_faces, completed_surface_scores
+    mesh's, at most 2% of its completed surface lies in space the whole scan saw through, and the
+    completed surface is whole: at most 0.6 small holes (boundary loops of up to 12 edges) per m^2,
+    where meshing the hedged floor literally leaves 1.2, in a lattice that follows the voxel groups."""
+    from complete.evaluation.completed import completed_faces, completed_surface_scores, hole_scores
     from complete.evaluation.metrics import distance_sums
     from complete.evaluation.scoring import surface_samples
     from complete.pipeline import Pipeline, PipelineConfig
@@ -100,3 +102,4 @@ def test_the_shipped_weights_improve_the_hololens_room(hololens_dir):
     scores = completed_surface_scores(samples, ref.vertices, ref.faces, whole.grids.finest,
                                       whole.grids.aligned_from_world)
     assert scores["seen_free"] <= 0.02
+    assert hole_scores(ours.mesh.vertices, completed)["small_holes_per_m2"] <= 0.6

@@ -373,3 +373,71 @@ def test_mesh_config_refuses_unknown_modes(field, value):
 
     with pytest.raises(InputError, match=field):
         MeshConfig(**{field: value})
+
+
+def hedged_floor(n: int = 16, floor: int = 6) -> np.ndarray:
+    """A floor's predicted TDF where the network hedges as it does on real scans: at y = ``floor``
+    one voxel group (odd x and z) reads 0.6 instead of 0, and above it every odd x reads 1.05
+    under 0.8, pockets at the iso-level that end short of the grid's border (slits along z)."""
+    y = np.arange(n, dtype=np.float32)[None, :, None]
+    tdf = np.broadcast_to(np.minimum(np.abs(y - floor), 3.0), (n, n, n)).astype(np.float32).copy()
+    tdf[:, floor - 1] = 1.1
+    tdf[1::2, floor, 1::2] = 0.6
+    tdf[:, floor + 1] = 0.9
+    tdf[1::2, floor + 1, 2:-2] = 1.05
+    tdf[0::2, floor + 2] = 1.3
+    tdf[1::2, floor + 2] = 0.8
+    return tdf
+
+
+def column_crossings(field: np.ndarray) -> np.ndarray:
+    """(X, Z) how often ``field`` changes sign down each column, inner columns only."""
+    signs = np.sign(field[1:-1, :, 1:-1])
+    return (np.diff(signs, axis=1) != 0).sum(axis=1)
+
+
+def test_a_hedged_floor_is_one_sheet_without_holes_or_bubbles(monkeypatch):
+    """The signed field of a floor that one voxel group places at 0.6 voxels, with pockets over it:
+    every column crosses it exactly twice (its top and its underside), never through a hole or
+    round a bubble. Without the hedged-surface and pocket rules a quarter of the columns do not."""
+    import viz.mesh as vm
+
+    tdf = hedged_floor()
+    unknown = np.zeros(tdf.shape, bool)
+    field = vm.signed_completion_field(tdf, np.full(tdf.shape, -3.0, np.float32), unknown)
+    assert (column_crossings(field) == 2).all()
+    monkeypatch.setattr(vm, "HEDGED_SURFACE_VOXELS", 0.0)
+    pockets_only = column_crossings(vm.signed_completion_field(tdf, np.full(tdf.shape, -3.0, np.float32), unknown))
+    assert (pockets_only == 0).mean() >= 0.25  # the hedging group's columns: holes
+    monkeypatch.setattr(vm, "HEDGED_POCKET_VOXELS", 0.0)
+    neither = column_crossings(vm.signed_completion_field(tdf, np.full(tdf.shape, -3.0, np.float32), unknown))
+    assert (neither != 2).mean() >= 0.25
+
+
+def sheet(n: int = 12):
+    """A flat square sheet of (n - 1)^2 unit squares, two triangles each, and each face's square (i, j)."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    vertices = np.stack([i.ravel(), np.zeros(n * n), j.ravel()], axis=1).astype(np.float64)
+    a = (i[:-1, :-1] * n + j[:-1, :-1]).ravel()
+    faces = np.concatenate([np.stack([a, a + 1, a + n], 1), np.stack([a + 1, a + n + 1, a + n], 1)])
+    square = np.concatenate([np.stack([i[:-1, :-1].ravel(), j[:-1, :-1].ravel()], 1)] * 2)
+    return vertices, faces, square
+
+
+def test_enclosed_holes_are_the_narrow_pieces_kept_surface_rings():
+    from viz.mesh import enclosed_holes
+
+    vertices, faces, square = sheet()
+    si, sj = square.T
+    none = np.zeros(len(faces), bool)
+    slit = (si == 5) & (sj >= 2) & (sj <= 8)  # a slit a square wide, ringed by kept squares
+    assert np.array_equal(enclosed_holes(vertices, faces, slit, none, 2.0), slit)
+    wide = (si >= 2) & (si <= 8) & (sj >= 2) & (sj <= 8)  # 7 x 7 squares: its middle is 3.5 from the rim
+    assert not enclosed_holes(vertices, faces, wide, none, 2.0).any()
+    assert np.array_equal(enclosed_holes(vertices, faces, wide, none, 4.0), wide)
+    fixed = slit & (sj == 5)  # a face that a hard rule bars keeps its whole piece out
+    assert not enclosed_holes(vertices, faces, slit, fixed, 2.0).any()
+    edge = (si == 9) & (sj <= 4)  # a notch from the sheet's border is no hole
+    assert not enclosed_holes(vertices, faces, edge, none, 2.0).any()
+    both = slit | ((si == 1) & (sj == 1))  # pieces are judged one by one
+    assert np.array_equal(enclosed_holes(vertices, faces, both | edge, none, 2.0), both)
