@@ -722,15 +722,16 @@ def model_card_block(levels: list[dict], shipped, real) -> str:
                              f"{f(r['fscore'], percent=True)} ({100 * r['fscore_gain']:+.1f})" if r.get("fscore") is not None
                              else "-",
                              f(c.get("accuracy"), percent=True), f(c.get("seen_free"), percent=True),
-                             f(c.get("below_floor"), percent=True)])
+                             f(c.get("below_floor"), percent=True), f(c.get("small_holes_per_m2"), 2)])
         lines += ["", f"Evaluated by `benchmarks/shipped_eval.py` ({cpu(shipped.get('machine'))}): `sc-predict` and "
                   "`sc-eval` with meshes, on each split against its target (TDF L1 in voxels, entire volume, with "
                   "the uncompleted input's and the ratio; against the complete scan's target on the voxels it knows), "
                   "semantic class-average accuracy on visible voxels, the mesh's F-score at 5 cm against the complete "
                   "mesh (its gain over the fused surface's, in points), and the completed surface's own accuracy and "
-                  "shares seen through by the target and below the floor.", ""]
+                  "shares seen through by the target and below the floor, and its small holes (boundary loops of "
+                  "at most 12 edges) per m^2.", ""]
         lines += table(["split", "target", "TDF L1 (input, ratio)", "semantic acc. (vis)", "F-score (gain)",
-                        "completed: own accuracy", "seen through", "below floor"], rows)
+                        "completed: own accuracy", "seen through", "below floor", "small holes per m^2"], rows)
     if real:
         r = real["rows"].get("ours (signed surface)") or {}
         base = real["rows"].get("input (no completion)") or {}
@@ -740,7 +741,7 @@ def model_card_block(levels: list[dict], shipped, real) -> str:
                       f"{base.get('fscore', float('nan')):.1%}; {r['completed_area_m2']:.1f} m^2 of completed surface, "
                       f"own accuracy {r['completed_accuracy']:.1%}, {r['completed_seen_free']:.1%} seen through, "
                       f"{r['completed_below_floor']:.1%} below the floor, {r['completed_outside_room']:.1%} outside "
-                      "the room."]
+                      f"the room, {r['completed_small_holes_per_m2']:.2f} small holes per m^2."]
     return "\n".join(lines) + "\n"
 
 

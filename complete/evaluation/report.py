@@ -106,14 +106,14 @@ def report_markdown(report: dict) -> str:
             lines += ["", f"The completed surface (the output's faces that the input did not observe): its area; "
                           f"its own accuracy, the share within {t_cm:g} cm of the complete mesh of its points that "
                           f"the target knows; the shares in space the target knows as free, below the floor and "
-                          f"outside the box of what the target knows; and the F-score's gain over the input's "
-                          f"fused surface, in points.", "",
+                          f"outside the box of what the target knows; its small holes (boundary loops of at most "
+                          f"12 edges) per m^2; and the F-score's gain over the input's fused surface, in points.", "",
                       "| completed (m^2) | own accuracy | known to the target | seen through | below the floor | "
-                      "outside the room | F-score gain |", "|---|---|---|---|---|---|---|",
+                      "outside the room | small holes per m^2 | F-score gain |", "|---|---|---|---|---|---|---|---|",
                       f"| {done['area_m2']:.1f} | {_f(done['accuracy'], percent=True)} "
                       f"| {_f(done['confirmable'], percent=True)} | {_f(done['seen_free'], percent=True)} "
                       f"| {_f(done['below_floor'], percent=True)} | {_f(done['outside_room'], percent=True)} "
-                      f"| {100 * mesh['fscore_gain']:+.1f} |"]
+                      f"| {_f(done.get('small_holes_per_m2'), 2)} | {100 * mesh['fscore_gain']:+.1f} |"]
     head = ["scene", "seed", "L1 entire", "L1 unknown", "input L1 entire", "input L1 unknown", "vis acc. (%)",
             "int acc. (%)"] + (["Chamfer (m)", "F-score (%)"] if mesh is not None else []) + ["seconds"]
     lines += ["", "## Per scene", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

@@ -17,7 +17,8 @@ Metrics, pooled over all scenes by summing, then dividing, and per scene:
   :func:`complete.evaluation.completed.completed_surface_scores`): its area, its own accuracy (the
   share within 5 cm of the complete mesh, of the points the split's target knows), the share in
   space the target knows as free (the complete scan sees through it), below the floor and outside
-  the box of what the target knows.
+  the box of what the target knows, and its small holes per m^2
+  (:func:`complete.evaluation.completed.hole_scores`: a lattice that follows the voxel groups).
 """
 from __future__ import annotations
 
@@ -268,14 +269,16 @@ def _input_sums(arrays: dict, ref_vertices, ref_faces, ref: np.ndarray, bounds, 
 def _completed_counts(mesh, ref_vertices, ref_faces, arrays: dict, prefix: str, bounds, density: float,
                       threshold: float) -> dict:
     """The completed surface of ``mesh`` against the complete mesh and the split's target: its area,
-    its points, and the points behind each share of :data:`COMPLETED_KEYS` (accuracy: of the known ones)."""
-    from complete.evaluation.completed import completed_faces, completed_surface_scores
+    its points, its small holes, and the points behind each share of :data:`COMPLETED_KEYS`
+    (accuracy: of the known ones)."""
+    from complete.evaluation.completed import completed_faces, completed_surface_scores, hole_scores
 
     faces = completed_faces(mesh) if mesh is not None else np.zeros((0, 3), np.int64)
-    out = {"area_m2": float(mesh_area(mesh.vertices, faces)) if len(faces) else 0.0, "points": 0}
+    out = {"area_m2": float(mesh_area(mesh.vertices, faces)) if len(faces) else 0.0, "points": 0, "small_holes": 0.0}
     out.update({k: 0.0 for k in COMPLETED_KEYS})
     if not len(faces):
         return out
+    out["small_holes"] = hole_scores(mesh.vertices, faces)["small_holes_per_m2"] * out["area_m2"]
     points = surface_samples(mesh.vertices, faces, bounds, density, seed=3)
     if not len(points):
         return out
@@ -296,7 +299,8 @@ def _completed_counts(mesh, ref_vertices, ref_faces, arrays: dict, prefix: str, 
 def _completed_means(counts: dict) -> dict:
     """Pooled counts of :func:`_completed_counts` -> the shares (accuracy among the known points)."""
     n = counts["points"]
-    out = {"area_m2": counts["area_m2"], "points": n}
+    out = {"area_m2": counts["area_m2"], "points": n,
+           "small_holes_per_m2": counts.get("small_holes", 0.0) / counts["area_m2"] if counts["area_m2"] else float("nan")}
     for k in COMPLETED_KEYS:
         out[k] = (counts[k] / (counts["confirmable"] if k == "accuracy" else n)
                   if n and (k != "accuracy" or counts["confirmable"]) else float("nan"))

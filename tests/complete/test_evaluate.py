@@ -196,7 +196,7 @@ def test_the_input_method_end_to_end(split, input_prediction, tmp_path, capsys):
     assert mesh["recall"] < 0.5 and mesh["empty"] == 0  # a partial scan: much of the scene is missing
     md = (tmp_path / "r.md").read_text()
     for row in ("| input (uncompleted scan) |", "| input (vis) |", "| input (int) |", "## Mesh",
-                "| scene-000000.npz |", "| scene-000001.npz |", "F-score @ 5 cm", "1.5 voxels"):
+                "| scene-000000.npz |", "| scene-000001.npz |", "F-score @ 5 cm", "1.5 voxels", "small holes per m^2"):
         assert row in md, row
     assert "seed 3" in md
     assert record["commit"] is None or record["commit"] in md
