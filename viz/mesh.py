@@ -634,8 +634,6 @@ def carried_colors(grid: VoxelGrid, voxel: tuple[np.ndarray, np.ndarray, np.ndar
 HEDGED_SURFACE_VOXELS = 0.75
 #: How much higher the TDF must be on both sides of such a minimum, voxels.
 HEDGED_RISE_VOXELS = 0.25
-
-
 #: A pocket of the predicted TDF (voxels at or above the iso-level, enclosed by lower ones) that
 #: stays under iso + this and touches space outside is outside too (:func:`signed_completion_field`).
 HEDGED_POCKET_VOXELS = 0.5
