@@ -712,9 +712,9 @@ def signed_completion_field(tdf: np.ndarray, tsdf: np.ndarray, known: np.ndarray
     pocket = free & ~outside
     if pocket.any():
         touching = pocket & ndimage.binary_dilation(outside, structure=ndimage.generate_binary_structure(3, 1))
-        index = np.arange(pieces.max() + 1)
-        deepest = ndimage.maximum(tdf, pieces, index)
-        touches = ndimage.maximum(touching, pieces, index) > 0
+        deepest = np.zeros(pieces.max() + 1, np.float32)
+        np.maximum.at(deepest, pieces[pocket], tdf[pocket])
+        touches = np.bincount(pieces[touching], minlength=len(deepest)) > 0
         shallow = touches & (deepest < iso + HEDGED_POCKET_VOXELS)
         shallow[0] = False
         if shallow.any():
