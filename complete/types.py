@@ -45,7 +45,7 @@ class CompletionResult:
     allowed: np.ndarray | None = None
     #: (X, Y, Z) bool voxels that ``allowed`` bars by the confidence rule alone (set by
     #: :func:`~complete.restraint.restrain`), or None. Meshing keeps the completed faces there that
-    #: fill a small hole in the surface it keeps (``viz.mesh.MeshConfig.max_hole_faces``).
+    #: fill a small hole in the surface it keeps (``viz.mesh.MeshConfig.max_hole_voxels``).
     unsure: np.ndarray | None = None
 
     def __post_init__(self):

@@ -470,9 +470,10 @@ def enclosed_holes(vertices: np.ndarray, faces: np.ndarray, dropped: np.ndarray,
     distance = np.full(len(vertices), np.inf)
     if len(seeds):
         distance = dijkstra(graph, directed=False, indices=seeds, min_only=True, limit=max_width + 1e-6)
+    own = piece[~bad[piece]]  # the piece of each candidate face
     far = np.zeros(len(piece), bool)
-    np.logical_or.at(far, piece[~bad[piece]].repeat(3), ~(distance[faces[candidate].ravel()] <= max_width))
-    holes[candidate] = ~far[piece[~bad[piece]]]
+    np.logical_or.at(far, own.repeat(3), ~(distance[faces[candidate].ravel()] <= max_width))
+    holes[candidate] = ~far[own]
     return holes
 
 
@@ -715,8 +716,7 @@ def signed_completion_field(tdf: np.ndarray, tsdf: np.ndarray, known: np.ndarray
         deepest = np.zeros(pieces.max() + 1, np.float32)
         np.maximum.at(deepest, pieces[pocket], tdf[pocket])
         touches = np.bincount(pieces[touching], minlength=len(deepest)) > 0
-        shallow = touches & (deepest < iso + HEDGED_POCKET_VOXELS)
-        shallow[0] = False
+        shallow = touches & (deepest < iso + HEDGED_POCKET_VOXELS)  # label 0 (not free) never touches
         if shallow.any():
             outside = _descend(outside | (pocket & shallow[pieces]), tdf, iso)
     outside &= ~(_axis_minimum(tdf) & (tdf < HEDGED_SURFACE_VOXELS))

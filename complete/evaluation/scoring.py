@@ -300,7 +300,7 @@ def _completed_means(counts: dict) -> dict:
     """Pooled counts of :func:`_completed_counts` -> the shares (accuracy among the known points)."""
     n = counts["points"]
     out = {"area_m2": counts["area_m2"], "points": n,
-           "small_holes_per_m2": counts.get("small_holes", 0.0) / counts["area_m2"] if counts["area_m2"] else float("nan")}
+           "small_holes_per_m2": counts["small_holes"] / counts["area_m2"] if counts["area_m2"] else float("nan")}
     for k in COMPLETED_KEYS:
         out[k] = (counts[k] / (counts["confirmable"] if k == "accuracy" else n)
                   if n and (k != "accuracy" or counts["confirmable"]) else float("nan"))
