@@ -62,7 +62,7 @@ data-procedural: setup
 	$(BIN)/sc-datagen --out-dir $(PROCEDURAL_DATA)/test --scenes 30 --seed 7 --split test --workers 2
 
 # The shipped weights' recipe (complete/training/recipes.py): the shipped procedural weights fine-tuned,
-# every level coarsest first, then the label rule. Resumable: rerunning continues each level from its
+# every level coarsest first, then the label head and the label rule. Resumable: rerunning continues each level from its
 # last checkpoint and keeps finished ones. `weights-procedural` trains those from scratch (about 3 hours
 # on 2 cores); `INIT=runs/procedural make weights` then fine-tunes them instead of the shipped ones.
 RUN ?= runs/cpu
@@ -111,6 +111,8 @@ ship:
 	mkdir -p $(SHIPPED)
 	cp $(RUN)/level0.safetensors $(RUN)/level0.json $(RUN)/level1.safetensors $(RUN)/level1.json \
 	  $(RUN)/level2.safetensors $(RUN)/level2.json $(SHIPPED)/
+	@if [ -f $(RUN)/labels.json ]; then cp $(RUN)/labels.safetensors $(RUN)/labels.json $(SHIPPED)/; \
+	  else rm -f $(SHIPPED)/labels.safetensors $(SHIPPED)/labels.json; fi
 
 clean:
 	rm -rf $(VENV) *.egg-info demo.ply demo.ply.json demo.png

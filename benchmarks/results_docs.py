@@ -673,7 +673,7 @@ def semantic_class_average(md: str | None) -> str | None:
     return None
 
 
-def model_card_block(levels: list[dict], shipped, real) -> str:
+def model_card_block(levels: list[dict], shipped, real, head: dict | None = None) -> str:
     rows = []
     for lv in levels:
         info, cfg = lv["info"], lv["config"]
@@ -690,6 +690,13 @@ def model_card_block(levels: list[dict], shipped, real) -> str:
     lines += ["", f"Wall time in all: {total:,.0f} s ({total / 3600:.1f} h); {NOT_RECORDED} in the weights' files. "
               f"Validation: {n}crops of the val split through the real autoregressive inference; TDF L1 in voxels; "
               "semantic class-average accuracy on target surface."]
+    if head:
+        h, c = head["info"], head["config"]
+        lines += ["", f"Label head: a per-voxel MLP ({c['hidden']}-wide, 2 hidden layers) over the 3 levels' logits, trained "
+                  f"on {h['voxels']:,} visible voxels of {h['scenes']} scenes of "
+                  + ", ".join(f"`{data_folder(d)}`" for d in h["data"])
+                  + f" with the levels frozen, {h['epochs']} epochs, in {h['wall_time_s']:,.0f} s. The label rule below "
+                  "applies to its logits."]
     decode = next((lv.get("decode") for lv in levels if lv.get("decode")), None)
     if decode:
         fit = decode["fit"]
@@ -830,11 +837,12 @@ def blocks() -> dict[str, str]:
     """The generated blocks of README.md and docs/model-card.md, by name."""
     paper, completion = load("paper_tables.json"), load("completion.json")
     levels = [json.loads(p.read_text()) for p in sorted(WEIGHTS.glob("level*.json"))]
+    head = json.loads((WEIGHTS / "labels.json").read_text()) if (WEIGHTS / "labels.json").exists() else None
     out = {}
     if paper:
         out["headline"] = headline_block(paper, completion)
     if levels:
-        out["model-card"] = model_card_block(levels, load("shipped.json"), load("real_scan.json"))
+        out["model-card"] = model_card_block(levels, load("shipped.json"), load("real_scan.json"), head)
     return out
 
 

@@ -1,9 +1,12 @@
 """``sc-calibrate``: fit the label decision rule of a set of weights on a validation split.
 
     sc-calibrate --weights RUN --split-dir VALDIR [VALDIR ...] [--max-scenes N]
+        [--head-data TRAINDIR [TRAINDIR ...] [--head-scenes N]]
 
 writes the per-class bias, and the validation figures before and after, into ``RUN/level0.json``
-(``decode``; the safetensors are unchanged): :mod:`complete.training.calibrate`.
+(``decode``; the safetensors are unchanged): :mod:`complete.training.calibrate`. With
+``--head-data``, it first trains the label head on those training splits
+(``RUN/labels.safetensors``: :mod:`complete.training.labels`), then fits the bias on its logits.
 """
 from __future__ import annotations
 
@@ -22,6 +25,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split-dir", required=True, type=Path, nargs="+", metavar="VALDIR",
                    help="validation splits (sc-datagen), their voxels pooled; a test split is refused")
     p.add_argument("--max-scenes", type=int, metavar="N", help="use each split's first N scenes")
+    p.add_argument("--head-data", type=Path, nargs="+", metavar="TRAINDIR",
+                   help="first train the label head on these training splits (sc-datagen), the levels frozen")
+    p.add_argument("--head-scenes", type=int, metavar="N", help="the label head: use each training split's first N scenes")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -29,6 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args) -> int:
     from complete.training.calibrate import calibrate
 
+    if args.head_data:
+        from complete.training.labels import fit_label_head
+
+        info = fit_label_head(args.weights, args.head_data, args.head_scenes)
+        print(f"sc-calibrate: label head trained on {info['voxels']} visible voxels of {info['scenes']} training "
+              f"scenes in {info['wall_time_s']:.0f} s; written to {Path(args.weights) / 'labels.safetensors'}",
+              file=sys.stderr)
     record = calibrate(args.weights, args.split_dir, args.max_scenes)
     fit = record["fit"]
     print(f"sc-calibrate: class-average accuracy on {fit['voxels']} visible voxels of {fit['scenes']} val "

@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "of the recipe")
     p.add_argument("--resume", action="store_true",
                    help="continue a level from RUN/levelL/checkpoint.pt; levels with weights in RUN are kept")
-    p.add_argument("--no-calibrate", action="store_true", help="do not fit the recipe's label rule after level 0")
+    p.add_argument("--no-calibrate", action="store_true", help="do not train the recipe's label head nor fit its label rule after level 0")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     p.add_argument("--numerics", default="auto", choices=MODES)
     p.add_argument("--val-dir", type=Path, metavar="DIR", help="validation split (default DATA/val)")

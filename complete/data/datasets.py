@@ -29,7 +29,7 @@ from torch.utils.data import Dataset
 
 from complete.data.format import (FILL, TRUNCATION, VOLUME_KEYS, encode_prediction, encode_scan, holds_object,
                                   holds_surface, key, window)
-from complete.data.splits import load_shard, read_manifest
+from complete.data.splits import crop_size, load_shard, read_manifest
 from reconstruct.runtime.errors import InputError
 
 
@@ -112,7 +112,7 @@ class CropDataset(Dataset):
         self.manifest = read_manifest(self.root)
         levels = _check_level(self.manifest, root, level)
         self.level = level
-        self.size = tuple(self.manifest["config"]["crops"]["sizes"][level])
+        self.size = crop_size(self.manifest, level)
         self.index = [(s["file"], k) for s in self.manifest["shards"] for k in range(s["crops"][level])]
         self.coarse = coarse
         self._cache = _ShardCache(self.root, level_keys(level, levels), cache_shards)

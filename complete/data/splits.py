@@ -92,6 +92,16 @@ def read_manifest(root) -> dict:
     return manifest
 
 
+def crop_size(manifest: dict, level: int) -> tuple[int, int, int]:
+    """The crop size (voxels) at ``level`` of a dataset folder's manifest: the procedural data's
+    (``config.crops.sizes``) or a folder of real scans' pairs' (``config.pairs.crop_sizes``)."""
+    config = manifest.get("config", {})
+    sizes = config.get("crops", {}).get("sizes") or config.get("pairs", {}).get("crop_sizes")
+    if not sizes or level >= len(sizes):
+        raise InputError(f"dataset manifest names no crop size for level {level}; regenerate it with sc-datagen")
+    return tuple(int(v) for v in sizes[level])
+
+
 def load_shard(path, keys) -> dict:
     """The members ``keys`` of one shard (those present), decoded."""
     try:

@@ -73,11 +73,21 @@ def read_level_json(path) -> dict:
     return doc
 
 
-def load_level(folder, level: int, device="cpu") -> tuple[LevelNet, dict]:
-    """The network of ``level`` from ``folder`` (and its JSON document)."""
+def read_tensors(path) -> dict:
+    """The tensors of the safetensors file ``path`` (beside its JSON), on the CPU."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
+    try:
+        return load_file(str(path), device="cpu")
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no such weights file (its JSON is there)") from None
+    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
+        raise CheckpointError(f"{path}: not a readable safetensors file ({err})") from None
+
+
+def load_level(folder, level: int, device="cpu") -> tuple[LevelNet, dict]:
+    """The network of ``level`` from ``folder`` (and its JSON document)."""
     tensors, meta = level_files(folder, level)
     doc = read_level_json(meta)
     try:
@@ -86,12 +96,7 @@ def load_level(folder, level: int, device="cpu") -> tuple[LevelNet, dict]:
         raise CheckpointError(f"{meta}: bad level config ({err})") from None
     if config.level != level:
         raise CheckpointError(f"{meta}: expected the weights of level {level}, found level {config.level}")
-    try:
-        state = load_file(str(tensors), device="cpu")
-    except FileNotFoundError:
-        raise CheckpointError(f"{tensors}: no such weights file (its JSON is there)") from None
-    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
-        raise CheckpointError(f"{tensors}: not a readable safetensors file ({err})") from None
+    state = read_tensors(tensors)
     net = LevelNet(config)
     load_state(net, state, tensors)
     bias = doc.get("decode", {}).get("label_bias")
@@ -102,12 +107,15 @@ def load_level(folder, level: int, device="cpu") -> tuple[LevelNet, dict]:
     return net.to(device).eval(), doc
 
 
-def set_decode(folder, level: int, decode: dict) -> Path:
+def set_decode(folder, level: int, decode: dict | None) -> Path:
     """Write ``decode`` (the decision rules of inference, e.g. ``label_bias``) into ``level``'s JSON
-    in ``folder``, keeping its weights and everything else (atomically)."""
+    in ``folder``, keeping its weights and everything else (atomically); None removes them."""
     _, meta = level_files(folder, level)
     doc = read_level_json(meta)
-    doc["decode"] = decode
+    if decode is None:
+        doc.pop("decode", None)
+    else:
+        doc["decode"] = decode
     with atomic_path(meta) as tmp:
         Path(tmp).write_text(json.dumps(doc, indent=2))
     return meta

@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,7 @@ import torch
 from complete.data.format import PREDICTION_CHANNELS, TRUNCATION, encode_grid
 from complete.network.checkpoints import load_level, model_levels
 from complete.network.groups import GROUPS, cells, merge_groups
+from complete.network.labels import LabelHead, load_head
 from complete.network.level import LevelNet, decode_labels, encode_prediction_t
 from complete.network.numerics import Numerics, choose_numerics
 from complete.types import CompletionResult, LevelPrediction
@@ -236,7 +237,7 @@ class LevelResult:
     tdf: np.ndarray  #: (X, Y, Z) float32 truncated unsigned distance, voxels, in [0, 3]
     labels: np.ndarray  #: (X, Y, Z) uint8 class ids (``semantics.CLASSES``); 0 = empty
     seconds: float  #: time this level took
-    logits: np.ndarray | None = None  #: (12, X, Y, Z) float16 semantic logits, when asked for (finest level)
+    logits: np.ndarray | None = None  #: (12, X, Y, Z) float16 semantic logits, when asked for
 
 
 class ScanComplete:
@@ -268,6 +269,34 @@ class ScanComplete:
         self.nets = [self.numerics.prepare_module(net.to(self.device).eval()) for net in nets]
         self.max_memory = max_memory
         self.source: str | None = None
+        #: The label head (:mod:`complete.network.labels`) that re-chooses the finest level's labels
+        #: from every level's logits; None: each level's own labels.
+        self.label_head: LabelHead | None = None
+
+    def attach_label_head(self, head: LabelHead | None) -> None:
+        """Decode the finest level's labels with ``head`` (None: without one). The finest level's
+        label bias becomes the head's: the label rule applies to the logits the labels come from."""
+        if head is not None and head.bias is None:
+            head.bias, self.nets[0].label_bias = self.nets[0].label_bias, None
+        self.label_head = head
+
+    @property
+    def label_bias(self) -> torch.Tensor | None:
+        """The label rule's bias on the logits the finest labels are decoded from (the head's, if any)."""
+        return self.label_head.bias if self.label_head is not None else self.nets[0].label_bias
+
+    @label_bias.setter
+    def label_bias(self, bias: torch.Tensor | None) -> None:
+        if self.label_head is not None:
+            self.label_head.bias = bias
+        else:
+            self.nets[0].label_bias = bias
+
+    @property
+    def labelled_by_head(self) -> bool:
+        """Whether :meth:`complete_levels` decodes the finest labels with the label head: a head,
+        and this model's levels are the whole hierarchy it reads (from level 0)."""
+        return self.label_head is not None and self.first == 0 and self.levels == self.label_head.config.levels
 
     @classmethod
     def load(cls, path, device="cpu", levels: list[int] | None = None, **kwargs) -> "ScanComplete":
@@ -282,6 +311,8 @@ class ScanComplete:
         nets = [load_level(path, lv)[0] for lv in levels]
         model = cls(nets, device=device, **kwargs)
         model.source = str(Path(path))
+        if levels[0] == 0:
+            model.attach_label_head(load_head(path))
         return model
 
     @property
@@ -292,7 +323,24 @@ class ScanComplete:
                         logits: bool = False) -> list[LevelResult]:
         """Encoded scans of the model's levels (finest first, (2, X, Y, Z) each, the next coarser
         of shape ``shape // 2``) -> each level's :class:`LevelResult`, finest first; with
-        ``logits``, the finest level's holds its semantic logits too."""
+        ``logits``, the finest level's holds the semantic logits its labels are decoded from
+        (the label head's, when :attr:`labelled_by_head`)."""
+        head = self.labelled_by_head
+        every = set(range(self.levels)) if head else ({0} if logits else set())
+        out = self.run_levels(scans, tiling, progress, logits=every)
+        if head:
+            t = time.perf_counter()
+            finest = out[0]
+            labels, dense = self.label_head.relabel(finest.logits, [r.logits for r in out[1:]], finest.tdf, scans[0],
+                                                    finest.labels, dense=logits)
+            out[0] = LevelResult(finest.tdf, labels, finest.seconds + time.perf_counter() - t, dense)
+            out[1:] = [replace(r, logits=None) for r in out[1:]]
+        return out
+
+    def run_levels(self, scans: list[np.ndarray], tiling: list[Tiling] | None = None, progress=None,
+                   logits: set[int] = frozenset()) -> list[LevelResult]:
+        """The levels' own predictions, finest first, without the label head; those of the levels
+        (indices, 0 the finest) in ``logits`` hold their semantic logits."""
         if len(scans) < self.levels:
             raise ValueError(f"the model has {self.levels} levels but only {len(scans)} grids were given")
         out: list[LevelResult | None] = [None] * self.levels
@@ -301,7 +349,7 @@ class ScanComplete:
             t = time.perf_counter()
             runner = LevelRunner(self.nets[lv], self.device, self.numerics, self.max_memory)
             tiles = tiling[lv] if tiling is not None else None
-            result = runner.run(scans[lv], coarse, tiles, logits=logits and lv == 0)
+            result = runner.run(scans[lv], coarse, tiles, logits=lv in logits)
             out[lv] = LevelResult(result.tdf, result.labels, time.perf_counter() - t, result.logits)
             if progress is not None:
                 progress(lv)

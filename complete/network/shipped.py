@@ -1,7 +1,8 @@
 """The ScanComplete weights that ship inside the package.
 
 They live in ``complete/network/weights/NAME/``, one folder per set: ``level0.safetensors`` +
-``level0.json`` to ``level2.*``, in the format of :mod:`complete.network.checkpoints`, installed
+``level0.json`` to ``level2.*``, in the format of :mod:`complete.network.checkpoints`, and the
+label head ``labels.safetensors`` + ``labels.json`` (:mod:`complete.network.labels`), installed
 with the package as package data (``[options.package_data]`` in setup.cfg). ``cpu`` (the ``cpu``
 recipe's) is what completion uses by default; ``procedural`` (the ``procedural`` recipe's: the
 paper's targets and views) is where ``cpu`` is fine-tuned from, and what the paper's tables

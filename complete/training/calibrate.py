@@ -156,7 +156,7 @@ def calibrate(weights, data, max_scenes: int | None = None, progress: bool | Non
     if model.first != 0:
         raise InputError(f"{weights}: sc-calibrate calibrates a whole model (levels from 0), this one starts at "
                          f"level {model.first}")
-    model.nets[0].label_bias = None  # fit from the raw logits, whatever the JSON holds now
+    model.label_bias = None  # fit from the raw logits (the label head's, if any), whatever the JSON holds now
     parts, scenes = [], 0
     for split in splits:
         shards = split.shards[:max_scenes] if max_scenes else split.shards
@@ -176,7 +176,8 @@ def calibrate(weights, data, max_scenes: int | None = None, progress: bool | Non
     record = {"label_bias": [round(float(b), 4) for b in bias],
               "fit": {"data": each([str(Path(f).resolve()) for f in folders]),
                       "split": each([s.manifest.get("split") for s in splits]),
-                      "seed": each([s.manifest.get("seed") for s in splits]), "scenes": scenes, "voxels": int(len(target)), "set": "vis",
+                      "seed": each([s.manifest.get("seed") for s in splits]), "scenes": scenes,
+                      "logits": "label head" if model.labelled_by_head else "level 0", "voxels": int(len(target)), "set": "vis",
                       "objective": f"{1 - ACCURACY_WEIGHT:g} class average + {ACCURACY_WEIGHT:g} accuracy", **figures}}
     set_decode(weights, 0, record)
     log.info("label bias on %d visible voxels of %s: class-average accuracy %.1f%% -> %.1f%%, accuracy %.1f%% -> %.1f%%",

@@ -43,7 +43,7 @@ import torch
 
 from complete.data.datasets import CropDataset, RandomCrops, SceneDataset
 from complete.data.format import TRUNCATION, encode_scan, key
-from complete.data.splits import load_shard, read_manifest
+from complete.data.splits import crop_size, load_shard, read_manifest
 from complete.evaluation.metrics import L1Pool, input_tdf
 from complete.network.checkpoints import level_files, load_checkpoint, load_level, save_checkpoint, save_level
 from complete.network.level import LevelConfig, LevelNet, count_parameters
@@ -186,7 +186,7 @@ def load_data(cfg: TrainConfig, config: LevelConfig, run_dir: Path, device, worl
         weights = ([(1 - cfg.mix_share) / len(scenes)] * len(scenes) + [cfg.mix_share / len(mixed)] * len(mixed))
         log.info("level %d: %d scenes of %s mixed in for %.0f%% of the crops", cfg.level, len(mixed), mix_dir,
                  100 * cfg.mix_share)
-    size = tuple(cfg.crop or manifest["config"]["crops"]["sizes"][cfg.level])
+    size = tuple(cfg.crop) if cfg.crop else crop_size(manifest, cfg.level)
     if cfg.full_height:
         size = full_height_crop(size, scenes + mixed, cfg.level)
     val_ds = CropDataset(val_dir, cfg.level)
@@ -530,6 +530,13 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
     if recipe.whole_model:
         _copy_coarse_levels(configs)
     trained_finest = any(c.level == 0 for c in configs)
+    if calibrate and trained_finest and recipe.label_head_data:
+        from complete.network.labels import head_files
+        from complete.training.labels import fit_label_head
+
+        if not head_files(out)[1].exists():
+            cfg0 = next(c for c in configs if c.level == 0)
+            fit_label_head(out, [Path(cfg0.data) / name for name in recipe.label_head_data], progress=progress)
     if calibrate and trained_finest and recipe.calibration_scenes:
         from complete.training.calibrate import calibrate as fit_label_rule
 
@@ -541,20 +548,24 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
 
 
 def _copy_coarse_levels(configs: list[TrainConfig]) -> None:
-    """The coarser levels a run was conditioned on, copied beside the levels it trained (each file
-    whole, or not at all), so that the run folder is a whole model."""
+    """The coarser levels a run was conditioned on, and their label head, copied beside the levels
+    it trained (each file whole, or not at all), so that the run folder is a whole model."""
     import shutil
 
     from complete.network.checkpoints import model_levels
     from reconstruct.runtime.outputs import atomic_path, outputs_together
 
+    from complete.network.labels import head_files
+
     out, trained = Path(configs[0].out), {c.level for c in configs}
     coarse = Path(next((c.coarse for c in configs if c.coarse), configs[0].out))
+    copies = [zip(level_files(coarse, level), level_files(out, level)) for level in model_levels(coarse)
+              if level not in trained and not level_files(out, level)[0].exists()]
+    if head_files(coarse)[1].exists() and not head_files(out)[1].exists():  # its label head, too
+        copies.append(zip(head_files(coarse), head_files(out)))
     with outputs_together():
-        for level in model_levels(coarse):
-            if level in trained or level_files(out, level)[0].exists():
-                continue
-            for src, dst in zip(level_files(coarse, level), level_files(out, level)):
+        for pairs in copies:
+            for src, dst in pairs:
                 with atomic_path(dst) as tmp:
                     shutil.copyfile(src, tmp)
 

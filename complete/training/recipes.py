@@ -62,6 +62,9 @@ class Recipe:
     calibration_scenes: int | None = 15
     """After level 0: fit the label rule (``sc-calibrate``) on this many scenes of the validation
     split (and of each of ``calibration_also``); None: no label rule."""
+    label_head_data: tuple[str, ...] = ()
+    """After level 0, before the label rule: train the label head (:mod:`complete.training.labels`)
+    on these training splits, folders of ``DATA``; empty: no head."""
     calibration_also: tuple[str, ...] = ()
     """More validation splits the label rule is fitted on, folders of ``DATA`` (their voxels pooled
     with the validation split's)."""
@@ -122,8 +125,8 @@ CPU = Recipe(
     description="the shipped weights: procedural's fine-tuned on handheld scans with the targets of a complete "
                 "scan (60% of the crops) and the paper's data (40%, DATA/mix), windows and screens weighted as walls in the "
                 "semantic loss, 3 levels, self-feeding half of "
-                "each batch, full-height crops at 4.7 cm, label rule fitted on 15 val scenes of each kind (DATA/val, "
-                "DATA/mix-val)",
+                "each batch, full-height crops at 4.7 cm, label head trained on DATA/train and DATA/mix, label rule "
+                "fitted on 15 val scenes of each kind (DATA/val, DATA/mix-val)",
     levels={2: LevelRecipe(steps=400, self_feed=0.5),
             1: LevelRecipe(steps=400, self_feed=0.5),
             0: LevelRecipe(steps=400, self_feed=0.5, full_height=True)},
@@ -134,6 +137,7 @@ CPU = Recipe(
     mix_share=0.4,
     mix_data="sc-datagen --out-dir DATA/mix --scenes 60 --seed 0 --split train",
     pane_weight=1.0,
+    label_head_data=("train", "mix"),
     calibration_also=("mix-val",),
 )
 

@@ -180,6 +180,16 @@ def test_adaptation_targets_hold_the_teacher_where_the_scan_saw_nothing(pairs_fo
     assert torch.equal(taught[observed], weight[observed]) and (weight[observed] == 3.0).any()
 
 
+def test_a_folder_of_pairs_names_its_crop_sizes_as_procedural_data_does(dataset, pairs_folder):
+    """``sc-train --recipe scans`` reads the crop size of its training data, a folder of pairs, from
+    the pairs' settings (the procedural data keep theirs elsewhere in the manifest)."""
+    from complete.data.splits import crop_size, read_manifest
+
+    pairs, procedural = read_manifest(pairs_folder), read_manifest(dataset[0] / "train")
+    assert crop_size(pairs, 0) == tuple(PairConfig().crop_sizes[0])
+    assert crop_size(procedural, 2) == tuple(procedural["config"]["crops"]["sizes"][2])
+
+
 def test_training_mixes_pairs_with_labelled_data(dataset, pairs_folder, tmp_path):
     """A level trains on labelled procedural scenes with a real scan's pairs mixed in (no labels,
     the unseen surface weighted up), and records both."""
