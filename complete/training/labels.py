@@ -48,7 +48,6 @@ def collect_features(model, split, shards: list[dict], seed: int = 0, progress: 
     rng = np.random.default_rng(seed)
     feats, targets = [], []
     show = sys.stderr.isatty() if progress is None else progress
-    radii = model.label_head.config.radii if model.label_head is not None else None
     for shard in tqdm(shards, desc="label head: scenes", file=sys.stderr, disable=not show):
         arrays = split.load(shard)
         scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
@@ -58,8 +57,7 @@ def collect_features(model, split, shards: list[dict], seed: int = 0, progress: 
         idx = np.flatnonzero(vis & (out[0].labels > 0))  # the voxels the head labels
         if len(idx) > VOXELS_PER_SCENE:
             idx = np.sort(rng.choice(idx, VOXELS_PER_SCENE, replace=False))
-        kwargs = {"radii": radii} if radii is not None else {}
-        feats.append(label_features(out[0].logits, [r.logits for r in out[1:]], tdf, scans[0], idx, **kwargs))
+        feats.append(label_features(out[0].logits, [r.logits for r in out[1:]], tdf, scans[0], idx))
         targets.append(arrays[key(0, "target_labels")].ravel()[idx].astype(np.int64))
     return np.concatenate(feats), np.concatenate(targets)
 
