@@ -44,6 +44,8 @@ def main(argv=None) -> int:
     from complete.evaluation.scoring import surface_samples
     from complete.network.numerics import cpu_description
     from complete.network.shipped import shipped_weights
+    from complete.adapt import AdaptConfig
+    from complete.config import CompletionConfig
     from complete.pipeline import Pipeline, PipelineConfig
     from reconstruct.readers import load_frames
 
@@ -60,15 +62,18 @@ def main(argv=None) -> int:
     base = mesh_scores(inp.mesh, gt, ref_points, input_points, inp.grids.finest, bounds)
     rows = {}
     for budget in args.budgets:
-        config = PipelineConfig(weights=weights, adapt=float(budget), progress=False)
+        completion = CompletionConfig(weights=weights, adapt=AdaptConfig(seconds=float(budget)) if budget > 0 else None)
         if args.min_confidence is not None:
-            config.restraint = replace(config.restraint, min_confidence=args.min_confidence)
+            completion = replace(completion, restraint=replace(completion.restraint, min_confidence=args.min_confidence))
+        config = PipelineConfig(completion=completion, progress=False)
         pipeline = Pipeline(config)
         t = time.perf_counter()
         run = pipeline.run(half)
         wall = time.perf_counter() - t
         scores = mesh_scores(run.mesh, gt, ref_points, input_points, run.completion.grid, bounds)
-        rows[f"{budget:g}"] = {"budget_s": budget, "wall_s": round(wall, 1), "fscore": scores["fscore"],
+        rows[f"{budget:g}"] = {"budget_s": budget, "wall_s": round(wall, 1),
+                               "adapt_s": round(run.timings.get("adapt", 0.0), 1),  # within the budget?
+                               "fscore": scores["fscore"],
                                "fscore_gain": scores["fscore"] - base["fscore"],
                                "completed_area_m2": scores["completed_area_m2"],
                                "completed_accuracy": scores["completed_accuracy"],

@@ -6,7 +6,7 @@ folder, or with ``--oracle`` the target itself: a perfect completion, which isol
 extraction alone costs) is meshed two ways:
 
 * ``tdf``: the predicted TDF at its iso-level of 1 voxel (the paper's extraction);
-* ``signed``: the zero level of :func:`viz.mesh.signed_completion_field` (the fused TSDF where the
+* ``signed``: the zero level of :func:`complete.meshing.signed_completion_field` (the fused TSDF where the
   input saw the surface, the TDF signed by free space elsewhere);
 
 beside the fused input's own mesh. Each mesh is scored against the complete mesh (the procedural
@@ -80,7 +80,9 @@ def main(argv=None) -> int:
     from complete.evaluation.scoring import complete_mesh, scene_config, surface_samples
     from complete.pipeline import PipelineConfig
     from complete.types import CompletionResult
-    from viz.mesh import MeshConfig, extract_completion_mesh, extract_mesh
+    from complete.config import CompletionConfig
+    from complete.meshing import extract_completion_mesh
+    from viz.mesh import extract_mesh
 
     split = read_split(args.split_dir)
     config = scene_config(split.manifest)
@@ -104,9 +106,8 @@ def main(argv=None) -> int:
         seconds = {}
         for surface in SURFACES:
             t = time.perf_counter()
-            cfg = MeshConfig(min_weight=base.min_weight, min_component_faces=base.min_component_faces,
-                             completion_surface=surface)
-            meshes[surface] = extract_completion_mesh(CompletionResult(tdf, labels.astype(np.uint8), grid), cfg)
+            meshes[surface] = extract_completion_mesh(CompletionResult(tdf, labels.astype(np.uint8), grid),
+                                                      CompletionConfig(surface=surface), base)
             seconds[surface] = time.perf_counter() - t
         row = {"scene": shard["file"]}
         for name, mesh in meshes.items():

@@ -78,7 +78,7 @@ def pipeline_grids_run(data: Path, voxel: float, max_depth: float) -> dict:
 
     t = time.perf_counter()
     config = PipelineConfig(fusion=FusionConfig(voxel_size=voxel, max_depth=max_depth), progress=False,
-                            complete=False)  # fusion and export alone, whether or not weights ship
+                            completion=None)  # fusion and export alone, whether or not weights ship
     result = Pipeline(config).run(load_frames(data))
     result.grids  # the dense export, timed into result.timings['export']
     return {"total": time.perf_counter() - t, "stages": dict(result.timings), "grid": list(result.grids.finest.shape)}
@@ -117,7 +117,7 @@ from complete.pipeline import Pipeline, PipelineConfig
 from reconstruct.readers import load_frames
 frames = load_frames({str(data)!r})
 frames.records = frames.records * {repeat}
-Pipeline(PipelineConfig(progress=False, complete=False)).run(frames).grids  # with the dense export
+Pipeline(PipelineConfig(progress=False, completion=None)).run(frames).grids  # with the dense export
 # VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the forking parent.
 print(int([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]) / 1024)
 """

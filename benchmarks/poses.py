@@ -16,16 +16,15 @@ On the real sequences in ``../shared/data``:
 * **TUM fr1/xyz pairs** (``tum_fr1xyz_pairs``, two pairs of consecutive 30 Hz frames): the relative
   pose of each pair against the motion-capture poses.
 
-Methods: ``ours`` (:func:`reconstruct.poses.estimate_trajectory`, the default
-:class:`~reconstruct.poses.TrackingConfig`; run 3 times on the HoloLens room, for the spread of its
-ATE), ``ours, no pose graph`` (the chained registrations alone), ``ours, no span edges`` (the pose
-graph without the edges to the frames 3 and 6 before each), ``ours, no keypoints`` (without
-the ORB candidates and checks, as the tracker was before them), and two anchors from Open3D: ``Open3D odometry``, frame-to-frame legacy RGB-D odometry
-(hybrid term, from the identity), which is what Open3D's reconstruction system
-(``make_fragments.py``) chains between consecutive frames before its pose graphs; and ``Open3D
-dense SLAM``, its frame-to-model tracker (:func:`open3d_slam`; 2 cm voxels and a 20 cm depth
-difference, the best on the HoloLens room of the settings tried: 7 cm gave 2.18 m ATE, 30 cm with
-3 cm voxels 2.51 m).
+Methods: ``ours`` (:func:`reconstruct.tracking.estimate_trajectory`, the default
+:class:`~reconstruct.tracking_config.TrackingConfig`; run 3 times on the HoloLens room, for the
+spread of its ATE), ``ours, no pose graph`` (the chained registrations alone), ``ours, no span
+edges`` (the pose graph without the span edges, ``TrackingConfig.span_edges``), ``ours, no
+keypoints`` (without the ORB candidates and checks), and two anchors from Open3D: ``Open3D
+odometry``, frame-to-frame legacy RGB-D odometry (hybrid term, from the identity), which is what
+Open3D's reconstruction system (``make_fragments.py``) chains between consecutive frames before
+its pose graphs; and ``Open3D dense SLAM``, its frame-to-model tracker (:func:`open3d_slam`; 2 cm
+voxels and a 20 cm depth difference).
 
     .venv/bin/python benchmarks/poses.py
 
@@ -113,7 +112,7 @@ def similarity_ate(estimate: np.ndarray, reference: np.ndarray) -> tuple[float, 
     """(scale, ATE RMSE in metres) after the similarity alignment (Umeyama 1991: rotation,
     translation and one scale) of the camera positions of ``estimate`` onto ``reference``. Its
     rotation is the rigid alignment's; the scale is the least-squares one for that rotation."""
-    from reconstruct.poses import align_rigid
+    from reconstruct.trajectory_metrics import align_rigid
 
     a, b = estimate[:, :3, 3], reference[:, :3, 3]
     ca, cb = a.mean(0), b.mean(0)
@@ -126,14 +125,16 @@ def fused_mesh(frames, poses):
     from complete.pipeline import Pipeline, PipelineConfig
 
     posed = [replace(f, pose=p) for f, p in zip(frames, poses)]
-    mesh = Pipeline(PipelineConfig(complete=False, grids=False)).run(posed).mesh
+    mesh = Pipeline(PipelineConfig(completion=None, grids=False)).run(posed).mesh
     return np.asarray(mesh.vertices), np.asarray(mesh.faces)
 
 
 def hololens(report: dict) -> None:
     from complete.evaluation.metrics import mesh_metrics
-    from reconstruct.poses import TrackingConfig, align_rigid, estimate_trajectory, trajectory_errors
     from reconstruct.readers import load_frames
+    from reconstruct.tracking import estimate_trajectory
+    from reconstruct.tracking_config import TrackingConfig
+    from reconstruct.trajectory_metrics import align_rigid, trajectory_errors
 
     seq = load_frames(DATA / "hololens2_000")
     frames = list(seq)
@@ -175,7 +176,8 @@ def virtual(report: dict, scenes: int) -> None:
     from complete.synth.datagen import scene_seed
     from complete.synth.scan import SCANS, scan_scene
     from complete.synth.scene import generate_scene
-    from reconstruct.poses import estimate_trajectory, trajectory_errors
+    from reconstruct.tracking import estimate_trajectory
+    from reconstruct.trajectory_metrics import trajectory_errors
 
     config = replace(SCANS["handheld"], pose_noise_m=0.0, pose_noise_deg=0.0)  # the true poses are the reference
     rows = {}
@@ -196,8 +198,8 @@ def virtual(report: dict, scenes: int) -> None:
 
 
 def tum_pairs(report: dict) -> None:
-    from reconstruct.poses import estimate_trajectory
     from reconstruct.readers import KINECT_DEFAULT, DecodeOptions, FrameRecord, decode_frame, tum_pose
+    from reconstruct.tracking import estimate_trajectory
     from reconstruct.types import Intrinsics
 
     root = DATA / "tum_fr1xyz_pairs"

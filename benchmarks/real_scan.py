@@ -43,13 +43,12 @@ THRESHOLD = 0.05
 
 
 def fuse(frames, voxel_size, weights=None, complete=False, surface="signed"):
+    from complete.config import CompletionConfig
     from complete.pipeline import Pipeline, PipelineConfig
     from reconstruct.fusion import FusionConfig
-    from viz.mesh import MeshConfig
 
-    mesh = MeshConfig(completion_surface=surface)
-    config = PipelineConfig(fusion=FusionConfig(voxel_size=voxel_size), complete=complete, weights=weights,
-                            mesh=mesh)
+    completion = CompletionConfig(weights=weights, surface=surface) if complete else None
+    config = PipelineConfig(fusion=FusionConfig(voxel_size=voxel_size), completion=completion)
     return Pipeline(config).run(frames)
 
 
@@ -63,18 +62,18 @@ def variants(run) -> dict:
     meshing the completed grid gives the observed surface alone), and ``--surface tdf``."""
     from dataclasses import replace
 
+    from complete.config import CompletionConfig
+    from complete.meshing import extract_completion_mesh, mesh_completion
     from complete.restraint import RestraintConfig, restrain
-    from viz.mesh import MeshConfig, extract_completion_mesh
 
     plain = replace(run.completion, allowed=None, confidence=None, unsure=None)
-    default = restrain(plain, run.config.restraint)
+    default = restrain(plain, run.config.completing.restraint)
+    unrestrained = CompletionConfig(restraint=RestraintConfig(min_confidence=0.0, below_floor=False, behind_voxels=0,
+                                                              wall_height=0.0))
     return {OURS[0]: run.mesh,
-            OURS[1]: extract_completion_mesh(restrain(plain, RestraintConfig(min_confidence=0.0, below_floor=False,
-                                                                             behind_voxels=0, wall_height=0.0)),
-                                             MeshConfig()),
-            OURS[2]: extract_completion_mesh(replace(default, allowed=np.zeros_like(default.allowed), unsure=None),
-                                             MeshConfig()),
-            OURS[3]: extract_completion_mesh(default, MeshConfig(completion_surface="tdf"))}
+            OURS[1]: mesh_completion(plain, unrestrained)[1],
+            OURS[2]: extract_completion_mesh(replace(default, allowed=np.zeros_like(default.allowed), unsure=None)),
+            OURS[3]: extract_completion_mesh(default, CompletionConfig(surface="tdf"))}
 
 
 def lookup(grid, source, values, fill):

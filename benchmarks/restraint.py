@@ -117,8 +117,9 @@ def base_counts(input_mesh, ref_vertices, ref_faces, ref_points, bounds):
 def sweep(pools: dict, completion, input_mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world, bounds):
     """Every threshold (and 'observed only') of one completed scan into ``pools``."""
     from complete.evaluation.scoring import surface_samples
+    from complete.config import CompletionConfig
+    from complete.meshing import extract_completion_mesh
     from complete.restraint import RestraintConfig, restrain
-    from viz.mesh import MeshConfig, extract_completion_mesh
 
     ref_points = surface_samples(ref_vertices, ref_faces, bounds, DENSITY, seed=1)
     base, missed = base_counts(input_mesh, ref_vertices, ref_faces, ref_points, bounds)
@@ -128,7 +129,7 @@ def sweep(pools: dict, completion, input_mesh, ref_vertices, ref_faces, ref_grid
         result = restrain(plain, cfg)
         if name == "observed only":
             result = replace(result, allowed=np.zeros_like(result.allowed), unsure=None)
-        mesh = extract_completion_mesh(result, MeshConfig())
+        mesh = extract_completion_mesh(result, CompletionConfig(restraint=cfg))
         score(pools.setdefault(str(name), Pool()), mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world,
               ref_points, missed, base, bounds)
 
@@ -151,7 +152,7 @@ def hololens(weights) -> dict:
 
 
 def split(split_dir: Path, scenes: int, weights) -> dict:
-    from complete.data.format import encode_scan, key
+    from complete.data.format import encode_levels, key
     from complete.data.splits import grid_bounds, level_grid, read_split
     from complete.evaluation.scoring import complete_mesh, scene_config
     from complete.network.hierarchy import ScanComplete
@@ -165,8 +166,7 @@ def split(split_dir: Path, scenes: int, weights) -> dict:
     pools: dict = {}
     for shard in data.shards[:scenes]:
         arrays = data.load(shard)
-        scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
-        results = model.complete_levels(scans)
+        results = model.complete_levels(encode_levels(arrays, range(model.levels)))
         levels = tuple(LevelPrediction(r.tdf, r.labels, level_grid(arrays, lv)) for lv, r in enumerate(results))
         completion = CompletionResult(results[0].tdf, results[0].labels, levels[0].grid, levels=levels)
         grid = levels[0].grid
@@ -225,6 +225,13 @@ def plot(doc: dict, path: Path) -> None:
     fig.savefig(path)
 
 
+def repo_path(path) -> str:
+    """``path`` as the results file records it: relative to the repository when it lies inside it
+    (the results pages name no machine's own paths), else as given."""
+    resolved = Path(path).resolve()
+    return resolved.relative_to(ROOT).as_posix() if resolved.is_relative_to(ROOT) else str(path)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--split-dir", type=Path, required=True, help="a validation split (never a test split)")
@@ -249,7 +256,8 @@ def main(argv=None) -> int:
         sets["HoloLens room"] = hololens(weights)
     sets[f"val split ({args.scenes} scenes)"] = split(args.split_dir, args.scenes, weights)
     digest = hashlib.sha256(b"".join((Path(weights) / f"level{lv}.safetensors").read_bytes() for lv in range(3)))
-    doc = {"weights": str(weights), "weights_sha256": digest.hexdigest(), "split": str(args.split_dir), "split_seed": manifest.get("seed"),
+    doc = {"weights": repo_path(weights), "weights_sha256": digest.hexdigest(), "split": repo_path(args.split_dir),
+           "split_seed": manifest.get("seed"),
            "scenes": args.scenes, "thresholds": list(THRESHOLDS), "threshold_m": THRESHOLD_M, "sets": sets,
            "chosen": choose(sets), "rule": RULE, "seconds": round(time.perf_counter() - t, 1),
            "machine": cpu_description()}

@@ -8,7 +8,8 @@ Every figure in the pages comes from ``benchmarks/results/*.json`` (and the sema
 ``benchmarks/results/paper_tables.md``, which ``benchmarks/paper_tables.py`` writes), or, for the
 model card, from the shipped weights' own ``complete/network/weights/cpu/level*.json``. Each page
 names the CPU its figures were measured on, from the file's ``machine`` entry, or says "CPU not
-recorded". Commit hashes and local paths in the files are left out.
+recorded". Commit hashes in the files are left out, and paths are named relative to the
+repository (:func:`data_path`).
 
 Besides the pages, two blocks in hand-written files are generated too, between the markers
 ``<!-- results_docs.py: NAME -->`` and ``<!-- /results_docs.py: NAME -->``: the headline table of
@@ -105,11 +106,18 @@ def image(name: str, alt: str) -> str:
 
 
 def data_path(path) -> str:
-    """A data folder without the machine's own prefix: ``../shared/data/NAME`` or the relative path."""
+    """A recorded path as the pages name it, relative to the repository: the shared data beside it
+    as ``../shared/data/NAME``, a path inside it from its root (``complete/network/weights/cpu``),
+    a relative path as recorded. Any other absolute path is a machine's own and is refused."""
     text = str(path)
     if "/shared/data/" in text:
         return "../shared/data/" + text.split("/shared/data/", 1)[1]
-    return text
+    if not Path(text).is_absolute():
+        return text
+    if Path(text).is_relative_to(REPO):
+        return Path(text).relative_to(REPO).as_posix()
+    raise ValueError(f"{text}: an absolute path outside the repository in a results file; the pages name "
+                     "paths relative to the repository, so the benchmark should record it that way")
 
 
 # -- completion speed ----------------------------------------------------------------------------
@@ -468,7 +476,7 @@ def data_folder(path: str) -> str:
 def poses_page(doc) -> str:
     body = [cpu_line(doc.get("machine")), "",
             "`benchmarks/poses.py`: camera poses estimated from the frames (`sc-reconstruct --poses estimate`, "
-            "`reconstruct/poses.py`) against the given ones. ATE: RMSE of the camera positions after the rigid "
+            "`reconstruct/tracking.py`) against the given ones. ATE: RMSE of the camera positions after the rigid "
             "alignment that minimises it; RPE: frame to frame, RMSE of the translation and mean rotation. The mesh "
             "fused with the estimated poses (aligned as for the ATE) is scored against the mesh fused with the "
             "given ones at 5 cm. Two anchors from Open3D: \"Open3D odometry\" chains Open3D's legacy RGB-D odometry "
@@ -697,7 +705,8 @@ def model_card_block(levels: list[dict], shipped, real, head: dict | None = None
                   + ", ".join(f"`{data_folder(d)}`" for d in h["data"])
                   + f" with the levels frozen, {h['epochs']} epochs, in {h['wall_time_s']:,.0f} s. The label rule below "
                   "applies to its logits."]
-    decode = next((lv.get("decode") for lv in levels if lv.get("decode")), None)
+    # the label rule: beside the head's logits (labels.json), else (or in older folders) in a level's JSON
+    decode = (head or {}).get("decode") or next((lv.get("decode") for lv in levels if lv.get("decode")), None)
     if decode:
         fit = decode["fit"]
         bias = [f"{CLASSES[i]} {b:+g}" for i, b in enumerate(decode["label_bias"]) if b]

@@ -89,7 +89,7 @@ def fused_unknown_share(frames) -> float:
     """Fused at 4.7 cm without completion: :func:`unknown_share` of the finest grid."""
     from complete.pipeline import Pipeline, PipelineConfig
 
-    return unknown_share(Pipeline(PipelineConfig(complete=False, progress=False)).run(frames).grids.finest.known)
+    return unknown_share(Pipeline(PipelineConfig(completion=None, progress=False)).run(frames).grids.finest.known)
 
 
 def real_sequences() -> dict:

@@ -18,10 +18,10 @@ unless a check beat them clearly (``AdaptConfig.min_gain``). Longer training is 
 for its own sake.
 
 Training stops before a step that would end past the deadline, leaving time for the check of its
-weights (the teacher's completion, the pairs, at most half of it, and the checks count against
-it; at least one pair is made, and one step when nothing is checked); the model it returns is a
-copy, the one passed in is left as it was. Everything stays in memory: an
-interrupted adaptation leaves nothing behind.
+weights (the teacher's completion, the pairs, at most ``AdaptConfig.pairs_share`` of it, and the
+checks count against it; at least one pair is made, and one step when nothing is checked), or
+after ``AdaptConfig.steps`` steps; the model it returns is a copy, the one passed in is left as
+it was. Everything stays in memory: an interrupted adaptation leaves nothing behind.
 """
 from __future__ import annotations
 
@@ -36,13 +36,18 @@ import numpy as np
 import torch
 
 from complete.data.datasets import RandomCrops
-from complete.data.format import encode_scan, key
+from complete.data.format import CROP_SIZES, key, level_members
+from complete.network.numerics import Numerics
 from complete.selfsup.pairs import PairConfig, SequenceFusion, fuse_subset, make_pairs, subset
-from complete.training.loss import encode_targets, gain_weights, level_loss
+from complete.training.loop import TrainedLevel, batch_targets, coarse_prediction, train_step
 from reconstruct.runtime.errors import InputError
 from semantics.class_weights import class_weights
 
 log = logging.getLogger(__name__)
+
+#: Crops the training stream indexes: more than any budget draws (:class:`RandomCrops` is a pure
+#: function of the sample index, so the length only bounds it).
+CROP_STREAM = 10 ** 9
 
 
 @dataclass(frozen=True)
@@ -51,18 +56,27 @@ class AdaptConfig:
 
     seconds: float = 60.0
     """Wall-clock budget, pair making included."""
+    steps: int | None = None
+    """Most training steps (None: the time budget alone). With a count, the weights are checked
+    every ``check_every`` of the steps and after the last, so that while the time budget lasts
+    what adaptation does does not depend on the machine's speed."""
     level: int = 0
     """The level fine-tuned (0: the finest, whose prediction is meshed)."""
     lr: float = 3e-5
     """Adam's learning rate (constant)."""
     batch: int = 2
     """Crops per step."""
-    crop: tuple[int, int, int] = (32, 64, 32)
+    crop: tuple[int, int, int] = CROP_SIZES[0]
     """Crop size, voxels (x, y, z; even)."""
+    object_bias: float = 0.0
+    """Share of the crops redrawn until they hold a non-structural object (the pairs' labels are
+    empty, so none is redrawn)."""
     self_feed: float = 0.5
     """Share of each batch fed its own predictions as the earlier voxel groups."""
     gain_weight: float = 3.0
     """Weight of the surface that a pair's input lacks, in the TDF loss."""
+    semantic_weight: float = 1.0
+    """Weight of the semantic cross entropy beside the TDF loss."""
     distill: float = 5.0
     """Weight, in the TDF loss, of the voxels the scan never observed, whose target is the
     unadapted network's completion of the whole scan; its labels are the semantic target
@@ -70,27 +84,45 @@ class AdaptConfig:
     0: those voxels are ignored and semantics are not trained (SG-NN's loss alone)."""
     pairs: PairConfig = field(default_factory=lambda: PairConfig(pairs=4))
     """How pairs are cut from the scan's frames."""
+    pairs_share: float = 0.5
+    """Most share of the budget spent on the teacher's completion and the pairs (at least one pair
+    is made)."""
     validate: int = 2
     """Held-out pairs that choose the weights returned (:class:`Validation`): the weights at each
     check, the unadapted ones first, are scored on them, and the best is kept if it beats the
     unadapted ones by ``min_gain``. 0: the weights of the last step are returned, unchecked."""
     validate_keep: float = 0.5
-    """Share of the scan's frames in a held-out pair's input (two runs of the trajectory)."""
+    """Share of the scan's frames in a held-out pair's input."""
+    validate_segments: int = 2
+    """Contiguous runs of the trajectory that a held-out pair's input fuses."""
     check_every: float = 0.125
-    """Share of the budget between two checks of the weights (at least twice a check's seconds)."""
+    """Share of the budget (of ``steps``, when given) between two checks of the weights."""
+    check_spacing: float = 2.0
+    """Two checks are at least this many times a check's seconds apart (checking then takes at
+    most a third of the training time)."""
+    last_check_steps: float = 2.0
+    """The weights are checked when fewer than this many steps and a check fit before the
+    deadline, so that the last weights trained are checked."""
+    step_smoothing: float = 0.2
+    """Weight of the last step in the running estimate of a step's seconds, which says whether
+    another step and its check fit before the deadline."""
     min_gain: float = 0.02
     """How much better than the unadapted weights (F-score on the held-out pairs, 0-1) the best
-    check must score to be returned. The score is noisy: on the HoloLens room, checks 1-2 points
-    above the unadapted weights completed the scan worse, those 4 or more points above better."""
+    check must score to be returned: the score of a few held-out pairs is noisy."""
     seed: int = 0
     """Seed of the crops."""
 
     def __post_init__(self):
         if not self.seconds > 0:
             raise InputError(f"adaptation needs a positive number of seconds, got {self.seconds}")
+        if self.steps is not None and self.steps < 1:
+            raise InputError(f"adaptation needs at least one step, or steps None (the time budget alone); got "
+                             f"{self.steps}")
         if self.validate < 0 or not 0 < self.validate_keep < 1 or not self.check_every > 0:
             raise InputError(f"validate must be >= 0, validate_keep in (0, 1) and check_every > 0; got "
                              f"{self.validate}, {self.validate_keep} and {self.check_every}")
+        if not 0 < self.pairs_share <= 1:
+            raise InputError(f"pairs_share must be in (0, 1], got {self.pairs_share}")
 
 
 @dataclass
@@ -124,21 +156,22 @@ class Validation:
 
     Each input fuses ``AdaptConfig.validate_keep`` of the scan's frames (pairs of indices the
     training pairs never use); a set of weights completes it as the pipeline completes a scan
-    (``restraint``, then the mesh of ``mesh_config``), and scores the F-score at 5 cm of that mesh
-    against the mesh of the whole scan's fusion, averaged over the pairs. The reference cannot
+    (:func:`complete.meshing.mesh_completion` with ``completion`` and ``mesh``), and scores the
+    F-score at 5 cm of that mesh against the mesh of the whole scan's fusion, averaged over the
+    pairs. The reference cannot
     confirm surface that the whole scan did not observe, as the user's complete room would: the
     score rewards completed surface where the scan saw it, and punishes it where the scan saw
     something else."""
 
     FIRST_PAIR = 1000  #: held-out pairs are subsets FIRST_PAIR, FIRST_PAIR + 1, ... of the scan
 
-    def __init__(self, seq: SequenceFusion, config: AdaptConfig, restraint=None, mesh_config=None):
+    def __init__(self, seq: SequenceFusion, config: AdaptConfig, completion=None, mesh=None):
         from complete.evaluation.scoring import surface_samples
         from reconstruct.distance import MeshDistance
         from viz.mesh import extract_mesh
 
-        self.restraint, self.mesh_config = restraint, mesh_config
-        held_out = replace(config.pairs, keep=config.validate_keep, segments=2)
+        self.completion, self.mesh = completion, mesh
+        held_out = replace(config.pairs, keep=config.validate_keep, segments=config.validate_segments)
         self.inputs = [fuse_subset(seq, subset(len(seq.frames), held_out, self.FIRST_PAIR + k))
                        for k in range(config.validate)]
         reference = extract_mesh(seq.target.levels[0])
@@ -150,29 +183,28 @@ class Validation:
     def score(self, model) -> float:
         """The mean F-score at 5 cm of ``model``'s completions of the held-out inputs."""
         from complete.evaluation.scoring import mesh_sums
-        from complete.restraint import RestraintConfig, restrain
-        from viz.mesh import extract_completion_mesh
+        from complete.meshing import mesh_completion
 
         if self.to_reference is None:  # the scan has no fused surface: nothing can be confirmed
             return 0.0
         scores = []
         for grids in self.inputs:
-            completion = restrain(model.complete(grids), self.restraint or RestraintConfig())
-            mesh = extract_completion_mesh(completion, self.mesh_config)
+            _, mesh = mesh_completion(model.complete(grids), self.completion, self.mesh)
             sums = mesh_sums(mesh.vertices, mesh.faces, lambda points: self.to_reference(points)[0],
                              self.reference_points, self.bounds)
             scores.append(sums.metrics()["fscore"])
         return float(np.mean(scores))
 
 
-def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None = None, restraint=None,
-          mesh_config=None):
+def adapt(model, seq: SequenceFusion, config: AdaptConfig, completion=None, mesh=None,
+          progress: bool | None = None):
     """A copy of ``model`` (a :class:`complete.network.hierarchy.ScanComplete` from level 0) with
     level ``config.level`` fine-tuned on pairs of ``seq`` for at most ``config.seconds``; and the
     :class:`AdaptReport`. With ``config.validate`` held-out pairs, the weights returned are those
     of the check that scored best on them (:class:`Validation`, whose completions are restrained
-    by ``restraint`` and meshed by ``mesh_config``, as the caller will): the unadapted ones when no
-    step improved on them."""
+    and meshed by ``completion``, a :class:`complete.config.CompletionConfig`, and ``mesh``, a
+    :class:`viz.mesh.MeshConfig`, as the caller will): the unadapted ones when no step improved
+    on them."""
     from tqdm import tqdm
 
     start = time.perf_counter()
@@ -183,33 +215,32 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
     level = config.level
     scenes, coarse = [], []
     teacher = None
+    chain = None  # the coarser levels, which condition the adapted one
+    if level + 1 < model.levels:
+        chain = copy.copy(model)
+        chain.nets, chain.first = model.nets[level + 1:], level + 1
     if config.distill > 0:  # the unadapted completion of the whole scan, the target where it saw nothing
         before = model.complete(seq.target).levels[level]
         teacher = {key(level, "teacher_tdf"): before.tdf.astype(np.float16),
                    key(level, "teacher_labels"): before.labels.astype(np.uint8)}
         report.labels = before.labels.astype(np.uint8)
     for _, _, arrays, _ in make_pairs(seq, config.pairs):
-        volumes = {k: v for k, v in arrays.items() if k.startswith(f"l{level}_")}
+        volumes = level_members(arrays, level)
         volumes["labeled"] = np.bool_(teacher is not None)
         volumes.update(teacher or {})
         scenes.append(volumes)
-        if level + 1 < model.levels:  # the coarser levels' prediction on this input, as inference makes it
-            scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")])
-                     for lv in range(level + 1, model.levels)]
-            chain = copy.copy(model)
-            chain.nets, chain.first = model.nets[level + 1:], level + 1
-            finest = chain.complete_levels(scans)[0]
-            coarse.append((finest.tdf.astype(np.float16), finest.labels))
+        if chain is not None:  # the coarser levels' prediction on this input, as inference makes it
+            coarse.append(coarse_prediction(chain, arrays))
         report.pairs += 1
         per_pair = (time.perf_counter() - start) / report.pairs
-        if time.perf_counter() + per_pair > start + 0.5 * config.seconds:
-            break  # at most half the budget on pairs
+        if time.perf_counter() + per_pair > start + config.pairs_share * config.seconds:
+            break
     report.seconds_pairs = time.perf_counter() - start
     validation, best = None, None
     check_cost = 0.0  # one check's seconds
     if config.validate > 0:
         t = time.perf_counter()
-        validation = Validation(seq, config, restraint, mesh_config)
+        validation = Validation(seq, config, completion, mesh)
         t_score = time.perf_counter()
         unadapted = validation.score(model)
         best = (unadapted, 0, None)  # (score, step, weights) of the best check after training
@@ -223,28 +254,36 @@ def adapt(model, seq: SequenceFusion, config: AdaptConfig, progress: bool | None
     net.train()
     device = next(net.parameters()).device
     optimizer = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=config.lr)
+    trained = TrainedLevel(net, net, optimizer, Numerics("fp32"), None)
     weights = torch.from_numpy(class_weights()).to(device)
-    crops = RandomCrops(scenes, level, config.crop, 10 ** 9, config.seed, coarse=coarse or None, object_bias=0.0,
-                        coarsest=level + 1 >= model.levels)
-    k = round(config.self_feed * config.batch)
+    crops = RandomCrops(scenes, level, config.crop, CROP_STREAM, config.seed, coarse=coarse or None,
+                        object_bias=config.object_bias, coarsest=chain is None)
     bar = tqdm(total=round(max(0.0, deadline - time.perf_counter())), desc="adapt", unit="s", file=sys.stderr,
                leave=False, disable=not sys.stderr.isatty() if progress is None else not progress)
     t_train = time.perf_counter()
-    every = max(config.check_every * config.seconds, 2 * check_cost)  # checks take at most a third of the time
+    every = max(config.check_every * config.seconds, config.check_spacing * check_cost)
+    every_steps = max(1, round(config.check_every * config.steps)) if config.steps is not None else None
     last_check, per_step = t_train, 0.0
     # a step that would overrun is not begun, nor one that leaves no time to check the weights it makes;
     # without checks, one step is made whatever the budget
-    while (report.steps == 0 and validation is None) or time.perf_counter() + per_step + check_cost < deadline:
+    while (config.steps is None or report.steps < config.steps) and (
+            (report.steps == 0 and validation is None) or time.perf_counter() + per_step + check_cost < deadline):
         t = time.perf_counter()
         samples = [crops[report.steps * config.batch + j] for j in range(config.batch)]
         batch = {name: torch.stack([s[name] for s in samples]).to(device) for name in samples[0]}
-        loss = _step(net, optimizer, batch, weights, k, config)
+        loss = _step(trained, batch, weights, device, config)
         report.losses.append(loss)
         report.steps += 1
-        per_step = 0.8 * per_step + 0.2 * (time.perf_counter() - t) if report.steps > 1 else time.perf_counter() - t
+        seconds = time.perf_counter() - t
+        a = config.step_smoothing if report.steps > 1 else 1.0
+        per_step = (1 - a) * per_step + a * seconds
         now = time.perf_counter()
-        last_chance = now + 2 * per_step + check_cost >= deadline
-        if validation is not None and (now - last_check >= every or last_chance):
+        last_chance = now + config.last_check_steps * per_step + check_cost >= deadline
+        if every_steps is None:
+            due = now - last_check >= every
+        else:
+            due = report.steps % every_steps == 0 or report.steps == config.steps
+        if validation is not None and (due or last_chance):
             t = time.perf_counter()
             score = validation.score(_with_level(model, level, copy.deepcopy(net).eval()))
             report.checks.append({"step": report.steps, "fscore": round(score, 4)})
@@ -277,8 +316,7 @@ def keep_labels(completion, report: AdaptReport):
     """The adapted ``completion`` of the scan with the unadapted weights' labels wherever they
     name a class (the adapted ones only where those are empty): pairs carry no labels, so what
     adaptation changes in them is not learned from the scan, and what the procedural data taught
-    stays (on the HoloLens room adaptation turned a sofa's furniture into objects). Returned as
-    it was when the unadapted weights were kept, or without a teacher."""
+    stays. Returned as it was when the unadapted weights were kept, or without a teacher."""
     if report.labels is None or report.chosen_step == 0 or report.labels.shape != completion.labels.shape:
         return completion
     labels = np.where(report.labels > 0, report.labels, completion.labels).astype(completion.labels.dtype)
@@ -303,8 +341,7 @@ def targets(batch: dict, gain_weight: float, distill: float) -> tuple:
     :func:`complete.training.loss.level_loss`: the scan's fusion where it observed, the surface
     the input lacks weighted ``gain_weight``; with a teacher in the batch, its TDF where the scan
     observed nothing (weighted ``distill``) and its labels everywhere, every voxel counted."""
-    tdf, labels, known, labeled = batch["target_tdf"], batch["target_labels"], batch["target_known"], batch["labeled"]
-    geo_weight = gain_weights(tdf, batch["input"], gain_weight)
+    tdf, labels, known, labeled, geo_weight = batch_targets(batch, gain_weight)
     if "teacher_tdf" not in batch:
         return tdf, labels, known, labeled, geo_weight
     unseen = ~known
@@ -313,22 +350,14 @@ def targets(batch: dict, gain_weight: float, distill: float) -> tuple:
             torch.ones_like(known), torch.ones_like(labeled), torch.where(unseen, torch.full_like(base, distill), base))
 
 
-def _step(net, optimizer, batch: dict, weights, k: int, config: AdaptConfig) -> float:
-    """One step on a batch of pair crops (:func:`targets`): earlier groups fed the TDF target and
-    the network's own classes (the first ``k`` samples: its own predictions entirely)."""
-    coarse = batch.get("coarse")
-    tdf, labels, known, labeled, geo_weight = targets(batch, config.gain_weight, config.distill)
-    with torch.no_grad():
-        own = net.own_predictions(batch["input"], coarse)
-    prev = encode_targets(tdf, labels)
-    prev[:, 1:] = own[:, 1:]
-    prev[:k] = own[:k]
-    out = net(batch["input"], coarse, prev)
-    loss, _ = level_loss(net, out, tdf, labels, weights, 1.0, known, labeled, geo_weight)
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    optimizer.step()
-    return float(loss.detach())
+def _step(trained: TrainedLevel, batch: dict, weights, device, config: AdaptConfig) -> float:
+    """One step on a batch of pair crops, as training takes one
+    (:func:`complete.training.loop.train_step`), against :func:`targets`: the earlier groups are
+    fed the TDF target and the network's own classes (the first ``self_feed`` share of the batch:
+    its own predictions entirely). Returns the loss."""
+    step = train_step(config, trained, batch, weights, device, config.lr,
+                      targets=targets(batch, config.gain_weight, config.distill), own_classes="all")
+    return step["loss"]
 
 
 def scan_pairs(frames: Sequence, grids, fusion_config, bounds) -> SequenceFusion:

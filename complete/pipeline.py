@@ -13,18 +13,17 @@
    asks for them: the completion stage, :meth:`PipelineResult.save_grids`, or
    :attr:`PipelineResult.grids`;
 4. complete: the pluggable completion stage: the ``completer`` given to :class:`Pipeline`, else
-   the ScanComplete network of ``PipelineConfig.weights``, else the weights that ship with the
-   package (:mod:`complete.network.shipped`), unless ``PipelineConfig.complete`` is False. The weights
-   are loaded before any frame is read. Without shipped weights (an emptied folder), a default
-   run logs one warning and reconstructs only;
-5. mesh: marching cubes, written back in the input's world frame: on the completed grid
-   (:func:`viz.mesh.extract_completion_mesh`: labels, observed flags and colours per vertex),
-   or else straight on the finest level's sparse blocks (:func:`viz.mesh.extract_block_mesh`).
+   the ScanComplete network of ``PipelineConfig.completion`` (:class:`complete.config.CompletionConfig`:
+   its weights, else the weights that ship with the package, :mod:`complete.network.shipped`),
+   unless ``PipelineConfig.completion`` is None. The weights are loaded before any frame is read.
+   Without shipped weights (an emptied folder), a default run logs one warning and reconstructs only;
+5. mesh: marching cubes, written back in the input's world frame: on the completed grid,
+   restrained (:func:`complete.meshing.mesh_completion`: labels, observed flags and colours per
+   vertex), or else straight on the finest level's sparse blocks (:func:`viz.mesh.extract_block_mesh`).
 
-A mesh-only run never builds the dense grids: for the HoloLens room at 2 cm, the finest is a
-40M-voxel box (500 MB) of which 5M voxels were fused. With ``grids=False`` (what ``sc-reconstruct``
-does unless ``--save-grids`` asks for them) it does not fuse the coarser levels or carve free space
-either; the mesh is the same, since it comes from the finest level's blocks alone.
+A mesh-only run never builds the dense grids. With ``grids=False`` it does not fuse the coarser
+levels or carve free space either; the mesh is the same, since it comes from the finest level's
+blocks alone.
 """
 from __future__ import annotations
 
@@ -35,51 +34,50 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from complete.restraint import RestraintConfig, restrain
+from complete.config import CompletionConfig
 from reconstruct.frame_warnings import FrameWarnings
 from reconstruct.fusion import FusionConfig, TSDFFusion
 from reconstruct.gravity import Alignment, estimate_alignment
-from reconstruct.poses import POSE_SOURCES, TrackingConfig, Trajectory, estimate_trajectory, with_trajectory
+from reconstruct.tracking import estimate_trajectory
+from reconstruct.tracking_config import TrackingConfig
+from reconstruct.trajectory import Trajectory, with_trajectory
 from reconstruct.grid_files import save_grid
 from reconstruct.resources import MemoryEstimate, check_memory, estimate_memory
 from reconstruct.runtime.errors import CheckpointError, InputError
 from reconstruct.runtime.outputs import make_output_folder, outputs_together, write_json
 from reconstruct.types import GridHierarchy, RGBDFrame
-
-if TYPE_CHECKING:  # viz imports scikit-image and trimesh: only for the annotation
-    from viz.mesh import MeshConfig
+from viz.mesh import MeshConfig
 
 log = logging.getLogger(__name__)
 
 #: What a default run logs, once, while no weights ship with the package (%s: the folder).
 NO_SHIPPED_WEIGHTS = ("no ScanComplete weights ship with this installation (%s holds none), so the scan is "
-                      "reconstructed without completion; give weights with PipelineConfig(weights=DIR) or "
+                      "reconstructed without completion; give weights with CompletionConfig(weights=DIR), or "
                       "sc-reconstruct --weights DIR")
 
 
-@dataclass
+@dataclass(frozen=True)
 class PipelineConfig:
-    """Everything that decides a run's result; saved next to its outputs."""
+    """Everything that decides a run's result; saved next to its outputs. Every field is checked
+    when the config is made, and every combination against the completer (there is none while no
+    weights ship) by :meth:`Pipeline.check`, before any frame is read."""
 
     fusion: FusionConfig = field(default_factory=FusionConfig)
     """TSDF fusion and grid export."""
-    poses: str = "file"
-    """Camera poses: 'file', the frames' own (the layout's pose files); 'estimate', tracked from the
-    frames' colour and depth before the survey (:mod:`reconstruct.poses`; frames that cannot be
-    tracked are dropped)."""
-    tracking: TrackingConfig = field(default_factory=TrackingConfig)
-    """How poses are estimated with ``poses='estimate'`` (its ``max_depth`` follows the fusion's)."""
+    tracking: TrackingConfig | None = None
+    """Camera poses: None, the frames' own (the layout's pose files); a :class:`TrackingConfig`,
+    tracked from the frames' colour and depth before the survey (frames that cannot be tracked
+    are dropped; its ``max_depth`` follows the fusion's)."""
     gravity: tuple[float, float, float] | None = None
     """Known gravity direction in the input's world frame (pointing down); estimated if None."""
     mesh_frame: str = "world"
     """Frame of the output mesh: 'world' (the input's) or 'aligned' (gravity-aligned, floor at y = 0)."""
     align_walls: bool = True
     """Turn the aligned frame about up so the dominant walls face the grid's x and z axes."""
-    mesh: "MeshConfig" = field(default_factory=lambda: _mesh_config())
+    mesh: MeshConfig = field(default_factory=MeshConfig)
     """Display mesh extraction."""
     survey_frames: int = 24
     """Frames (spread over the scan, depth only) fused to find the gravity-aligned frame."""
@@ -90,21 +88,30 @@ class PipelineConfig:
     grids: bool = True
     """Fuse every hierarchy level and carve free space, so that the result can export
     ScanComplete's grids (completion needs them). False fuses the finest level alone: the same
-    mesh, faster, and no grids (reading ``PipelineResult.grids`` then raises); a run that completes refuses it."""
-    complete: bool = True
-    """Complete the scan with the ScanComplete network (the weights of ``weights``); False
-    reconstructs only. A ``completer`` given to :class:`Pipeline` is used whatever this says."""
-    restraint: RestraintConfig = field(default_factory=RestraintConfig)
-    """Where completed surface may stand: not below the scan's floor, not just behind observed
-    surfaces, only where the network is confident (:mod:`complete.restraint`)."""
-    weights: str | None = None
-    """Folder of ScanComplete weights (``level0-2.safetensors`` + ``.json``, as ``sc-train``
-    writes); None: those that ship with the package (``complete.network.shipped.SHIPPED``). Missing,
-    truncated or mismatched weights raise :class:`CheckpointError` before any frame is read."""
-    adapt: float = 0.0
-    """Seconds of per-scan adaptation before completing: the network fine-tuned on pairs cut from
-    this scan's own frames (:mod:`complete.adapt`); 0: none. Only a ScanComplete
-    completer adapts."""
+    mesh, faster, and no grids (reading ``PipelineResult.grids`` then raises); a run that
+    completes refuses it."""
+    completion: CompletionConfig | None = field(default_factory=CompletionConfig)
+    """How the scan is completed (:class:`complete.config.CompletionConfig`: weights, device,
+    adaptation, restraint, meshing); None reconstructs only. A ``completer`` given to
+    :class:`Pipeline` is used whatever this says, with this config's restraint and meshing (the
+    defaults when None)."""
+
+    def __post_init__(self):
+        if self.tracking is not None and not isinstance(self.tracking, TrackingConfig):
+            raise InputError(f"tracking must be a TrackingConfig or None, got {self.tracking!r}")
+        if self.mesh_frame not in ("world", "aligned"):
+            raise InputError(f"mesh_frame must be 'world' or 'aligned', got {self.mesh_frame!r}")
+        if self.completion is not None and not isinstance(self.completion, CompletionConfig):
+            raise InputError(f"completion must be a CompletionConfig or None, got {self.completion!r}")
+        if self.survey_frames < 1 or not self.survey_voxel_size > 0:
+            raise InputError(f"survey_frames must be >= 1 and survey_voxel_size > 0, got {self.survey_frames} "
+                             f"and {self.survey_voxel_size}")
+
+    @property
+    def completing(self) -> CompletionConfig:
+        """The completion's settings: ``completion``, or the defaults when it is None (what a
+        completer given to :class:`Pipeline` is restrained and meshed by)."""
+        return self.completion if self.completion is not None else CompletionConfig()
 
 
 @dataclass(frozen=True)
@@ -137,7 +144,7 @@ class PipelineResult:
     completion: object | None = None  #: complete.CompletionResult, when a completer ran
     _grids: GridHierarchy | None = field(default=None, repr=False)
     weights: str | None = None  #: the folder of the network's weights, when a ScanComplete model completed
-    adaptation: dict | None = None  #: what per-scan adaptation did (``PipelineConfig.adapt``), when it ran
+    adaptation: dict | None = None  #: what per-scan adaptation did (``CompletionConfig.adapt``), when it ran
     trajectory: Trajectory | None = None  #: the camera poses fused (given or estimated), one per frame kept
 
     @property
@@ -194,7 +201,7 @@ class PipelineResult:
         loaded ScanComplete model), the surface that was meshed, and seconds per predicted level
         (``level0`` the finest; empty when the completer reports no levels)."""
         levels = getattr(self.completion, "levels", ())
-        return {"weights": self.weights, "surface": self.config.mesh.completion_surface,
+        return {"weights": self.weights, "surface": self.config.completing.surface,
                 "seconds_per_level": {f"level{i}": round(float(lv.seconds), 3) for i, lv in enumerate(levels)}}
 
     def summary(self, stats: dict | None = None) -> str:
@@ -248,7 +255,7 @@ class PipelineResult:
         """The one save path, of :meth:`save` and ``sc-reconstruct``: the grids into
         ``grids_folder`` (when given), the mesh at ``mesh_path``, the snapshot (a ``(path, (H, W, 3)
         uint8 image)`` pair, when given), the camera poses fused at ``poses_path`` (when given;
-        :func:`reconstruct.poses.write_trajectory`), then :meth:`record` at ``json_path``; returns
+        :func:`reconstruct.trajectory.write_trajectory`), then :meth:`record` at ``json_path``; returns
         that record.
 
         Each file is written under a temporary name, and they are renamed together once all are
@@ -270,7 +277,7 @@ class PipelineResult:
 
                     write_png(snapshot[1], snapshot[0])
                 if poses_path is not None:
-                    from reconstruct.poses import write_trajectory
+                    from reconstruct.trajectory import write_trajectory
 
                     if self.trajectory is None:
                         raise InputError("this run recorded no camera poses to write")
@@ -311,7 +318,7 @@ class Pipeline:
 
     def __init__(self, config: PipelineConfig | None = None, completer=None):
         self.config = config or PipelineConfig()
-        self.adaptation: dict | None = None  #: what the last run's adaptation did (PipelineConfig.adapt)
+        self.adaptation: dict | None = None  #: what the last run's adaptation did (CompletionConfig.adapt)
         self._completer = completer
         self._loaded = completer is not None
 
@@ -407,7 +414,7 @@ class Pipeline:
         warnings.clear()
         timings: dict[str, float] = {}
         given = len(frames)
-        if cfg.poses == "estimate":
+        if cfg.tracking is not None:
             with _timed(timings, "poses"):
                 trajectory = estimate_trajectory(frames, replace(cfg.tracking, max_depth=cfg.fusion.max_depth),
                                                  warnings, progress=_show_progress(cfg.progress))
@@ -415,7 +422,7 @@ class Pipeline:
         elif not getattr(frames, "has_poses", True):
             missing = next(r.depth_path for r in frames.records if r.pose is None)
             raise InputError(f"{missing}: has no camera pose in its layout; estimate the poses from the frames "
-                             f"(PipelineConfig(poses='estimate'), sc-reconstruct --poses estimate)")
+                             f"(PipelineConfig(tracking=TrackingConfig()))")
         else:
             trajectory = Trajectory.given(frames)
         with _timed(timings, "survey"):
@@ -436,52 +443,52 @@ class Pipeline:
         weights = getattr(self.completer, "source", None) if meshed.completion is not None else None
         return PipelineResult(meshed.mesh, survey.alignment, timings, fusion.frames_fused, cfg,
                               meshed.fused_voxels, export, meshed.completion, meshed.grids, weights,
-                              self.adaptation if cfg.adapt > 0 else None, trajectory)
+                              self.adaptation if self._adapts() else None, trajectory)
 
     def check(self) -> None:
         """Loads the completer (:attr:`completer`) and checks the configuration against it: what
-        :meth:`run` does before it reads any frame."""
+        :meth:`run` does before it reads any frame (the configuration checks itself when made)."""
         cfg = self.config
-        if cfg.poses not in POSE_SOURCES:
-            raise InputError(f"poses must be one of {', '.join(POSE_SOURCES)}, got {cfg.poses!r}")
-        if cfg.mesh_frame not in ("world", "aligned"):
-            raise InputError(f"mesh_frame must be 'world' or 'aligned', got {cfg.mesh_frame!r}")
-        completing = self.completer is not None
-        if completing and not cfg.grids:
+        completer = self.completer
+        if completer is not None and not cfg.grids:
             raise InputError("completion reads the fused grids: PipelineConfig.grids must be True to complete "
-                             "(or complete=False, and no completer, to fuse the finest level alone)")
-        if cfg.mesh.color == "semantic" and not completing:
+                             "(or completion=None, and no completer, to fuse the finest level alone)")
+        if cfg.mesh.color == "semantic" and completer is None:
             raise InputError("mesh color 'semantic' colours the mesh by the completion's labels, but this run does not "
                              "complete (completion is off, or no weights ship with this installation); use color 'rgb'")
+        if self._adapts() and not hasattr(completer, "nets"):
+            raise InputError("adaptation (CompletionConfig.adapt) fine-tunes the ScanComplete network, but the "
+                             f"completer is {'none' if completer is None else type(completer).__name__}")
+
+    def _adapts(self) -> bool:
+        return self.config.completion is not None and self.config.completion.adapt is not None
 
     def _complete(self, fusion: TSDFFusion, alignment: Alignment, timings: dict, frames=()) -> _Meshed:
-        """Export, adaptation (``PipelineConfig.adapt``), completion, and the mesh of the completed grid."""
-        from viz.mesh import extract_completion_mesh
+        """Export, adaptation (``CompletionConfig.adapt``), completion, and the mesh of the completed grid."""
+        from complete.meshing import mesh_completion
 
+        settings = self.config.completing
         fused_voxels = fusion.fused_voxels(0)
         with _timed(timings, "export"):
             grids = fusion.export()
         completer = self.completer
-        if self.config.adapt > 0:
-            from complete.adapt import AdaptConfig, adapt, scan_pairs
+        if self._adapts():
+            from complete.adapt import adapt, scan_pairs
 
-            if not hasattr(completer, "nets"):
-                raise InputError("adapt needs the ScanComplete network as the completer")
             with _timed(timings, "adapt"):
                 seq = scan_pairs(frames, grids, fusion.config, fusion.export_bounds())
-                completer, report = adapt(completer, seq, AdaptConfig(seconds=self.config.adapt),
-                                          progress=_show_progress(self.config.progress),
-                                          restraint=self.config.restraint, mesh_config=self.config.mesh)
+                completer, report = adapt(completer, seq, settings.adapt, settings, self.config.mesh,
+                                          progress=_show_progress(self.config.progress))
             self.adaptation = report.as_dict()
         with _timed(timings, "complete"):
             completion = completer.complete(grids)
-            if self.config.adapt > 0:
+            if self._adapts():
                 from complete.adapt import keep_labels
 
                 completion = keep_labels(completion, report)
-            completion = restrain(completion, self.config.restraint)
         with _timed(timings, "mesh"):
-            mesh = self._in_mesh_frame(extract_completion_mesh(completion, self.config.mesh), alignment)
+            completion, mesh = mesh_completion(completion, settings, self.config.mesh)
+            mesh = self._in_mesh_frame(mesh, alignment)
         return _Meshed(mesh, fused_voxels, grids, completion)
 
     def _mesh_blocks(self, fusion: TSDFFusion, alignment: Alignment, timings: dict) -> _Meshed:
@@ -508,22 +515,23 @@ def _timed(timings: dict[str, float], stage: str):
 
 
 def load_completer(config: PipelineConfig):
-    """The ScanComplete network that ``config`` asks for: None with ``complete=False``; the weights
-    in ``config.weights``, else the shipped ones (:func:`complete.network.shipped.shipped_weights`), on
-    ``config.fusion.device``. While none ship, it logs :data:`NO_SHIPPED_WEIGHTS` once and returns
-    None. Weights that are missing, truncated or of another format or architecture raise
+    """The ScanComplete network that ``config`` asks for: None with ``completion=None``; the weights
+    in ``config.completion.weights``, else the shipped ones (:func:`complete.network.shipped.shipped_weights`),
+    on ``config.completion.device``. While none ship, it logs :data:`NO_SHIPPED_WEIGHTS` once and
+    returns None. Weights that are missing, truncated or of another format or architecture raise
     :class:`CheckpointError` in one line; so do weights without the finest level."""
-    if not config.complete:
+    completion = config.completion
+    if completion is None:
         return None
     from complete.network.shipped import SHIPPED, shipped_weights
 
-    path = config.weights if config.weights is not None else shipped_weights()
+    path = completion.weights if completion.weights is not None else shipped_weights()
     if path is None:
         log.warning(NO_SHIPPED_WEIGHTS, SHIPPED)
         return None
     from complete.network.hierarchy import ScanComplete
 
-    model = ScanComplete.load(path, device=config.fusion.device)
+    model = ScanComplete.load(path, device=completion.device)
     if model.first != 0:
         raise CheckpointError(f"{path}: holds levels {model.first}..{model.first + model.levels - 1}; completing "
                               f"a scan needs level 0 (the finest) and the coarser ones")
@@ -543,12 +551,6 @@ def _as_sequence(frames: Iterable[RGBDFrame]) -> Sequence[RGBDFrame]:
 
 def _show_progress(setting: bool | None) -> bool:
     return sys.stderr.isatty() if setting is None else setting
-
-
-def _mesh_config():
-    from viz.mesh import MeshConfig
-
-    return MeshConfig()
 
 
 def _reasons(warnings: FrameWarnings) -> str:

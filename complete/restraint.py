@@ -3,7 +3,7 @@
 The network completes every unobserved voxel; a person completing a real scan wants only the
 surfaces that the scan implies. :func:`restrain` marks, on the finest grid, the voxels where
 completed surface may stand (:attr:`complete.types.CompletionResult.allowed`); meshing
-(:func:`viz.mesh.extract_completion_mesh`) drops the completed faces elsewhere. Observed surface
+(:func:`complete.meshing.extract_completion_mesh`) drops the completed faces elsewhere. Observed surface
 is never touched, and observed free space holds no completed surface already (the signed
 extraction follows the fused TSDF there). The rules (:class:`RestraintConfig`):
 
@@ -19,9 +19,7 @@ extraction follows the fused TSDF there). The rules (:class:`RestraintConfig`):
 * **confidence**: nothing where the prediction is unsure of its surface
   (:func:`surface_confidence` below ``min_confidence``, by cells, closed: :func:`sure_cells`). A deterministic TDF head that cannot
   decide hedges between surface and empty: its TDF stays between 1 and 2 voxels where a sharp
-  prediction reaches 0, and the next coarser level disagrees. On the HoloLens room, completed
-  vertices whose voxel's predicted TDF is below 0.25 voxels lie within 5 cm of the whole scan's
-  mesh three times as often as those above 1.5.
+  prediction reaches 0, and the next coarser level disagrees.
 
 Grid axes: x, y, z with y up (the pipeline's gravity-aligned frame); voxel units.
 """
@@ -31,7 +29,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 from reconstruct.types import VoxelGrid
 
 
@@ -40,9 +38,8 @@ class RestraintConfig:
     """Where completed surface may stand (see the module docstring)."""
 
     min_confidence: float = 0.8
-    """Completed surface is kept where :func:`surface_confidence` is at least this (0: everywhere).
-    The default was chosen for the shipped weights on the HoloLens room and a validation split
-    (``benchmarks/restraint.py``; ``docs/results/restraint.md``)."""
+    """Completed surface is kept where :func:`surface_confidence` is at least this (0: everywhere;
+    how the default is chosen: ``benchmarks/restraint.py``)."""
     below_floor: bool = True
     """No completed surface below the scan's floor (:func:`floor_level`)."""
     floor_margin: float = 1.0
@@ -56,7 +53,7 @@ class RestraintConfig:
 
     def __post_init__(self):
         if not 0.0 <= self.min_confidence <= 1.0:
-            raise InputError(f"min_confidence must be in [0, 1], got {self.min_confidence}")
+            raise SettingError(f"{{}} must be in [0, 1], got {self.min_confidence}", "min_confidence")
         if self.behind_voxels < 0 or self.floor_margin < 0 or self.wall_height < 0:
             raise InputError(f"behind_voxels, floor_margin and wall_height must be at least 0, got "
                              f"{self.behind_voxels}, {self.floor_margin} and {self.wall_height}")

@@ -1,6 +1,7 @@
 """The completion stage's interface: what the pipeline hands a completer and gets back.
 
-``complete/`` never imports Open3D or pyrender, so it can be trained and tested without them.
+It needs numpy alone; the network, its data and its training import neither Open3D nor pyrender
+(setup.cfg's import contracts), so they train and test without them.
 """
 from __future__ import annotations
 
@@ -45,7 +46,7 @@ class CompletionResult:
     allowed: np.ndarray | None = None
     #: (X, Y, Z) bool voxels that ``allowed`` bars by the confidence rule alone (set by
     #: :func:`~complete.restraint.restrain`), or None. Meshing keeps the completed faces there that
-    #: fill a small hole in the surface it keeps (``viz.mesh.MeshConfig.max_hole_voxels``).
+    #: fill a small hole in the surface it keeps (``complete.config.CompletionConfig.max_hole_voxels``).
     unsure: np.ndarray | None = None
 
     def __post_init__(self):

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reconstruct.frame_warnings import FrameWarnings, note
-from reconstruct.runtime.errors import DependencyError, InputError
+from reconstruct.runtime.errors import DependencyError, InputError, SettingError
 from reconstruct.types import TRUNCATION_VOXELS, BlockGrid, GridHierarchy, RGBDFrame, VoxelGrid
 
 log = logging.getLogger(__name__)
@@ -67,11 +67,11 @@ class FusionConfig:
 
     def __post_init__(self):
         if not 0.002 <= self.voxel_size <= 1.0:
-            raise InputError(f"voxel_size must be between 0.002 and 1 m, got {self.voxel_size}")
+            raise SettingError(f"{{}} must be between 0.002 and 1 m, got {self.voxel_size}", "voxel_size")
         if not 1 <= self.levels <= 5:
-            raise InputError(f"levels must be 1-5, got {self.levels}")
+            raise SettingError(f"{{}} must be 1-5, got {self.levels}", "levels")
         if not 0 < self.max_depth < np.inf:
-            raise InputError(f"max_depth must be a positive number of metres, got {self.max_depth}")
+            raise SettingError(f"{{}} must be a positive number of metres, got {self.max_depth}", "max_depth")
 
     def level_voxel_size(self, level: int) -> float:
         return self.voxel_size * 2 ** level

@@ -3,8 +3,9 @@
     sc-calibrate --weights RUN --split-dir VALDIR [VALDIR ...] [--max-scenes N]
         [--head-data TRAINDIR [TRAINDIR ...] [--head-scenes N]]
 
-writes the per-class bias, and the validation figures before and after, into ``RUN/level0.json``
-(``decode``; the safetensors are unchanged): :mod:`complete.training.calibrate`. With
+writes the per-class bias, and the validation figures before and after, beside the logits it
+applies to (``decode``: ``RUN/labels.json`` with a label head, else ``RUN/level0.json``; the
+safetensors are unchanged): :mod:`complete.training.calibrate`. With
 ``--head-data``, it first trains the label head on those training splits
 (``RUN/labels.safetensors``: :mod:`complete.training.labels`), then fits the bias on its logits.
 """
@@ -20,7 +21,8 @@ from reconstruct.runtime.commands import run_command
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sc-calibrate",
                                 description="Fit the label decision rule (a per-class bias on the logits) of a "
-                                            "set of weights on a validation split, and write it into its level0.json.")
+                                            "set of weights on a validation split, and write it beside them (labels.json "
+                                            "with a label head, else level0.json).")
     p.add_argument("--weights", required=True, type=Path, metavar="RUN", help="a folder of level0-2 weights")
     p.add_argument("--split-dir", required=True, type=Path, nargs="+", metavar="VALDIR",
                    help="validation splits (sc-datagen), their voxels pooled; a test split is refused")
@@ -42,12 +44,15 @@ def run(args) -> int:
         print(f"sc-calibrate: label head trained on {info['voxels']} visible voxels of {info['scenes']} training "
               f"scenes in {info['wall_time_s']:.0f} s; written to {Path(args.weights) / 'labels.safetensors'}",
               file=sys.stderr)
+    from complete.network.labels import label_rule
+
     record = calibrate(args.weights, args.split_dir, args.max_scenes)
     fit = record["fit"]
+    _, written = label_rule(args.weights)
     print(f"sc-calibrate: class-average accuracy on {fit['voxels']} visible voxels of {fit['scenes']} val "
           f"scenes {100 * fit['class_avg_accuracy_before']:.1f}% -> {100 * fit['class_avg_accuracy_after']:.1f}%, "
           f"accuracy {100 * fit['accuracy_before']:.1f}% -> {100 * fit['accuracy_after']:.1f}%; "
-          f"bias written to {Path(args.weights) / 'level0.json'}", file=sys.stderr)
+          f"bias written to {written}", file=sys.stderr)
     return 0
 
 

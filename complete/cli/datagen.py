@@ -124,7 +124,7 @@ def aligned_frame(frames):
     """A sequence's gravity-aligned frame (4x4 world_from_aligned), as ``sc-reconstruct`` finds it."""
     from complete.pipeline import Pipeline, PipelineConfig
 
-    return Pipeline(PipelineConfig(complete=False)).survey(frames).alignment.world_from_aligned
+    return Pipeline(PipelineConfig(completion=None)).survey(frames).alignment.world_from_aligned
 
 
 def main(argv=None) -> int:

@@ -1,40 +1,32 @@
 """``sc-reconstruct``: RGB-D sequence in, mesh out: completed by the ScanComplete network with the
 weights that ship with the package (or ``--weights DIR``), unless ``--no-complete``. Many scans at
-once: ``--rgbd-list LIST --out-dir DIR`` (:mod:`complete.cli.batch`).
+once: ``--rgbd-list LIST --out-dir DIR``. The parser and its translation into a request; the run
+itself is the library's (:func:`complete.run.run_scan`, :func:`complete.batch.run_batch`).
 
 Exit codes: 0 success, 2 bad input (one line on stderr saying what and where), 3 a missing
-dependency, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 1 anything unexpected. The outputs
-are checked before any frame is read (their folders exist and take a new file), the memory and
-disk space the run needs after the survey, before fusion. Outputs are written under temporary
-names and renamed together when all are complete, so a failed or interrupted run leaves no output
-file behind. Next to the mesh, ``<out>.json`` holds the
-run's numbers (vertices, faces, bounding box, label histogram, seconds per stage), the resolved
-config and the mesh's ``aligned_from_world`` transform (which ``sc-render`` reads). The files are
-written by :meth:`PipelineResult.write`, which :meth:`PipelineResult.save` writes through too.
+dependency, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 1 anything unexpected. A failed or
+interrupted run leaves no output file behind (:mod:`complete.run`).
 """
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
-from reconstruct.resources import check_output_space, output_bytes
 from reconstruct.runtime.commands import run_command
 from reconstruct.runtime.engine import add_engine_arguments
 from reconstruct.runtime.errors import InputError
-from reconstruct.runtime.outputs import check_outputs, outputs_together, sidecar
-
-log = logging.getLogger("sc-reconstruct")
+from reconstruct.runtime.outputs import sidecar
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from complete.restraint import RestraintConfig
-    from reconstruct.poses import POSE_SOURCES
+    from complete.config import COMPLETION_SURFACES, CompletionConfig
+    from complete.run import SNAPSHOT_VIEWS, ScanRequest
+    from reconstruct.fusion import FusionConfig
     from reconstruct.readers import FORMATS
-    from viz.mesh import COMPLETION_SURFACES, MESH_COLORS, MeshConfig
+    from reconstruct.trajectory import POSE_SOURCES
+    from viz.mesh import MESH_COLORS, MeshConfig
 
     p = argparse.ArgumentParser(
         prog="sc-reconstruct",
@@ -67,13 +59,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "camera-to-world matrix row by row (metres)")
     p.add_argument("--stride", type=int, default=1, metavar="N", help="use every N-th frame")
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="use at most N frames")
-    p.add_argument("--voxel-size", type=float, default=0.047, metavar="M",
-                   help="finest voxel size in metres (default 0.047; coarser levels double it)")
+    p.add_argument("--voxel-size", type=float, default=FusionConfig.voxel_size, metavar="M",
+                   help="finest voxel size in metres (default %(default)s; coarser levels double it)")
     p.add_argument("--max-depth", type=float, default=None, metavar="M",
-                   help="ignore depth beyond M metres (default 4.0)")
+                   help=f"ignore depth beyond M metres (default {FusionConfig.max_depth})")
     p.add_argument("--depth-scale", type=float, default=None, metavar="N",
                    help="raw depth units per metre (default: the layout's, 1000 or TUM's 5000)")
-    p.add_argument("--device", default="cpu", help="Open3D fusion device: cpu, cuda or cuda:N")
+    p.add_argument("--device", default=FusionConfig.device,
+                   help="the device of Open3D's fusion and of the network: cpu, cuda or cuda:N (default %(default)s)")
     p.add_argument("--weights", type=Path, metavar="DIR",
                    help="complete the scan with these ScanComplete weights (a folder of level0-2 .safetensors + "
                         ".json, as sc-train writes; default: the weights that ship with the package)")
@@ -81,14 +74,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color", default=MeshConfig.color, choices=MESH_COLORS,
                    help="vertex colours of a completed mesh: rgb, the fused colour (carried from the nearest fused "
                         "voxel into completed surface), or semantic, the class palette (default %(default)s)")
-    p.add_argument("--surface", default=MeshConfig.completion_surface, choices=COMPLETION_SURFACES,
+    p.add_argument("--surface", default=CompletionConfig.surface, choices=COMPLETION_SURFACES,
                    help="the completed surface to mesh: signed, the fused TSDF where the input saw the surface and "
                         "the predicted TDF signed by free space elsewhere (one surface, in place), or tdf, the "
                         "predicted TDF at 1 voxel (the paper's: a shell a voxel off either side; default %(default)s)")
     p.add_argument("--min-confidence", type=float, default=None, metavar="P",
                    help="keep completed surface only where the prediction's confidence in it (how sharply the finest "
                         "and the next coarser level place a surface there) is at least P, in [0, 1] (default %s; 0 "
-                        "keeps all)" % RestraintConfig.min_confidence)
+                        "keeps all)" % CompletionConfig().restraint.min_confidence)
     p.add_argument("--unrestrained", action="store_true",
                    help="keep completed surface below the scan's floor and behind observed surfaces and walls too "
                         "(default: dropped)")
@@ -102,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--snapshot", type=Path, metavar="PNG",
                    help="also write a side-by-side image: fused input | completed geometry (completed surface "
                         "tinted) | semantic labels (the fused input alone when the run does not complete)")
-    p.add_argument("--snapshot-view", default="persp", choices=("top", "persp"),
+    p.add_argument("--snapshot-view", default=ScanRequest.snapshot_view, choices=SNAPSHOT_VIEWS,
                    help="camera of --snapshot: bird's-eye (ceiling cut away) or three-quarter (default %(default)s)")
     p.add_argument("--adapt", type=float, default=0.0, metavar="SECONDS",
                    help="first fine-tune the network on pairs cut from this scan's own frames for at most SECONDS "
@@ -114,138 +107,92 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from complete.pipeline import Pipeline, load_completer
-
-    if getattr(args, "rgbd_list", None) is not None:
-        from complete.cli.batch import run_batch
-
-        return run_batch(args)
-    if args.out is None or getattr(args, "out_dir", None) is not None:
+    if args.rgbd_list is not None:
+        return _run_batch(args)
+    if args.out is None or args.out_dir is not None:
         raise InputError("one scan writes one mesh: give --out MESH (--out-dir DIR is for --rgbd-list)")
-    batch_only = [name for name, given in (("--workers", getattr(args, "workers", 1) != 1),
-                                           ("--engine", getattr(args, "engine", None) is not None),
-                                           ("--snapshots", getattr(args, "snapshots", False))) if given]
+    batch_only = [name for name, given in (("--workers", args.workers != 1), ("--engine", args.engine is not None),
+                                           ("--snapshots", args.snapshots)) if given]
     if batch_only:
         raise InputError(f"{', '.join(batch_only)} run many scans: give them with --rgbd-list LIST --out-dir DIR")
-    _check_args(args)
-    config = pipeline_config(args)
-    completer = load_completer(config)  # bad weights fail before any frame is read; no weights: one warning
-    if completer is None:  # reconstruction only: a fused mesh needs the finest level alone
-        config = replace(config, complete=False, grids=args.save_grids is not None)
-    pipeline = Pipeline(config, completer=completer)
-    pipeline.check()  # the rest of the configuration (--color semantic needs a completion), before any frame is read
-    frames = _frames(args)
-    result = pipeline.run(frames, before_fusion=lambda survey, _: _check_space(args, config, survey))
-    if len(result.mesh.faces) == 0:
-        raise InputError(f"no surface was seen by at least {config.mesh.min_weight:g} frames, so the mesh is "
-                         f"empty; the scan is too sparse or its depth too noisy")
-    image = _snapshot(args, result)
-    snapshot = (args.snapshot, image) if image is not None else None
-    with outputs_together(replace=args.force):  # a run that wrote these outputs meanwhile is not overwritten
-        record = result.write(args.out, sidecar(args.out), args.save_grids, snapshot, args.save_poses)
-    outputs = f"{args.out}" + (f", {args.snapshot}" if image is not None else "")
-    print(f"sc-reconstruct: {result.summary(record['stats'])} -> {outputs} ({sidecar(args.out).name})",
+    from complete.run import run_scan
+
+    outcome = run_scan(scan_request(args))
+    outputs = f"{args.out}" + (f", {outcome.snapshot}" if outcome.snapshot is not None else "")
+    print(f"sc-reconstruct: {outcome.result.summary(outcome.record['stats'])} -> {outputs} ({sidecar(args.out).name})",
           file=sys.stderr)
     return 0
 
 
-def _check_args(args) -> None:
-    """What can be checked before any frame is read: the outputs, the offscreen context a snapshot
-    needs, the stride."""
-    _check_outputs(args)
-    if args.snapshot is not None:
-        from viz.render import require_offscreen
+def _run_batch(args) -> int:
+    """``--rgbd-list``: every scan of the list, then a line of counts; exit 2 when a scan's input
+    was bad, 1 when one failed otherwise."""
+    from complete.batch import BatchRequest, run_batch
+    from reconstruct.runtime.engine import engine_config
 
-        require_offscreen()
-    if args.stride < 1:
-        raise InputError(f"--stride must be >= 1, got {args.stride}")
-    if not 0 <= args.adapt < float("inf"):
-        raise InputError(f"--adapt must be a number of seconds >= 0, got {args.adapt}")
-    if args.depth_scale is not None and not 0 < args.depth_scale < float("inf"):
-        raise InputError(f"--depth-scale must be a positive number of raw units per metre, got {args.depth_scale}")
-
-
-def _outputs(args) -> list[Path]:
-    """Every file the run will write."""
-    paths = [args.out, sidecar(args.out)]
-    if args.snapshot is not None:
-        paths.append(args.snapshot)
-    if args.save_poses is not None:
-        paths.append(args.save_poses)
-    if args.save_grids is not None:
-        paths += [args.save_grids / f"level{i}.npz" for i in range(3)]
-    return paths
+    for option, given in (("--snapshot", args.snapshot), ("--save-poses", args.save_poses),
+                          ("--save-grids", args.save_grids)):
+        if given is not None:
+            raise InputError(f"{option} names one scan's output; with --rgbd-list each scan's outputs are named after it "
+                             f"in --out-dir (--snapshots adds NAME.png)")
+    if args.out is not None:
+        raise InputError("--rgbd-list writes into --out-dir DIR (one NAME.ply per scan), not --out")
+    scan = scan_request(args, out=Path(f"scan.{args.mesh_format}"))  # each scan's own folder and outputs replace these
+    batch = BatchRequest(args.rgbd_list, args.out_dir, scan, args.mesh_format, args.snapshots, engine_config(args))
+    outcome = run_batch(batch)
+    print(f"sc-reconstruct: {len(outcome.rows)} scans: {outcome.count('done')} done, {outcome.count('skipped')} "
+          f"skipped, {outcome.count('failed')} failed on {outcome.engine} -> {args.out_dir} ({outcome.summary.name})",
+          file=sys.stderr)
+    error = outcome.error()
+    if error is not None:
+        raise error
+    return 0
 
 
-def _check_outputs(args) -> None:
-    from viz.export import mesh_format
+def scan_request(args, out: Path | None = None):
+    """The :class:`complete.run.ScanRequest` that the arguments ask for (``out``: instead of ``--out``)."""
+    from complete.run import FrameSource, ScanRequest
 
-    mesh_format(args.out)
-    if args.snapshot is not None and args.snapshot.suffix.lower() != ".png":
-        raise InputError(f"{args.snapshot}: --snapshot must be a .png file")
-    check_outputs(_outputs(args), folders=[args.save_grids] if args.save_grids is not None else [], force=args.force)
-    check_output_space({path: 0 for path in _outputs(args)})  # with MIN_FREE_BYTES free
-
-
-def _check_space(args, config, survey) -> None:
-    """After the survey, before fusion: room on disk for the outputs (estimated from the survey)."""
-    from reconstruct.resources import grid_shape
-
-    grids = grid_shape(config.fusion, survey.extent_m) if args.save_grids is not None else None
-    mesh, grid_files = output_bytes(survey.surface_area_m2, config.fusion.voxel_size, grids, predicted=config.complete)
-    needs = {args.out: mesh}
-    if args.save_grids is not None:
-        needs[args.save_grids / "level0.npz"] = grid_files
-    check_output_space(needs)
+    frames = FrameSource(None if args.demo else args.rgbd, args.format, args.stride, args.max_frames,
+                         args.depth_scale, args.max_depth)
+    return ScanRequest(frames, out if out is not None else args.out, pipeline_config(args), args.snapshot,
+                       args.snapshot_view, args.save_poses, args.save_grids, args.force)
 
 
 def pipeline_config(args):
     """The :class:`PipelineConfig` that the arguments ask for (grids fused for completion and
-    ``--save-grids``; ``run`` turns them off when no weights ship)."""
+    ``--save-grids``; the run turns completion off when no weights ship)."""
+    from complete.config import CompletionConfig
     from complete.pipeline import PipelineConfig
-    from complete.restraint import RestraintConfig
     from reconstruct.fusion import FusionConfig
+    from reconstruct.tracking import TrackingConfig
     from viz.mesh import MeshConfig
 
-    max_depth = args.max_depth if args.max_depth is not None else FusionConfig.max_depth
-    fusion = FusionConfig(voxel_size=args.voxel_size, max_depth=max_depth, device=args.device)
-    complete = not args.no_complete
-    restraint = RestraintConfig()
+    fusion = FusionConfig(voxel_size=args.voxel_size, device=args.device,
+                          **({"max_depth": args.max_depth} if args.max_depth is not None else {}))
+    if not 0 <= args.adapt < float("inf"):
+        raise InputError(f"--adapt must be a number of seconds >= 0, got {args.adapt}")
+    restraint = CompletionConfig().restraint  # checked with --no-complete too
     if args.unrestrained:
         restraint = replace(restraint, below_floor=False, behind_voxels=0, wall_height=0.0)
     if args.min_confidence is not None:
         restraint = replace(restraint, min_confidence=args.min_confidence)
-    return PipelineConfig(fusion=fusion, poses=args.poses, gravity=tuple(args.gravity) if args.gravity else None,
-                          mesh_frame="aligned" if args.aligned else "world",
-                          mesh=MeshConfig(color=args.color, completion_surface=args.surface),
-                          grids=args.save_grids is not None or complete, complete=complete,
-                          weights=str(args.weights) if args.weights is not None else None, restraint=restraint,
-                          adapt=args.adapt)
+    completion = None
+    if not args.no_complete:
+        adapt = None
+        if args.adapt > 0:
+            from complete.adapt import AdaptConfig
 
-
-def _frames(args):
-    """The frames to fuse: the demo scan's, or a lazy sequence from ``--rgbd``."""
-    if args.demo:
-        from reconstruct.synthetic import demo_frames
-
-        return demo_frames()[:: args.stride][: args.max_frames]
-    from reconstruct.readers import load_frames
-
-    return load_frames(args.rgbd, format=args.format, stride=args.stride, max_frames=args.max_frames,
-                       depth_scale=args.depth_scale, max_depth=args.max_depth, poses=args.poses)
-
-
-def _snapshot(args, result):
-    """The ``--snapshot`` figure ((H, W, 3) uint8), timed as 'snapshot'; None without the option."""
-    if args.snapshot is None:
-        return None
-    from viz.render import RenderConfig
-    from viz.snapshot import pipeline_snapshot
-
-    t = time.perf_counter()
-    image = pipeline_snapshot(result, RenderConfig(view=args.snapshot_view))
-    result.timings["snapshot"] = time.perf_counter() - t
-    return image
+            adapt = AdaptConfig(seconds=args.adapt)
+        completion = CompletionConfig(weights=str(args.weights) if args.weights is not None else None,
+                                      device=args.device, restraint=restraint, surface=args.surface,
+                                      adapt=adapt)
+    elif args.adapt != 0:
+        raise InputError("--adapt fine-tunes the network that completes the scan; it does nothing with --no-complete")
+    return PipelineConfig(fusion=fusion, tracking=TrackingConfig() if args.poses == "estimate" else None,
+                          gravity=tuple(args.gravity) if args.gravity else None,
+                          mesh_frame="aligned" if args.aligned else "world", mesh=MeshConfig(color=args.color),
+                          grids=args.save_grids is not None or completion is not None, completion=completion)
 
 
 def main(argv=None) -> int:

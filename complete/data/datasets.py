@@ -99,7 +99,7 @@ def _check_level(manifest: dict, root, level: int) -> int:
 
 class CropDataset(Dataset):
     """The crops of hierarchy level ``level`` (0 = finest, 4.7 cm) that ``sc-datagen`` picked
-    (sizes from the manifest: 32x64x32, 32x32x32, 32x16x32 voxels by default), read lazily:
+    (sizes from the manifest: :data:`complete.data.format.CROP_SIZES` by default), read lazily:
     a shard is decoded when one of its crops is asked for, and the last ``cache_shards`` are kept
     (pass :meth:`shard_order` as the sampler to decode each shard once per epoch).
 

@@ -49,12 +49,22 @@ SCAN_CHANNELS = 2
 #: Channels that carry a prediction (coarser level's, or earlier voxel groups'): TDF / 3 and the
 #: one-hot class (see :func:`encode_prediction`).
 PREDICTION_CHANNELS = 1 + NUM_CLASSES
+#: Training crop size (x, y, z) in voxels per level, finest first: the paper's crops, all 3 m tall
+#: (Dai et al. 2018, Sec. 4), at 4.7, 9.4 and 18.8 cm. The data generator cuts these, the pairs of
+#: real scans too, and per-scan adaptation trains on the finest.
+CROP_SIZES = ((32, 64, 32), (32, 32, 32), (32, 16, 32))
 
 
 def key(level: int, name: str) -> str:
     """The shard member of ``name`` (a :data:`VOLUME_KEYS` entry, ``origin``, ``voxel_size`` or
     ``crops``) at hierarchy level ``level``."""
     return f"l{level}_{name}"
+
+
+def level_members(arrays: dict, level: int) -> dict:
+    """The members of a shard's ``arrays`` at hierarchy level ``level``, under their keys."""
+    prefix = key(level, "")
+    return {k: v for k, v in arrays.items() if k.startswith(prefix)}
 
 
 def encode_scan(tsdf: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -75,6 +85,23 @@ def encode_scan(tsdf: np.ndarray, known: np.ndarray) -> np.ndarray:
 def encode_grid(grid) -> np.ndarray:
     """:func:`encode_scan` of a fused :class:`reconstruct.types.VoxelGrid`."""
     return encode_scan(grid.tsdf, grid.known)
+
+
+def encode_levels(arrays: dict, levels, crop=None) -> list[np.ndarray]:
+    """The network's input at each of ``levels`` (level ids, in the order given; finest first for
+    :meth:`complete.network.hierarchy.ScanComplete.complete_levels`) from a shard's ``arrays``:
+    :func:`encode_scan` of the level's input TSDF and known mask.
+
+    ``crop``: (start, size) in level-0 voxels, or None for the whole volumes; level ``l`` then
+    reads the :func:`window` ``start // 2**l``, ``size // 2**l`` (unknown where it leaves the volume)."""
+    out = []
+    for lv in levels:
+        tsdf, known = arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]
+        if crop is not None:
+            start, size = [a // 2 ** lv for a in crop[0]], [b // 2 ** lv for b in crop[1]]
+            tsdf, known = window(tsdf, start, size, FILL["input_tsdf"]), window(known, start, size, FILL["known"])
+        out.append(encode_scan(tsdf, known))
+    return out
 
 
 def encode_prediction(tdf: np.ndarray, labels: np.ndarray) -> np.ndarray:

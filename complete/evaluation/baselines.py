@@ -141,7 +141,7 @@ def complete_blockwise(model, arrays: dict, block=BLOCK_VOXELS) -> tuple[np.ndar
     ``block / 2^l`` sub-volume of the shard's level-``l`` input, unknown where the block overhangs
     the scene, and the level-0 outputs are tiled back. Returns the (X, Y, Z) TDF (float32) and labels
     (uint8) of the level-0 grid and ``{"blocks", "block_voxels", "level_seconds"}``."""
-    from complete.data.format import FILL, encode_scan, window
+    from complete.data.format import encode_levels
 
     factor = 2 ** model.levels  # each level's block must split into whole cells of 2x2x2 voxels
     if any(b % factor for b in block):
@@ -153,12 +153,7 @@ def complete_blockwise(model, arrays: dict, block=BLOCK_VOXELS) -> tuple[np.ndar
     seconds = [0.0] * model.levels
     starts = block_starts(shape, block)
     for start in starts:
-        scans = []
-        for lv in range(model.levels):
-            s, size = [a // 2 ** lv for a in start], [b // 2 ** lv for b in block]
-            scans.append(encode_scan(window(arrays[key(lv, "input_tsdf")], s, size, FILL["input_tsdf"]),
-                                     window(arrays[key(lv, "known")], s, size, FILL["known"])))
-        results = model.complete_levels(scans)
+        results = model.complete_levels(encode_levels(arrays, range(model.levels), crop=(start, block)))
         inside = tuple(slice(a, min(a + b, n)) for a, b, n in zip(start, block, shape))
         local = tuple(slice(0, r.stop - r.start) for r in inside)
         tdf[inside] = results[0].tdf[local]

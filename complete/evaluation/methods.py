@@ -36,7 +36,8 @@ from complete.data.format import key
 from complete.data.splits import level_grid
 from complete.evaluation.baselines import BLOCK_VOXELS, POISSON_TRIM, complete_blockwise, poisson_tdf
 from complete.evaluation.metrics import input_tdf
-from complete.restraint import RestraintConfig, restrain
+from complete.config import CompletionConfig
+from complete.restraint import RestraintConfig
 from reconstruct.runtime.errors import InputError
 from reconstruct.types import VoxelGrid
 
@@ -99,13 +100,12 @@ def register(method: Method) -> Method:
 
 
 def completion_mesh(tdf: np.ndarray, labels: np.ndarray, grid: VoxelGrid, iso_level: float = 1.0):
-    """The completed surface as the pipeline extracts it (:func:`viz.mesh.extract_completion_mesh`
-    with the pipeline's default mesh settings), in the grid's world frame."""
+    """The completed surface as the pipeline extracts it (:func:`complete.meshing.extract_completion_mesh`
+    with the pipeline's default settings), unrestrained, in the grid's world frame."""
+    from complete.meshing import extract_completion_mesh
     from complete.types import CompletionResult
-    from viz.mesh import MeshConfig, extract_completion_mesh
 
-    return extract_completion_mesh(CompletionResult(np.asarray(tdf, np.float32), labels, grid, iso_level),
-                                   MeshConfig())
+    return extract_completion_mesh(CompletionResult(np.asarray(tdf, np.float32), labels, grid, iso_level))
 
 
 def _make_input(options: MethodOptions) -> MethodRun:
@@ -142,23 +142,22 @@ def _check_levels(model, arrays: dict) -> None:
 
 
 def _make_ours(options: MethodOptions) -> MethodRun:
-    from complete.data.format import encode_scan
+    from complete.data.format import encode_levels
 
     model = _load_model(options)
 
     def run(arrays: dict) -> Prediction:
         _check_levels(model, arrays)
-        scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
-        results = model.complete_levels(scans)
+        results = model.complete_levels(encode_levels(arrays, range(model.levels)))
         tdf, labels = results[0].tdf, results[0].labels
         mesh = None
         if options.mesh:
+            from complete.meshing import mesh_completion
             from complete.types import CompletionResult, LevelPrediction
-            from viz.mesh import MeshConfig, extract_completion_mesh
 
             levels = tuple(LevelPrediction(r.tdf, r.labels, level_grid(arrays, lv)) for lv, r in enumerate(results))
             result = CompletionResult(tdf, labels, levels[0].grid, levels=levels)
-            mesh = extract_completion_mesh(restrain(result, options.restraint), MeshConfig())
+            _, mesh = mesh_completion(result, CompletionConfig(restraint=options.restraint))
         return Prediction(tdf, labels.astype(np.uint8), mesh,
                           {"level_seconds": [round(r.seconds, 3) for r in results]})
 

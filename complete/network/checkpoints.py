@@ -3,7 +3,8 @@
 * **Weights** of one hierarchy level: ``levelK.safetensors`` (the parameters; loading executes
   no pickled code) and ``levelK.json`` beside it (the :class:`~complete.network.level.LevelConfig`, the
   weights format and architecture versions, and how they were trained). A *model* is a folder
-  holding one such pair per level; :class:`complete.network.hierarchy.ScanComplete` loads it.
+  holding one such pair per level; :class:`complete.network.hierarchy.ScanComplete` loads it. The
+  label head (:mod:`complete.network.labels`) is kept the same way, with the helpers below.
 * **Checkpoints** of a training run: ``checkpoint.pt``, a dict of tensors and plain values
   (model and optimizer state, step, config, format version) that ``torch.load(...,
   weights_only=True)`` reads.
@@ -35,35 +36,50 @@ def level_files(folder, level: int) -> tuple[Path, Path]:
     return folder / f"level{level}.safetensors", folder / f"level{level}.json"
 
 
-def save_level(net: LevelNet, folder, info: dict | None = None) -> Path:
-    """Write ``net``'s weights as ``folder/levelK.safetensors`` + ``levelK.json`` (atomically)."""
+def write_weights(module: torch.nn.Module, tensors, meta, doc: dict, metadata: dict) -> Path:
+    """Write ``module``'s parameters as the safetensors file ``tensors`` (with ``metadata``) and
+    ``doc`` as the JSON ``meta`` beside it: both or neither, each atomically."""
     from safetensors.torch import save_file
 
+    state = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
+    with outputs_together():
+        with atomic_path(tensors) as tmp:
+            save_file(state, str(tmp), metadata=metadata)
+        with atomic_path(meta) as tmp:
+            Path(tmp).write_text(json.dumps(doc, indent=2))
+    return Path(tensors)
+
+
+def decode_record(bias: torch.Tensor | None) -> dict:
+    """The ``decode`` member of a weights JSON that holds the label rule's ``bias`` (none: {})."""
+    return {} if bias is None else {"decode": {"label_bias": [float(b) for b in bias]}}
+
+
+def save_level(net: LevelNet, folder, info: dict | None = None) -> Path:
+    """Write ``net``'s weights as ``folder/levelK.safetensors`` + ``levelK.json`` (atomically)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     tensors, meta = level_files(folder, net.config.level)
-    state = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
     doc = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "arch_version": ARCH_VERSION,
-           "config": net.config.to_dict(), "info": info or {}}
-    if net.label_bias is not None:
-        doc["decode"] = {"label_bias": [float(b) for b in net.label_bias]}
-    with outputs_together():  # the weights and their JSON: both or neither
-        with atomic_path(tensors) as tmp:
-            save_file(state, str(tmp), metadata={"format": WEIGHTS_FORMAT, "level": str(net.config.level)})
-        with atomic_path(meta) as tmp:
-            Path(tmp).write_text(json.dumps(doc, indent=2))
-    return tensors
+           "config": net.config.to_dict(), "info": info or {}, **decode_record(net.label_bias)}
+    return write_weights(net, tensors, meta, doc, {"format": WEIGHTS_FORMAT, "level": str(net.config.level)})
+
+
+def read_json(path, kind: str = "weights") -> dict | list:
+    """The JSON document ``path`` beside a set of weights (``kind``, as errors name it)."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no such {kind} file") from None
+    except (OSError, ValueError) as err:
+        raise CheckpointError(f"{path}: not a readable {kind} JSON ({err})") from None
 
 
 def read_level_json(path) -> dict:
     """The JSON beside a level's weights, checked for format and versions."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no such weights file") from None
-    except (OSError, ValueError) as err:
-        raise CheckpointError(f"{path}: not a readable weights JSON ({err})") from None
+    doc = read_json(path)
     if not isinstance(doc, dict) or doc.get("format") != WEIGHTS_FORMAT:
         raise CheckpointError(f"{path}: expected {WEIGHTS_FORMAT!r} weights, found "
                               f"{doc.get('format') if isinstance(doc, dict) else type(doc).__name__!r}")
@@ -99,26 +115,38 @@ def load_level(folder, level: int, device="cpu") -> tuple[LevelNet, dict]:
     state = read_tensors(tensors)
     net = LevelNet(config)
     load_state(net, state, tensors)
-    bias = doc.get("decode", {}).get("label_bias")
-    if bias is not None:
-        if not (isinstance(bias, list) and len(bias) == NUM_CLASSES and all(isinstance(b, (int, float)) for b in bias)):
-            raise CheckpointError(f"{meta}: decode.label_bias must be {NUM_CLASSES} numbers, found {bias!r}")
-        net.label_bias = torch.tensor(bias, dtype=torch.float32)
+    net.label_bias = label_bias(doc, meta)
     return net.to(device).eval(), doc
 
 
-def set_decode(folder, level: int, decode: dict | None) -> Path:
-    """Write ``decode`` (the decision rules of inference, e.g. ``label_bias``) into ``level``'s JSON
-    in ``folder``, keeping its weights and everything else (atomically); None removes them."""
-    _, meta = level_files(folder, level)
-    doc = read_level_json(meta)
+def label_bias(doc: dict, path) -> torch.Tensor | None:
+    """The label rule's (12,) bias in the weights JSON ``doc`` (read from ``path``), or None."""
+    bias = doc.get("decode", {}).get("label_bias")
+    if bias is None:
+        return None
+    if not (isinstance(bias, list) and len(bias) == NUM_CLASSES and all(isinstance(b, (int, float)) for b in bias)):
+        raise CheckpointError(f"{path}: decode.label_bias must be {NUM_CLASSES} numbers, found {bias!r}")
+    return torch.tensor(bias, dtype=torch.float32)
+
+
+def write_decode(meta, doc: dict, decode: dict | None) -> Path:
+    """Write the weights JSON ``doc`` back to ``meta`` with ``decode`` (the decision rules of
+    inference, e.g. ``label_bias``), keeping everything else (atomically); None removes them."""
+    doc = dict(doc)
     if decode is None:
         doc.pop("decode", None)
     else:
         doc["decode"] = decode
     with atomic_path(meta) as tmp:
         Path(tmp).write_text(json.dumps(doc, indent=2))
-    return meta
+    return Path(meta)
+
+
+def set_decode(folder, level: int, decode: dict | None) -> Path:
+    """Write ``decode`` (the decision rules of inference, e.g. ``label_bias``) into ``level``'s JSON
+    in ``folder``, keeping its weights and everything else (atomically); None removes them."""
+    _, meta = level_files(folder, level)
+    return write_decode(meta, read_level_json(meta), decode)
 
 
 def load_state(net: torch.nn.Module, state: dict, source) -> None:

@@ -274,10 +274,11 @@ class ScanComplete:
         self.label_head: LabelHead | None = None
 
     def attach_label_head(self, head: LabelHead | None) -> None:
-        """Decode the finest level's labels with ``head`` (None: without one). The finest level's
-        label bias becomes the head's: the label rule applies to the logits the labels come from."""
-        if head is not None and head.bias is None:
-            head.bias, self.nets[0].label_bias = self.nets[0].label_bias, None
+        """Decode the finest level's labels with ``head`` (None: without one), and its bias: the
+        label rule applies to the logits the labels come from. Under a head the finest level's own
+        labels, which it keeps where they are empty, are decoded without a bias."""
+        if head is not None:
+            self.nets[0].label_bias = None
         self.label_head = head
 
     @property

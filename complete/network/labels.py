@@ -13,18 +13,19 @@ network that reads, at each voxel the finest level labels non-empty (:func:`labe
 * the predicted TDF / 3, and the scan's encoding at the voxel (TSDF / 3, known).
 
 It outputs the class's logits; the voxel's label is the best non-empty class of them plus the
-label rule's bias (``level0.json``'s ``decode``, fitted by ``sc-calibrate`` on the head's
+label rule's bias (``labels.json``'s ``decode``, fitted by ``sc-calibrate`` on the head's
 logits). Where the finest level's own (unbiased) label is empty, the label stays empty: the head
 chooses which class a voxel is, never whether it holds surface, and it never changes the TDF or
 what the later voxel groups are fed, so the geometry is the network's alone.
 
 It is trained (:mod:`complete.training.labels`) after the levels, on the training split's
 visible voxels with the levels frozen, and kept beside them as ``labels.safetensors`` +
-``labels.json``; a weights folder without those files has no head and decodes as before.
+``labels.json``, in the format of :mod:`complete.network.checkpoints`; a weights folder without
+those files has no head and decodes as before. The label rule is kept with the logits it applies
+to (:func:`label_rule`): in ``labels.json`` beside a head, else in ``level0.json``.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -32,8 +33,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from complete.network.checkpoints import (decode_record, label_bias, level_files, load_state, read_json,
+                                          read_level_json, read_tensors, write_decode, write_weights)
 from reconstruct.runtime.errors import CheckpointError
-from reconstruct.runtime.outputs import atomic_path, outputs_together
+from reconstruct.runtime.outputs import outputs_together
 from semantics.labels import NUM_CLASSES, SURFACE_VOXELS
 
 HEAD_FORMAT = "scancomplete-label-head"
@@ -168,34 +171,30 @@ def head_files(folder) -> tuple[Path, Path]:
 
 
 def save_head(head: LabelHead, folder, info: dict | None = None) -> Path:
-    """Write ``head`` as ``folder/labels.safetensors`` + ``labels.json`` (both or neither)."""
-    from safetensors.torch import save_file
-
+    """Write ``head`` as ``folder/labels.safetensors`` + ``labels.json`` (both or neither), with
+    its :attr:`LabelHead.bias` as the label rule, if it has one."""
     tensors, meta = head_files(folder)
-    state = {k: v.detach().cpu().contiguous() for k, v in head.state_dict().items()}
-    doc = {"format": HEAD_FORMAT, "version": HEAD_VERSION, "config": asdict(head.config), "info": info or {}}
-    with outputs_together():
-        with atomic_path(tensors) as tmp:
-            save_file(state, str(tmp), metadata={"format": HEAD_FORMAT})
-        with atomic_path(meta) as tmp:
-            Path(tmp).write_text(json.dumps(doc, indent=2))
-    return tensors
+    doc = {"format": HEAD_FORMAT, "version": HEAD_VERSION, "config": asdict(head.config), "info": info or {},
+           **decode_record(head.bias)}
+    return write_weights(head, tensors, meta, doc, {"format": HEAD_FORMAT})
 
 
-def load_head(folder) -> LabelHead | None:
-    """The label head of weights folder ``folder``; None when it has none."""
-    from complete.network.checkpoints import load_state, read_tensors
-
-    tensors, meta = head_files(folder)
-    if not meta.exists():
-        return None
-    try:
-        doc = json.loads(meta.read_text())
-    except (OSError, ValueError) as err:
-        raise CheckpointError(f"{meta}: not a readable label head JSON ({err})") from None
+def read_head_json(meta) -> dict:
+    """The JSON of a label head, checked for format and version."""
+    doc = read_json(meta, "label head")
     if not isinstance(doc, dict) or doc.get("format") != HEAD_FORMAT or doc.get("version") != HEAD_VERSION:
         raise CheckpointError(f"{meta}: expected {HEAD_FORMAT!r} version {HEAD_VERSION}, found "
                               f"{doc.get('format') if isinstance(doc, dict) else type(doc).__name__!r}")
+    return doc
+
+
+def load_head(folder) -> LabelHead | None:
+    """The label head of weights folder ``folder``, its :attr:`LabelHead.bias` the folder's label
+    rule (:func:`label_rule`); None when it has none."""
+    tensors, meta = head_files(folder)
+    if not meta.exists():
+        return None
+    doc = read_head_json(meta)
     try:
         config = LabelHeadConfig.from_dict(doc["config"])
     except (KeyError, TypeError, ValueError) as err:
@@ -203,4 +202,48 @@ def load_head(folder) -> LabelHead | None:
     state = read_tensors(tensors)
     head = LabelHead(config)
     load_state(head, state, tensors)
+    rule, path = label_rule(folder)
+    head.bias = label_bias(rule, path)
     return head.eval()
+
+
+# -- the label rule --------------------------------------------------------------------------------
+def label_rule(folder) -> tuple[dict, Path]:
+    """The JSON document that holds the label rule (``decode``) of weights folder ``folder``, and
+    its path: the head's ``labels.json`` when the folder has a head, else ``level0.json``.
+
+    Folders written before the rule moved beside the head keep it in ``level0.json`` next to the
+    head's files: where ``labels.json`` holds no rule, that one is the head's (it was fitted on the
+    head's logits). This is the one place that reads the older layout."""
+    _, meta = head_files(folder)
+    level0 = level_files(folder, 0)[1]
+    if meta.exists():
+        doc = read_head_json(meta)
+        if "decode" in doc or not level0.exists():
+            return doc, meta
+        older = read_level_json(level0)
+        return (older, level0) if "decode" in older else (doc, meta)
+    return read_level_json(level0), level0
+
+
+def rule_files(folder) -> list[Path]:
+    """The JSON files that :func:`set_label_rule` may rewrite in weights folder ``folder``."""
+    level0 = level_files(folder, 0)[1]
+    return [head_files(folder)[1], level0] if head_files(folder)[1].exists() else [level0]
+
+
+def set_label_rule(folder, decode: dict | None) -> Path:
+    """Write the label rule ``decode`` (``label_bias`` and how it was fitted; None removes it) into
+    weights folder ``folder``, beside the logits it applies to: into ``labels.json`` when the
+    folder has a head (and out of ``level0.json``, where an older folder kept it), else into
+    ``level0.json``. Returns the file written."""
+    _, meta = head_files(folder)
+    level0 = level_files(folder, 0)[1]
+    if not meta.exists():
+        return write_decode(level0, read_level_json(level0), decode)
+    older = read_level_json(level0)
+    with outputs_together():
+        written = write_decode(meta, read_head_json(meta), decode)
+        if "decode" in older:
+            write_decode(level0, older, None)
+    return written

@@ -3,10 +3,11 @@ the fusion of part of its frames is the input, the fusion of all of them the tar
 
 The target at each level is the whole sequence's fusion read as a TDF: the distance in voxels to
 its fused surface, truncated at 3, where the sequence observed the voxel (surface or carved free
-space), with the observed voxels as its known mask (``target_known``): a loss ignores what no frame saw, and space that frames saw
-through stays a negative. Both fusions run through the toolkit's own fusion
-(:class:`reconstruct.fusion.TSDFFusion`, carving included) in one gravity-aligned frame, over the
-same lattice box (the full fusion's), so input and target voxels coincide at every level.
+space), with the observed voxels as its known mask (``target_known``): a loss ignores what no
+frame saw, and space that frames saw through stays a negative. Both fusions run through the
+toolkit's own fusion (:class:`reconstruct.fusion.TSDFFusion`, carving included) in one
+gravity-aligned frame, over the same lattice box (the full fusion's), so input and target voxels
+coincide at every level.
 
 A pair's frames are ``PairConfig.segments`` contiguous runs of the trajectory at random places,
 ``PairConfig.keep`` of the frames in all: a scan that stopped early or skipped a corner. Pair
@@ -24,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from complete.data.format import TRUNCATION, pack_level, window
+from complete.data.format import CROP_SIZES, TRUNCATION, pack_level, window
 from reconstruct.distance import mesh_tdf
 from reconstruct.fusion import FusionConfig, TSDFFusion
 from reconstruct.runtime.errors import InputError
@@ -47,7 +48,7 @@ class PairConfig:
     """Pairs per sequence, each from another random subset of its frames."""
     seed: int = 0
     """Seed of the subsets: pair ``i`` is a function of ``(seed, i)``."""
-    crop_sizes: tuple = ((32, 64, 32), (32, 32, 32), (32, 16, 32))
+    crop_sizes: tuple = CROP_SIZES
     """Crop size per level, voxels (the procedural data's)."""
     crop_spacing: int = 16
     """Crops start every this many voxels along x and z (finest level; halved per coarser level)."""
@@ -113,9 +114,8 @@ def target_tdf(grid) -> tuple[np.ndarray, np.ndarray]:
 
     The TDF is each observed voxel's Euclidean distance to the fused surface (the zero crossing
     that :func:`viz.mesh.extract_mesh` meshes), truncated at 3: the distance the procedural
-    targets hold. The fused ``|TSDF|`` is the distance along the camera rays, longer wherever
-    they meet the surface obliquely (0.4 voxels more on average within 3 voxels of the HoloLens
-    room's surface); trained towards it, the network's TDF rises everywhere and completion fades.
+    targets hold. It is not the fused ``|TSDF|``: that is the distance along the camera rays,
+    longer wherever they meet the surface obliquely.
     """
     known = np.asarray(grid.known, bool)
     observed = known if grid.weight is None else known & (grid.weight > 0)

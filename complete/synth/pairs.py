@@ -6,8 +6,8 @@
 * Targets, per level: the TDF (unsigned distance to the complete scene mesh, in voxels, truncated
   at 3) and the class of the nearest triangle (``empty`` where the TDF is truncated), from Open3D's
   RaycastingScene closest-point queries at the voxel centres.
-* Crops (Dai et al. 2018, Sec. 4): 32x16x32, 32x32x32 and 32x64x32 voxels (x, y, z) at the
-  18.8, 9.4 and 4.7 cm levels, all 3 m tall, on a 3 m grid over the floor plan with a random
+* Crops (Dai et al. 2018, Sec. 4): :data:`complete.data.format.CROP_SIZES` voxels (x, y, z) per
+  level, all 3 m tall, on a 3 m grid over the floor plan with a random
   offset and height jitter. Crops that hold a non-structural object are kept; 90% of those that
   hold only walls, floor and ceiling are dropped. Each fine crop also carries the next coarser
   level's target over the same region (half the voxels per side), the hierarchy's condition.
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from complete.data.format import holds_object, holds_surface, window
+from complete.data.format import CROP_SIZES, holds_object, holds_surface, window
 from complete.synth.scan import ScanConfig, VirtualScan, scan_scene
 from complete.synth.scene import PRESETS, SceneConfig, SynthScene, generate_scene
 from complete.synth.visibility import (VisibilityConfig, complete_scan_known, free_space_viewpoints,
@@ -34,7 +34,7 @@ from reconstruct.types import TRUNCATION_VOXELS, GridHierarchy, RGBDFrame
 class CropConfig:
     """How training crops are cut from a scene's grids."""
 
-    sizes: tuple[tuple[int, int, int], ...] = ((32, 64, 32), (32, 32, 32), (32, 16, 32))
+    sizes: tuple[tuple[int, int, int], ...] = CROP_SIZES
     """Crop size (x, y, z) in voxels per level, finest first (Dai et al. 2018: all 3 m tall)."""
     spacing: float = 3.0
     """Crop centres lie on a horizontal grid of this spacing, metres, with a random offset."""

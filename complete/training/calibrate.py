@@ -17,8 +17,10 @@ the frequent classes from being traded for the rare ones.
 
     sc-calibrate --weights RUN --split-dir data/scan/val data/val --max-scenes 15
 
-(:mod:`complete.cli.calibrate`) writes the bias, and the validation figures before and after, into ``RUN/level0.json``
-(``decode``; the safetensors are unchanged). Inference then decodes with it.
+(:mod:`complete.cli.calibrate`) writes the bias, and the validation figures before and after, beside
+the logits it applies to: into the label head's ``RUN/labels.json``, or ``RUN/level0.json``
+without a head (``decode``, :func:`complete.network.labels.set_label_rule`; the safetensors are
+unchanged). Inference then decodes with it.
 """
 from __future__ import annotations
 
@@ -116,7 +118,7 @@ def collect(model, split, shards: list[dict], seed: int = 0, progress: bool | No
     :data:`MAX_VOXELS_PER_SCENE` a scene)."""
     from tqdm import tqdm
 
-    from complete.data.format import encode_scan, key
+    from complete.data.format import encode_levels, key
     from semantics.metrics import semantic_masks
 
     rng = np.random.default_rng(seed)
@@ -124,8 +126,7 @@ def collect(model, split, shards: list[dict], seed: int = 0, progress: bool | No
     show = sys.stderr.isatty() if progress is None else progress
     for shard in tqdm(shards, desc="sc-calibrate", file=sys.stderr, disable=not show):
         arrays = split.load(shard)
-        scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
-        finest = model.complete_levels(scans, logits=True)[0]
+        finest = model.complete_levels(encode_levels(arrays, range(model.levels)), logits=True)[0]
         tdf, logits = finest.tdf, finest.logits
         target_tdf = arrays[key(0, "target_tdf")].astype(np.float32)
         masks = semantic_masks(tdf, target_tdf, arrays[key(0, "known")])
@@ -142,13 +143,13 @@ def calibrate(weights, data, max_scenes: int | None = None, progress: bool | Non
     """Fit the finest level's label bias on the validation split ``data`` (a folder, or several:
     their voxels pooled, at most ``max_scenes`` of each) and write it into ``weights``."""
     from complete.data.splits import read_split
-    from complete.network.checkpoints import level_files, set_decode
     from complete.network.hierarchy import ScanComplete
+    from complete.network.labels import rule_files, set_label_rule
     from reconstruct.runtime.outputs import check_outputs
 
     folders = [data] if isinstance(data, (str, Path)) else list(data)
     splits = [read_split(folder) for folder in folders]
-    check_outputs([level_files(weights, 0)[1]], force=True)  # rewritten with the rule, at the end
+    check_outputs(rule_files(weights), force=True)  # rewritten with the rule, at the end
     for split in splits:
         if split.manifest.get("split") == "test":
             raise InputError(f"{split.root}: is a test split; the decision rule is chosen on the validation split only")
@@ -179,7 +180,7 @@ def calibrate(weights, data, max_scenes: int | None = None, progress: bool | Non
                       "seed": each([s.manifest.get("seed") for s in splits]), "scenes": scenes,
                       "logits": "label head" if model.labelled_by_head else "level 0", "voxels": int(len(target)), "set": "vis",
                       "objective": f"{1 - ACCURACY_WEIGHT:g} class average + {ACCURACY_WEIGHT:g} accuracy", **figures}}
-    set_decode(weights, 0, record)
+    set_label_rule(weights, record)
     log.info("label bias on %d visible voxels of %s: class-average accuracy %.1f%% -> %.1f%%, accuracy %.1f%% -> %.1f%%",
              len(target), ", ".join(str(f) for f in folders), 100 * figures["class_avg_accuracy_before"],
              100 * figures["class_avg_accuracy_after"], 100 * figures["accuracy_before"], 100 * figures["accuracy_after"])

@@ -31,7 +31,7 @@ class TrainConfig:
     seed: int = 0
     """Seed of the weights' initialisation and of the crops."""
     crop: tuple[int, int, int] | None = None
-    """Crop size in voxels (x, y, z; even); default the data's (32x64x32, 32x32x32, 32x16x32)."""
+    """Crop size in voxels (x, y, z; even); default the data's (:data:`complete.data.format.CROP_SIZES`)."""
     full_height: bool = False
     """Crops as tall as the tallest training scene at this level
     (:func:`complete.training.loop.full_height_crop`), the footprint from ``crop`` or the data's."""

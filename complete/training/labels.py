@@ -41,7 +41,7 @@ def collect_features(model, split, shards: list[dict], seed: int = 0, progress: 
     voxels of ``shards`` of ``split``, from ``model``'s own levels (any head it has is not used)."""
     from tqdm import tqdm
 
-    from complete.data.format import encode_scan, key
+    from complete.data.format import encode_levels, key
     from complete.network.labels import label_features
     from semantics.metrics import semantic_masks
 
@@ -50,7 +50,7 @@ def collect_features(model, split, shards: list[dict], seed: int = 0, progress: 
     show = sys.stderr.isatty() if progress is None else progress
     for shard in tqdm(shards, desc="label head: scenes", file=sys.stderr, disable=not show):
         arrays = split.load(shard)
-        scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
+        scans = encode_levels(arrays, range(model.levels))
         out = model.run_levels(scans, logits=set(range(model.levels)))
         tdf = out[0].tdf
         vis = semantic_masks(tdf, arrays[key(0, "target_tdf")].astype(np.float32), arrays[key(0, "known")])["vis"]

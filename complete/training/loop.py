@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 from complete.data.datasets import CropDataset, RandomCrops, SceneDataset
-from complete.data.format import TRUNCATION, encode_scan, key
+from complete.data.format import TRUNCATION, encode_levels, key
 from complete.data.splits import crop_size, load_shard, read_manifest
 from complete.evaluation.metrics import L1Pool, input_tdf
 from complete.network.checkpoints import level_files, load_checkpoint, load_level, save_checkpoint, save_level
@@ -125,18 +125,21 @@ def full_height_crop(size, scenes: list[dict], level: int) -> tuple[int, int, in
     return int(size[0]), height + height % 2, int(size[2])
 
 
+def coarse_prediction(chain, arrays: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The prediction of ``chain`` (a :class:`complete.network.hierarchy.ScanComplete` of the
+    levels coarser than the one it conditions) at its finest level over a whole scene's
+    ``arrays``, as the conditioned level reads it: (X, Y, Z) float16 TDF and uint8 labels."""
+    finest = chain.complete_levels(encode_levels(arrays, range(chain.first, chain.first + chain.levels)))[0]
+    return finest.tdf.astype(np.float16), finest.labels
+
+
 def coarse_predictions(chain, scenes: list[dict], level: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """The coarser levels' prediction at level ``level + 1`` over each whole scene."""
     from tqdm import tqdm
 
-    out = []
-    for arrays in tqdm(scenes, desc=f"coarse predictions for level {level}", file=sys.stderr, leave=False,
-                       disable=not sys.stderr.isatty()):
-        scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")])
-                 for lv in range(chain.first, chain.first + chain.levels)]
-        finest = chain.complete_levels(scans)[0]
-        out.append((finest.tdf.astype(np.float16), finest.labels))
-    return out
+    return [coarse_prediction(chain, arrays)
+            for arrays in tqdm(scenes, desc=f"coarse predictions for level {level}", file=sys.stderr, leave=False,
+                               disable=not sys.stderr.isatty())]
 
 
 def _coarse_cache(cfg: TrainConfig, run_dir: Path, split: str, chain, scenes, names):
@@ -317,7 +320,9 @@ def _resume_point(cfg: TrainConfig, config: LevelConfig, ckpt_path: Path, resume
 
 
 @dataclass
-class _Model:
+class TrainedLevel:
+    """What a training step (:func:`train_step`) updates."""
+
     net: LevelNet  #: the level being trained
     model: torch.nn.Module  #: ``net``, or its DistributedDataParallel wrapper
     optimizer: torch.optim.Optimizer
@@ -325,7 +330,7 @@ class _Model:
     scaler: object  #: the fp16 gradient scaler, or None
 
 
-def build_model(cfg: TrainConfig, config: LevelConfig, device, ckpt: dict | None, dist_info: _Dist) -> _Model:
+def build_model(cfg: TrainConfig, config: LevelConfig, device, ckpt: dict | None, dist_info: _Dist) -> TrainedLevel:
     """The level's network (seeded, or the checkpoint's state), its optimizer and numerics."""
     torch.manual_seed(cfg.seed)
     net = LevelNet(config)
@@ -348,34 +353,69 @@ def build_model(cfg: TrainConfig, config: LevelConfig, device, ckpt: dict | None
 
         model = DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
     scaler = torch.amp.GradScaler("cuda") if numerics.mode == "fp16" else None
-    return _Model(net, model, optimizer, numerics, scaler)
+    return TrainedLevel(net, model, optimizer, numerics, scaler)
 
 
-def train_step(cfg: TrainConfig, m: _Model, batch: dict, weights: torch.Tensor, device, lr: float) -> dict:
-    """One optimisation step on ``batch``; returns the loss and its parts."""
+#: Which samples' earlier voxel groups are fed the network's own classes (:func:`earlier_groups`).
+OWN_CLASSES = ("unlabelled", "all")
+
+
+def batch_targets(batch: dict, gain_weight: float) -> tuple:
+    """A batch's (TDF target, labels, known mask, labelled flags, TDF-loss weights) for
+    :func:`complete.training.loss.level_loss`: its own targets, the surface the input lacks
+    weighted ``gain_weight`` (:func:`complete.training.loss.gain_weights`)."""
+    return (batch["target_tdf"], batch["target_labels"], batch.get("target_known"), batch.get("labeled"),
+            gain_weights(batch["target_tdf"], batch["input"], gain_weight))
+
+
+def earlier_groups(m: TrainedLevel, batch: dict, tdf: torch.Tensor, labels: torch.Tensor, labeled, k: int, device,
+                   own_classes: str = "unlabelled") -> torch.Tensor:
+    """What the earlier voxel groups are fed (B, 13, X, Y, Z): the targets ``tdf`` and ``labels``
+    encoded, the first ``k`` samples' replaced by the network's own predictions entirely, and the
+    network's own classes with the TDF target for the samples ``own_classes`` names: 'unlabelled',
+    those after the first ``k`` whose ``labeled`` flag is False (a real scan's pair has no labels);
+    'all', every sample (per-scan adaptation, whose labels are a teacher's: trained, not fed), its
+    predictions made in one pass over the batch."""
+    prev = encode_targets(tdf, labels)
+    coarse = batch.get("coarse")
+    if own_classes == "all":
+        with m.numerics.autocast(device):
+            own = m.net.own_predictions(batch["input"], coarse)
+        prev[:, 1:] = own[:, 1:].to(prev.dtype)
+        prev[:k] = own[:k].to(prev.dtype)
+        return prev
+    if own_classes != "unlabelled":
+        raise ValueError(f"own_classes must be one of {', '.join(OWN_CLASSES)}, got {own_classes!r}")
+    if k:
+        with m.numerics.autocast(device):
+            own = m.net.own_predictions(batch["input"][:k], coarse[:k] if coarse is not None else None)
+        prev = torch.cat([own.to(prev.dtype), prev[k:]])
+    if labeled is not None and not bool(labeled[k:].all()):
+        idx = k + torch.nonzero(~labeled[k:]).squeeze(1)
+        with m.numerics.autocast(device):
+            own = m.net.own_predictions(batch["input"][idx], coarse[idx] if coarse is not None else None)
+        prev[idx, 1:] = own[:, 1:].to(prev.dtype)
+    return prev
+
+
+def train_step(cfg, m: TrainedLevel, batch: dict, weights: torch.Tensor, device, lr: float,
+               targets: tuple | None = None, own_classes: str = "unlabelled") -> dict:
+    """One optimisation step on ``batch``; returns the loss and its parts.
+
+    ``cfg``: the step's settings, a :class:`TrainConfig` or a
+    :class:`complete.adapt.AdaptConfig` (``self_feed``, ``batch``, ``semantic_weight``,
+    ``gain_weight``). ``targets``: what the loss compares with, as :func:`batch_targets` returns
+    them (default: the batch's own); the earlier groups are fed them (:func:`earlier_groups`,
+    with ``own_classes``)."""
     for group in m.optimizer.param_groups:
         group["lr"] = lr
+    tdf, labels, known, labeled, geo_weight = targets if targets is not None else batch_targets(batch, cfg.gain_weight)
     prev = None
     if m.net.config.autoregressive:
-        prev = encode_targets(batch["target_tdf"], batch["target_labels"])
-        k = round(cfg.self_feed * cfg.batch)
-        if k:
-            coarse_k = batch["coarse"][:k] if "coarse" in batch else None
-            with m.numerics.autocast(device):
-                own = m.net.own_predictions(batch["input"][:k], coarse_k)
-            prev = torch.cat([own.to(prev.dtype), prev[k:]])
-        labeled = batch.get("labeled")
-        if labeled is not None and not bool(labeled[k:].all()):
-            # a real scan's pair has no labels: its earlier groups are fed their TDF and the network's own classes
-            idx = k + torch.nonzero(~labeled[k:]).squeeze(1)
-            with m.numerics.autocast(device):
-                own = m.net.own_predictions(batch["input"][idx], batch["coarse"][idx] if "coarse" in batch else None)
-            prev[idx, 1:] = own[:, 1:].to(prev.dtype)
+        prev = earlier_groups(m, batch, tdf, labels, labeled, round(cfg.self_feed * cfg.batch), device, own_classes)
     with m.numerics.autocast(device):
         out = m.model(batch["input"], batch.get("coarse"), prev)
-    loss, parts = level_loss(m.net, out, batch["target_tdf"], batch["target_labels"], weights, cfg.semantic_weight,
-                             batch.get("target_known"), batch.get("labeled"),
-                             gain_weights(batch["target_tdf"], batch["input"], cfg.gain_weight))
+    loss, parts = level_loss(m.net, out, tdf, labels, weights, cfg.semantic_weight, known, labeled, geo_weight)
     m.optimizer.zero_grad(set_to_none=True)
     if m.scaler is not None:
         m.scaler.scale(loss).backward()
@@ -501,7 +541,7 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
     continues from it, and one that finished (its weights are in the run folder) is kept. Then, when the recipe has a
     label rule and level 0 was trained, fit it on the validation split (unless the weights carry
     one already). Writes ``RUN/recipe.json``; returns each trained level's final record."""
-    from complete.network.checkpoints import read_level_json
+    from complete.network.labels import label_rule
 
     if not configs:
         return {}
@@ -540,7 +580,7 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
     if calibrate and trained_finest and recipe.calibration_scenes:
         from complete.training.calibrate import calibrate as fit_label_rule
 
-        if "decode" not in read_level_json(level_files(out, 0)[1]):
+        if "decode" not in label_rule(out)[0]:
             cfg0 = next(c for c in configs if c.level == 0)
             folders = [_split_folder(cfg0, "val")] + [Path(cfg0.data) / name for name in recipe.calibration_also]
             fit_label_rule(out, folders, recipe.calibration_scenes, progress=progress)
@@ -549,25 +589,35 @@ def train_recipe(configs: list[TrainConfig], recipe: Recipe, resume: bool = Fals
 
 def _copy_coarse_levels(configs: list[TrainConfig]) -> None:
     """The coarser levels a run was conditioned on, and their label head, copied beside the levels
-    it trained (each file whole, or not at all), so that the run folder is a whole model."""
+    it trained (each file whole, or not at all), so that the run folder is a whole model. The
+    head's label rule was fitted with the finest level it was copied from: it comes along only
+    with that level (else the run's own rule applies, or none, which the recipe refits)."""
     import shutil
 
     from complete.network.checkpoints import model_levels
     from reconstruct.runtime.outputs import atomic_path, outputs_together
 
-    from complete.network.labels import head_files
+    from complete.network.labels import head_files, read_head_json
 
     out, trained = Path(configs[0].out), {c.level for c in configs}
     coarse = Path(next((c.coarse for c in configs if c.coarse), configs[0].out))
-    copies = [zip(level_files(coarse, level), level_files(out, level)) for level in model_levels(coarse)
+    copied = [level for level in model_levels(coarse)
               if level not in trained and not level_files(out, level)[0].exists()]
+    copies = [zip(level_files(coarse, level), level_files(out, level)) for level in copied]
+    ruleless = None  # the head's JSON without its rule, when the rule stays behind
     if head_files(coarse)[1].exists() and not head_files(out)[1].exists():  # its label head, too
         copies.append(zip(head_files(coarse), head_files(out)))
+        doc = read_head_json(head_files(coarse)[1])
+        if 0 not in copied and "decode" in doc:
+            ruleless = {k: v for k, v in doc.items() if k != "decode"}
     with outputs_together():
         for pairs in copies:
             for src, dst in pairs:
                 with atomic_path(dst) as tmp:
-                    shutil.copyfile(src, tmp)
+                    if ruleless is not None and dst == head_files(out)[1]:
+                        Path(tmp).write_text(json.dumps(ruleless, indent=2))
+                    else:
+                        shutil.copyfile(src, tmp)
 
 
 # -- logs and settings --------------------------------------------------------------------------------

@@ -6,7 +6,8 @@ import contextlib
 import signal
 import threading
 
-from reconstruct.runtime.errors import CheckpointError, DependencyError, InputError, ScanCompleteError, Terminated
+from reconstruct.runtime.errors import (CheckpointError, DependencyError, InputError, ScanCompleteError, SettingError,
+                                        Terminated)
 
 
 def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupted") -> int:
@@ -25,7 +26,7 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
         with _signals_raise():
             return run(args)
     except (ScanCompleteError, OSError, MemoryError) as err:
-        code, kind, message = error_report(err)
+        code, kind, message = error_report(err, options(parser))
         print(f"{prog}: {kind}: {message}", file=sys.stderr)
         return code
     except KeyboardInterrupt:
@@ -36,10 +37,24 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
         return 143
 
 
-def error_report(err: BaseException) -> tuple[int, str, str]:
+def options(parser) -> dict[str, str]:
+    """Each option's long name by the field it sets (``{"stride": "--stride"}``), for
+    :meth:`SettingError.message`."""
+    names = {}
+    for action in parser._actions:  # argparse keeps no public list of its options
+        longest = max(action.option_strings, key=len, default=None)
+        if longest is not None and longest.startswith("--"):
+            names[action.dest] = longest
+    return names
+
+
+def error_report(err: BaseException, names: dict[str, str] | None = None) -> tuple[int, str, str]:
     """``(exit code, kind, message)`` of a toolkit error, an ``OSError`` or a ``MemoryError``: the
-    one line a command prints is ``PROG: KIND: MESSAGE``. 2 for bad input (weights and checkpoints
-    included), 3 for a missing dependency, 1 for the rest."""
+    one line a command prints is ``PROG: KIND: MESSAGE``, a :class:`SettingError`'s settings named
+    as ``names`` says (:func:`options`). 2 for bad input (weights and checkpoints included), 3 for
+    a missing dependency, 1 for the rest."""
+    if isinstance(err, SettingError):
+        return 2, "error", err.message(names or {})
     if isinstance(err, (InputError, CheckpointError)):  # a weights or checkpoint file is the user's input too
         return 2, "error", str(err)
     if isinstance(err, DependencyError):

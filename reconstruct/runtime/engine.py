@@ -11,7 +11,7 @@ a task stops the run and is raised here (callers that go on past failing tasks c
 Where tasks run (:class:`EngineConfig`):
 
 - ``address=None``: here, one after another (``workers=1``), or on ``workers`` local processes
-  (``concurrent.futures``, started by ``spawn``); what the toolkit did before it had an engine.
+  (``concurrent.futures``, started by ``spawn``).
 - ``address="local"``: a Dask cluster of ``workers`` processes on this machine, started for the
   run and stopped after it. A task whose worker dies (killed, out of memory) is run again on
   another, up to ``retries`` times.
@@ -182,8 +182,8 @@ def connect(engine: EngineConfig):
     except ImportError:
         raise DependencyError(f"the engine {engine.address!r} needs Dask distributed: {EXTRA}") from None
     if engine.address == "local":
-        # Dask's workers otherwise start with MALLOC_TRIM_THRESHOLD_=65536, which makes glibc give
-        # memory back after every large numpy temporary: rendering a scene took twice as long
+        # No pre-spawn environment: Dask's nanny would start workers with MALLOC_TRIM_THRESHOLD_=65536,
+        # which makes glibc give memory back after every large numpy temporary and slows numpy-heavy tasks
         settings = {"distributed.scheduler.allowed-failures": engine.retries, "distributed.nanny.pre-spawn-environ": {}}
         with dask.config.set(settings):
             cluster = LocalCluster(n_workers=engine.workers, threads_per_worker=1, processes=True,

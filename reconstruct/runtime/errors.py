@@ -25,6 +25,25 @@ class InputError(ScanCompleteError):
     """The user's input is malformed: says what was expected, what arrived and where."""
 
 
+class SettingError(InputError):
+    """A setting out of its range, or two that conflict. The message names each setting by its
+    configuration field (``stride``, ``mix_share``), as a Python caller knows it; a command names
+    its option instead (:meth:`message`, which :func:`reconstruct.runtime.commands.error_report`
+    calls with the command's options).
+
+    ``template`` holds one ``{}`` per name in ``settings``, e.g.
+    ``SettingError(f"{{}} must be >= 1, got {stride}", "stride")``.
+    """
+
+    def __init__(self, template: str, *settings: str):
+        self.template, self.settings = template, settings
+        super().__init__(template.format(*settings))
+
+    def message(self, names: dict[str, str]) -> str:
+        """The message with each setting named as ``names`` says (a field missing there keeps its name)."""
+        return self.template.format(*(names.get(s, s) for s in self.settings))
+
+
 class DependencyError(ScanCompleteError):
     """An optional system library or package is missing; names what to install."""
 

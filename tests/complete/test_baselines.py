@@ -164,11 +164,10 @@ def test_a_block_completes_without_the_scene_around_it(model):
     np.testing.assert_array_equal(labels2[first], labels[first])
     assert not np.array_equal(tdf2, tdf)  # the rest did change
     # ...whereas the whole-scene completion inside that block reads the scan around it
-    from complete.data.format import encode_scan
+    from complete.data.format import encode_levels
 
     def whole(a):
-        return model.complete_levels([encode_scan(a[key(lv, "input_tsdf")], a[key(lv, "known")])
-                                      for lv in range(3)])[0].tdf
+        return model.complete_levels(encode_levels(a, range(3)))[0].tdf
     assert not np.allclose(whole(changed)[first], whole(arrays)[first])
 
 

@@ -133,7 +133,7 @@ def _vis_class_average(weights, split) -> tuple[float, int]:
     """The class-average accuracy of the labels that ``weights``, loaded as inference loads them
     (their JSON's ``decode`` included), decode on the vis voxels of every scene of ``split``, and
     the number of those voxels."""
-    from complete.data.format import encode_scan, key
+    from complete.data.format import encode_levels, key
     from complete.network.hierarchy import ScanComplete
     from complete.training.calibrate import class_average
     from semantics.metrics import semantic_masks
@@ -142,8 +142,7 @@ def _vis_class_average(weights, split) -> tuple[float, int]:
     pred, target = [], []
     for shard in split.shards:
         arrays = split.load(shard)
-        scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(model.levels)]
-        finest = model.complete_levels(scans)[0]
+        finest = model.complete_levels(encode_levels(arrays, range(model.levels)))[0]
         target_tdf = arrays[key(0, "target_tdf")].astype(np.float32)
         vis = semantic_masks(finest.tdf, target_tdf, arrays[key(0, "known")])["vis"]
         pred.append(finest.labels[vis])

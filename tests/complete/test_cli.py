@@ -53,7 +53,7 @@ def test_demo_completes_with_the_shipped_weights_by_default(out_dir, monkeypatch
     assert sorted(p.name for p in out_dir.iterdir()) == ["demo.ply", "demo.ply.json", "fused.ply", "fused.ply.json"]
     record = json.loads((out_dir / "demo.ply.json").read_text())
     stats, fused = record["stats"], json.loads((out_dir / "fused.ply.json").read_text())["stats"]
-    assert record["config"]["complete"] is True and record["config"]["weights"] is None  # the default run
+    assert record["config"]["completion"]["weights"] is None  # the default run: the shipped weights
     assert stats["completed"] is True and fused["completed"] is False
     assert stats["completion"]["weights"] == str(PACKAGE_WEIGHTS)
     assert sorted(stats["completion"]["seconds_per_level"]) == ["level0", "level1", "level2"]
@@ -272,7 +272,7 @@ def test_the_package_weights_folder_completes_by_default(random_package_weights,
     assert len(mesh.faces) > 0 and mesh.labels.max() < NUM_CLASSES and mesh.observed.dtype == bool
     record = json.loads((out_dir / "room.ply.json").read_text())
     stats = record["stats"]
-    assert stats["completed"] is True and record["config"]["complete"] is True and record["config"]["grids"] is True
+    assert stats["completed"] is True and record["config"]["completion"] is not None and record["config"]["grids"] is True
     assert stats["completion"]["weights"] == str(random_package_weights) and stats["completion"]["surface"] == "signed"
     assert sorted(stats["completion"]["seconds_per_level"]) == ["level0", "level1", "level2"]
     assert stats["completed_area_m2"] + stats["observed_area_m2"] == pytest.approx(stats["area_m2"], abs=1e-3)
@@ -292,7 +292,7 @@ def test_no_complete_writes_none_of_the_completion(random_package_weights, tmp_p
     assert not {"label", "observed"} & set(_ply_properties(out))
     record = json.loads((out_dir / "room.ply.json").read_text())
     assert record["stats"]["completed"] is False and "completion" not in record["stats"]
-    assert "completed_area_m2" not in record["stats"] and record["config"]["complete"] is False
+    assert "completed_area_m2" not in record["stats"] and record["config"]["completion"] is None
     assert "tdf" not in np.load(out_dir / "grids" / "level0.npz").files
 
 

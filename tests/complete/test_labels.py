@@ -61,10 +61,13 @@ def test_the_head_learns_a_rule_its_features_hold():
     assert w[0] == 0 and w[5] > 2 * w[1] and w[1:].mean() == pytest.approx(1, rel=1e-5)
 
 
+BIAS = [0.0] + [0.5 * (c % 3) for c in range(1, NUM_CLASSES)]
+
+
 @pytest.fixture(scope="module")
 def headed_weights(random_weights, tmp_path_factory):
-    """The random weights with a random label head and a label bias."""
-    from complete.network.checkpoints import set_decode
+    """The random weights with a random label head and a label bias (in the head's labels.json)."""
+    from complete.network.labels import set_label_rule
 
     folder = tmp_path_factory.mktemp("headed")
     for p in random_weights.iterdir():
@@ -74,14 +77,49 @@ def headed_weights(random_weights, tmp_path_factory):
     for p in head.parameters():
         torch.nn.init.normal_(p, std=0.3)
     save_head(head, folder, {"note": "random"})
-    set_decode(folder, 0, {"label_bias": [0.0] + [0.5 * (c % 3) for c in range(1, NUM_CLASSES)]})
+    set_label_rule(folder, {"label_bias": BIAS})
     return folder
+
+
+@pytest.fixture(scope="module")
+def older_headed_weights(headed_weights, tmp_path_factory):
+    """:func:`headed_weights` as code before the rule moved into labels.json wrote them: the bias in
+    level0.json, next to a head without one."""
+    from complete.network.checkpoints import set_decode
+    from complete.network.labels import head_files, read_head_json
+
+    folder = tmp_path_factory.mktemp("older")
+    for p in headed_weights.iterdir():
+        shutil.copy(p, folder / p.name)
+    meta = head_files(folder)[1]
+    meta.write_text(json.dumps({k: v for k, v in read_head_json(meta).items() if k != "decode"}, indent=2))
+    set_decode(folder, 0, {"label_bias": BIAS})
+    return folder
+
+
+def test_the_label_rule_is_kept_beside_the_head(headed_weights):
+    assert json.loads((headed_weights / "labels.json").read_text())["decode"]["label_bias"] == BIAS
+    assert "decode" not in json.loads((headed_weights / "level0.json").read_text())
+
+
+def test_weights_with_the_rule_in_level0_json_next_to_a_head_label_as_before(headed_weights, older_headed_weights,
+                                                                            split):
+    from complete.data.format import encode_levels
+    from complete.network.hierarchy import ScanComplete
+    from complete.network.labels import label_rule
+
+    assert label_rule(older_headed_weights)[1].name == "level0.json"
+    scans = encode_levels(split.load(split.shards[0]), range(3))
+    new, old = (ScanComplete.load(w) for w in (headed_weights, older_headed_weights))
+    assert old.labelled_by_head and old.nets[0].label_bias is None and torch.equal(old.label_bias, new.label_bias)
+    ours, theirs = new.complete_levels(scans)[0], old.complete_levels(scans)[0]
+    assert np.array_equal(ours.labels, theirs.labels) and np.array_equal(ours.tdf, theirs.tdf)
 
 
 def test_the_head_relabels_what_the_network_labels_and_nothing_else(headed_weights, random_weights, split):
     """With a head, the TDF and the voxels labelled empty are the network's own; the other labels are
     the head's best non-empty class plus the bias, and its dense logits decode to them."""
-    from complete.data.format import encode_scan, key
+    from complete.data.format import encode_levels
     from complete.network.hierarchy import ScanComplete
 
     model = ScanComplete.load(headed_weights)
@@ -89,7 +127,7 @@ def test_the_head_relabels_what_the_network_labels_and_nothing_else(headed_weigh
     assert model.labelled_by_head and model.nets[0].label_bias is None
     assert np.allclose(model.label_bias.numpy()[1:4], [0.5, 1.0, 0.0])
     arrays = split.load(split.shards[0])
-    scans = [encode_scan(arrays[key(lv, "input_tsdf")], arrays[key(lv, "known")]) for lv in range(3)]
+    scans = encode_levels(arrays, range(3))
     headed = model.complete_levels(scans, logits=True)[0]
     own = bare.complete_levels(scans)[0]
     assert np.array_equal(headed.tdf, own.tdf)
@@ -115,8 +153,8 @@ def test_sc_calibrate_trains_a_head_and_fits_the_rule_on_its_logits(dataset, ran
     assert "label head trained on" in err and "class-average accuracy" in err
     info = json.loads((weights / "labels.json").read_text())["info"]
     assert info["scenes"] == 2 and info["voxels"] > 0 and len(info["loss"]) == info["epochs"]
-    fit = json.loads((weights / "level0.json").read_text())["decode"]["fit"]
-    assert fit["logits"] == "label head"
+    fit = json.loads((weights / "labels.json").read_text())["decode"]["fit"]
+    assert fit["logits"] == "label head" and "decode" not in json.loads((weights / "level0.json").read_text())
     after, _ = _vis_class_average(weights, read_split(root / "val"))
     assert fit["class_avg_accuracy_after"] == pytest.approx(after, abs=RECORDED_ACCURACY_ATOL)
 
@@ -144,17 +182,31 @@ def test_a_broken_head_fails_in_one_line(tmp_path):
     assert load_head(tmp_path / "none") is None
 
 
-def test_a_whole_model_run_copies_the_coarser_levels_label_head(headed_weights, tmp_path):
+@pytest.mark.parametrize("layout", ["labels.json", "level0.json"])
+def test_a_whole_model_run_copies_the_coarser_levels_label_head(headed_weights, older_headed_weights, tmp_path,
+                                                                layout):
     """``--recipe scans`` trains level 0 alone and copies the rest of the model it was conditioned
-    on into its run folder: the label head too, so that the run labels as the shipped weights do."""
+    on into its run folder: the label head too, so that the run labels as the shipped weights do.
+    The head's label rule was fitted with the copied model's level 0: it stays behind, and the
+    run's own rule applies (here the rule that came with level 0's files)."""
     from types import SimpleNamespace
 
+    from complete.network.hierarchy import ScanComplete
+    from complete.network.labels import label_rule
     from complete.training.loop import _copy_coarse_levels
 
+    weights = headed_weights if layout == "labels.json" else older_headed_weights
     run = tmp_path / "run"
     run.mkdir()
-    shutil.copy(headed_weights / "level0.safetensors", run)
-    shutil.copy(headed_weights / "level0.json", run)
-    _copy_coarse_levels([SimpleNamespace(out=str(run), level=0, coarse=str(headed_weights))])
-    for name in ("level1.safetensors", "level2.json", "labels.safetensors", "labels.json"):
-        assert (run / name).read_bytes() == (headed_weights / name).read_bytes()
+    shutil.copy(weights / "level0.safetensors", run)
+    shutil.copy(weights / "level0.json", run)
+    _copy_coarse_levels([SimpleNamespace(out=str(run), level=0, coarse=str(weights))])
+    for name in ("level1.safetensors", "level2.json", "labels.safetensors"):
+        assert (run / name).read_bytes() == (weights / name).read_bytes()
+    copied, theirs = (json.loads((w / "labels.json").read_text()) for w in (run, weights))
+    assert copied == {k: v for k, v in theirs.items() if k != "decode"}
+    rule, path = label_rule(run)
+    if layout == "labels.json":  # the rule stayed behind with the level 0 it was fitted with
+        assert "decode" not in rule and ScanComplete.load(run).label_bias is None
+    else:  # the older layout's rule came with the copy of level0.json, as before
+        assert path.name == "level0.json" and ScanComplete.load(run).label_bias.tolist() == BIAS

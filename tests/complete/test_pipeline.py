@@ -6,6 +6,7 @@ import weakref
 import numpy as np
 import pytest
 
+from complete.config import CompletionConfig
 from complete.pipeline import Pipeline, PipelineConfig
 from complete.types import CompletionResult
 from reconstruct.fusion import FusionConfig, TSDFFusion
@@ -242,7 +243,7 @@ def test_without_shipped_weights_the_default_pipeline_warns_once_and_reconstruct
 
 def test_complete_false_reconstructs_only_and_a_given_completer_wins(random_package_weights, caplog):
     frames = demo_frames(16, 80, 60)
-    off = PipelineConfig(fusion=FusionConfig(voxel_size=0.1), progress=False, complete=False)
+    off = PipelineConfig(fusion=FusionConfig(voxel_size=0.1), progress=False, completion=None)
     assert Pipeline(off).run(frames).completion is None
     completer = RecordingCompleter()
     result = Pipeline(off, completer=completer).run(frames)
@@ -268,7 +269,7 @@ def test_bad_explicit_weights_fail_in_one_line_before_any_frame_is_read(random_w
         save_level(LevelNet(preset("cpu", 0)), tmp_path / "cpu")
         shutil.copy(tmp_path / "cpu" / "level0.safetensors", weights / "level0.safetensors")
     with pytest.raises(CheckpointError) as error:
-        Pipeline(PipelineConfig(weights=str(weights), progress=False)).run(_no_frames())
+        Pipeline(PipelineConfig(completion=CompletionConfig(weights=str(weights)), progress=False)).run(_no_frames())
     assert "\n" not in str(error.value) and str(weights) in str(error.value)
 
 

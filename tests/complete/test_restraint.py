@@ -121,15 +121,16 @@ def test_bad_restraint_settings_fail(bad):
 
 
 def test_the_mesh_has_no_slab_underside_once_restrained():
-    from viz.mesh import MeshConfig, extract_completion_mesh
+    from complete.meshing import extract_completion_mesh
+    from viz.mesh import MeshConfig
 
     grid = floor_grid(known_from=FLOOR - 1)  # observed down to just behind the floor: the slab's underside is not
     config = MeshConfig(min_component_faces=0)
     free = extract_completion_mesh(restrain(slab_completion(grid), RestraintConfig(below_floor=False, behind_voxels=0,
-                                                                                   min_confidence=0.0)), config)
+                                                                                   min_confidence=0.0)), mesh=config)
     below = free.vertices[:, 1] < (FLOOR - 1.5) * grid.voxel_size
     assert below.any() and not free.observed[below].any()  # the completion meshes a second floor under the first
-    kept = extract_completion_mesh(restrain(slab_completion(grid), RestraintConfig(min_confidence=0.0)), config)
+    kept = extract_completion_mesh(restrain(slab_completion(grid), RestraintConfig(min_confidence=0.0)), mesh=config)
     assert len(kept.faces) and not (kept.vertices[:, 1] < (FLOOR - 1.5) * grid.voxel_size).any()
     assert kept.observed.all()  # the observed floor stays, whole
     assert len(kept.faces) >= 0.9 * (SHAPE[0] - 1) * (SHAPE[2] - 1) * 2

@@ -204,33 +204,41 @@ def test_training_mixes_pairs_with_labelled_data(dataset, pairs_folder, tmp_path
     assert np.isfinite(final["last"]["loss"])
 
 
-def test_a_run_adapts_to_its_own_scan_within_its_budget(random_weights, scan_frames):
-    """``PipelineConfig.adapt``: the finest level is fine-tuned on pairs of the scan's own frames
-    for about the budget, the completion uses it, and the model given is left as it was."""
-    import time
-
+def test_a_run_adapts_to_its_own_scan(random_weights, scan_frames):
+    """``CompletionConfig.adapt``: the finest level is fine-tuned on pairs of the scan's own frames
+    for the steps asked for (the time budget, ample here, does not end it), its weights checked on
+    held-out pairs every ``check_every`` of the steps and after the last, and the completion uses
+    the weights chosen; the model given is left as it was. (How long a time budget takes is
+    measured by benchmarks/adapt.py.)"""
     import torch
 
+    from complete.adapt import AdaptConfig
+    from complete.config import CompletionConfig
     from complete.network.hierarchy import ScanComplete
     from complete.pipeline import Pipeline, PipelineConfig
 
     model = ScanComplete.load(random_weights)
     before = {k: v.clone() for k, v in model.nets[0].state_dict().items()}
-    budget = 20.0  # room for a step beside the pairs and the held-out checks on a slow machine
-    pipeline = Pipeline(PipelineConfig(adapt=budget, progress=False), completer=model)
-    t = time.perf_counter()
+    adapt = AdaptConfig(seconds=3600.0, steps=4, check_every=0.5, pairs=PairConfig(pairs=1))
+    pipeline = Pipeline(PipelineConfig(completion=CompletionConfig(adapt=adapt), progress=False), completer=model)
     result = pipeline.run(scan_frames[::2])
     assert result.completion is not None and "adapt" in result.timings
-    assert 0.66 * budget <= result.timings["adapt"] <= 1.3 * budget  # about the budget (the machine may be busy)
     report = pipeline.adaptation
-    assert report["steps"] >= 1 and report["pairs"] >= 1 and report["seconds_training"] > 0
-    # the weights returned are those of the best check on the held-out pairs, the unadapted ones first
-    checks = report["checks"]
-    assert checks[0]["step"] == 0 and len(checks) >= 2 and checks[-1]["step"] == report["steps"]
-    best = max(checks, key=lambda c: c["fscore"])
-    assert report["chosen_step"] == best["step"] or best["fscore"] == checks[0]["fscore"]
+    assert report["steps"] == 4 and report["pairs"] == 1 and report["seconds_training"] > 0
+    assert [c["step"] for c in report["checks"]] == [0, 2, 4]  # the unadapted weights first
+    assert report["chosen_step"] in (0, 2, 4)  # which one: test_adaptation_returns_the_weights_that_score_best...
     assert all(torch.equal(v, model.nets[0].state_dict()[k]) for k, v in before.items())
-    assert time.perf_counter() - t < 90
+
+
+def test_adaptation_stops_after_its_steps_whatever_the_machine(random_weights, sequence):
+    """``AdaptConfig.steps`` bounds the work by a count: the same steps, checks and losses each run."""
+    from complete.adapt import AdaptConfig, adapt
+    from complete.network.hierarchy import ScanComplete
+
+    config = AdaptConfig(seconds=3600.0, steps=3, validate=0, pairs=PairConfig(pairs=1))
+    reports = [adapt(ScanComplete.load(random_weights), sequence, config)[1] for _ in range(2)]
+    assert [r.steps for r in reports] == [3, 3] and reports[0].losses == reports[1].losses
+    assert reports[0].chosen_step is None and not reports[0].checks
 
 
 @pytest.mark.parametrize("scores, chosen", [((0.5, 0.4, 0.3, 0.2, 0.1, 0.0), 0), ((0.5, 0.51, 0.3, 0.2, 0.1, 0.0), 0),
@@ -246,12 +254,13 @@ def test_adaptation_returns_the_weights_that_score_best_on_held_out_pairs(random
     from complete.network.hierarchy import ScanComplete
 
     model = ScanComplete.load(random_weights)
-    calls = iter(scores + (0.0,) * 100)
+    calls = iter(scores)
     monkeypatch.setattr(Validation, "score", lambda self, m: next(calls))
-    adapted, report = adapt(model, sequence, AdaptConfig(seconds=10.0, check_every=0.01, pairs=PairConfig(pairs=1)))
-    assert len(report.checks) >= 3 and [c["fscore"] for c in report.checks[:len(scores)]] == list(scores[:len(report.checks)])
-    steps = [c["step"] for c in report.checks]
-    assert report.chosen_step == steps[chosen]
+    config = AdaptConfig(seconds=3600.0, steps=len(scores) - 1, check_every=0.01, pairs=PairConfig(pairs=1))
+    adapted, report = adapt(model, sequence, config)
+    assert [c["fscore"] for c in report.checks] == list(scores)  # a check after every step
+    assert [c["step"] for c in report.checks] == list(range(len(scores)))
+    assert report.chosen_step == chosen
     same = all(torch.equal(a.float(), b.float()) for a, b in zip(adapted.nets[0].state_dict().values(),
                                                                   model.nets[0].state_dict().values()))
     assert same == (chosen == 0)

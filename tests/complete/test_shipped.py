@@ -76,15 +76,16 @@ def test_the_shipped_weights_improve_the_hololens_room(hololens_dir):
     from complete.evaluation.completed import completed_faces, completed_surface_scores, hole_scores
     from complete.evaluation.metrics import distance_sums
     from complete.evaluation.scoring import surface_samples
+    from complete.config import CompletionConfig
     from complete.pipeline import Pipeline, PipelineConfig
     from reconstruct.distance import surface_distance
     from reconstruct.readers import load_frames
 
     frames = load_frames(hololens_dir)
     half = [frames[i] for i in range(0, len(frames) // 2, 2)]
-    whole = Pipeline(PipelineConfig(complete=False)).run(frames)
-    fused = Pipeline(PipelineConfig(complete=False)).run(half)
-    ours = Pipeline(PipelineConfig(weights=str(PACKAGE_WEIGHTS))).run(half)
+    whole = Pipeline(PipelineConfig(completion=None)).run(frames)
+    fused = Pipeline(PipelineConfig(completion=None)).run(half)
+    ours = Pipeline(PipelineConfig(completion=CompletionConfig(weights=str(PACKAGE_WEIGHTS)))).run(half)
     ref = whole.mesh
     lo, hi = ref.bounds
     bounds = np.stack([lo - 0.05, hi + 0.05])

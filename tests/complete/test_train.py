@@ -249,7 +249,9 @@ def test_each_shipped_recipe_is_what_its_weights_were_trained_with(recipe):
         assert mine["steps"] == shipped["steps"]
         init = shipped.get("init")
         assert (Path(init).name if init else None) == (Path(mine["init"]).name if mine["init"] else None)
-    rule, fit = get_recipe(recipe), json.loads((folder / "level0.json").read_text())["decode"]["fit"]
+    from complete.network.labels import label_rule
+
+    rule, fit = get_recipe(recipe), label_rule(folder)[0]["decode"]["fit"]
     assert rule.calibration_scenes * (1 + len(rule.calibration_also)) == fit["scenes"]
     folders = fit["data"] if isinstance(fit["data"], list) else [fit["data"]]
     assert [Path(f).name for f in folders] == ["val", *rule.calibration_also]

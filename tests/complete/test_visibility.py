@@ -7,7 +7,8 @@ import pytest
 
 from complete.synth.geometry import box
 from complete.synth.scan import make_raycaster
-from complete.synth.scene import Room, _SceneBuilder
+from complete.synth.scene import _SceneBuilder
+from complete.synth.shell import Room
 from complete.synth.pairs import complete_scan_targets
 from complete.synth.visibility import (VisibilityConfig, free_space_viewpoints, inside_solid, sphere_directions,
                                        visible_triangles)

@@ -50,20 +50,20 @@ ROWS_TESTED_ELSEWHERE = {
     "Poses that put the frames kilometres apart (a pose in millimetres, a lost track)":
         "tests/reconstruct/test_fusion.py::test_frames_kilometres_apart_fail_the_survey_in_one_line",
     "`--rgbd-list`: a list that cannot be read or names no scan":
-        "tests/complete/test_cluster.py::test_a_list_that_names_no_scan_is_refused",
-    "`--rgbd-list`: two scans of one folder name": "tests/complete/test_cluster.py::test_a_batch_refuses_two_scans_of_one_name",
+        "tests/complete/test_batch.py::test_a_list_that_names_no_scan_is_refused",
+    "`--rgbd-list`: two scans of one folder name": "tests/complete/test_batch.py::test_a_batch_refuses_two_scans_of_one_name",
     "`--rgbd-list` with an option that names one scan's output (`--out`, `--snapshot`, `--save-poses`, `--save-grids`)":
-        "tests/complete/test_cluster.py::test_a_batch_refuses_single_scan_outputs",
+        "tests/complete/test_batch.py::test_a_batch_refuses_single_scan_outputs",
     "`--workers`, `--engine` or `--snapshots` without `--rgbd-list`":
-        "tests/complete/test_cluster.py::test_batch_options_without_a_list_are_refused",
+        "tests/complete/test_batch.py::test_batch_options_without_a_list_are_refused",
     "`--rgbd-list`: a scan that fails": "tests/complete/test_cluster.py::test_a_batch_goes_past_a_broken_scan_and_says_why",
-    "`--engine` without the cluster extra": "tests/complete/test_cluster.py::test_the_engine_without_the_extra_exits_3",
+    "`--engine` without the cluster extra": "tests/complete/test_batch.py::test_the_engine_without_the_extra_exits_3",
     "`--engine tcp://HOST:PORT` where no scheduler answers":
         "tests/reconstruct/test_engine.py::test_a_scheduler_that_does_not_answer_is_named",
     "`--poses estimate`: more than half of the frames cannot be tracked":
-        "tests/reconstruct/test_poses.py::test_frames_that_cannot_be_tracked_fail_in_one_line",
+        "tests/reconstruct/test_tracking.py::test_frames_that_cannot_be_tracked_fail_in_one_line",
     "`--poses estimate`: a frame cannot be tracked":
-        "tests/reconstruct/test_poses.py::test_a_frame_from_elsewhere_is_dropped_and_reported",
+        "tests/reconstruct/test_tracking.py::test_a_frame_from_elsewhere_is_dropped_and_reported",
 }
 
 
@@ -383,9 +383,9 @@ def test_more_memory_than_available(tmp_path, scan_frames, out_dir, capsys, monk
      "`--min-confidence 1.5`, `--adapt -1`)")
 @pytest.mark.parametrize("option, value, match", [("--stride", "0", "--stride must be >= 1"),
                                                   ("--depth-scale", "0", "--depth-scale must be a positive"),
-                                                  ("--voxel-size", "0.0001", "voxel_size must be between"),
-                                                  ("--max-depth", "-1", "max_depth must be a positive"),
-                                                  ("--min-confidence", "1.5", "min_confidence must be in"),
+                                                  ("--voxel-size", "0.0001", "--voxel-size must be between"),
+                                                  ("--max-depth", "-1", "--max-depth must be a positive"),
+                                                  ("--min-confidence", "1.5", "--min-confidence must be in"),
                                                   ("--adapt", "-1", "--adapt must be a number of seconds")])
 def test_option_out_of_range(tmp_path, scan_frames, out_dir, capsys, option, value, match):
     root = write_scan(tmp_path, scan_frames[:2])

@@ -15,12 +15,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from reconstruct.readers import (_load_intrinsics, _load_matrix, _read_tum_list, image_size, load_frames, read_color,
-                                 read_depth_png, read_pinhole_json, read_trajectory_log)
+from reconstruct.readers import (image_size, load_frames, read_color, read_depth_png, read_pinhole_json,
+                                 read_trajectory_log)
+from reconstruct.readers.text_files import load_intrinsics, load_matrix
+from reconstruct.readers.tum_association import read_tum_list
 from reconstruct.runtime.errors import InputError
 from reconstruct.types import check_pose
 
-#: Examples per property: the nine properties below take about 5 s together on a busy 2-core machine.
+#: Examples per property: a bounded number, so that fuzzing stays a quick test.
 EXAMPLES = 40
 FUZZ = settings(derandomize=True, max_examples=EXAMPLES, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -88,7 +90,7 @@ POSE_TEXT = b"1 0 0 0.5\n0 1 0 1.5\n0 0 1 -2\n0 0 0 1\n"
 def test_intrinsics_file(folder, data, size):
     path = folder / "K.txt"
     path.write_bytes(data)
-    k = _only_input_errors(lambda: _load_intrinsics(path, *size))
+    k = _only_input_errors(lambda: load_intrinsics(path, *size))
     if k is not None:
         assert np.all(np.isfinite(k.matrix)) and k.fx > 0 and 0 < k.width * k.height
         assert -0.5 <= k.cx <= k.width - 0.5 and -0.5 <= k.cy <= k.height - 0.5
@@ -99,7 +101,7 @@ def test_intrinsics_file(folder, data, size):
 def test_pose_file(folder, data):
     path = folder / "frame-000000.pose.txt"
     path.write_bytes(data)
-    pose = _only_input_errors(lambda: check_pose(_load_matrix(path, (4, 4), "pose"), str(path)))
+    pose = _only_input_errors(lambda: check_pose(load_matrix(path, (4, 4), "pose"), str(path)))
     if pose is not None:
         np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-3)
 
@@ -126,7 +128,7 @@ TUM_LIST = b"# timestamp filename\n1305031102.175304 rgb/1305031102.175304.png\n
 def test_tum_list(folder, data):
     path = folder / "rgb.txt"
     path.write_bytes(data)
-    rows = _only_input_errors(lambda: _read_tum_list(path))
+    rows = _only_input_errors(lambda: read_tum_list(path))
     for t, _ in rows or []:
         assert np.isfinite(t)
 

@@ -66,7 +66,7 @@ def test_the_real_scan_gets_the_same_frame_every_time(hololens_dir):
 
     frames = load_frames(hololens_dir)
     half = [frames[i] for i in range(0, len(frames) // 2, 2)]  # real_scan.py's input
-    pipeline = Pipeline(PipelineConfig(complete=False, progress=False))
+    pipeline = Pipeline(PipelineConfig(completion=None, progress=False))
     first = pipeline.survey(half).alignment.world_from_aligned
     for _ in range(4):  # Open3D's seeded RANSAC gave another frame about one run in four
         assert np.array_equal(pipeline.survey(half).alignment.world_from_aligned, first)

@@ -52,7 +52,7 @@ def demo_result():
     from complete.pipeline import Pipeline, PipelineConfig
     from reconstruct.synthetic import demo_frames
 
-    result = Pipeline(PipelineConfig(complete=False, grids=True)).run(demo_frames()[::4])
+    result = Pipeline(PipelineConfig(completion=None, grids=True)).run(demo_frames()[::4])
     image = np.zeros((24, 32, 3), np.uint8)
     image[:, :16] = 200
     return result, image

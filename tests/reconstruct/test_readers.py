@@ -4,7 +4,8 @@ import shutil
 import numpy as np
 import pytest
 
-from reconstruct.readers import _read_tum_list, associate_tum, detect_format, load_frames, tum_pose
+from reconstruct.readers import associate_tum, detect_format, load_frames, tum_pose
+from reconstruct.readers.tum_association import read_tum_list
 from reconstruct.runtime.errors import InputError
 from tests.reconstruct.layouts import DEPTH_STEP, WRITERS
 
@@ -46,9 +47,9 @@ def test_stride_max_frames_and_depth_options(tmp_path, frames):
 
 
 def test_batched_iteration_matches_direct_access(tmp_path, frames, monkeypatch):
-    from reconstruct import readers
+    from reconstruct.readers import decoding
 
-    monkeypatch.setattr(readers, "FRAMES_PER_WORKER", 1)  # batches of 2: several batches, one short
+    monkeypatch.setattr(decoding, "FRAMES_PER_WORKER", 1)  # batches of 2: several batches, one short
     WRITERS["7scenes"](tmp_path / "p", frames)
     seq = load_frames(tmp_path / "p", workers=2)
     assert len(seq) > 2 and len(seq) % 2 == 1
@@ -88,9 +89,9 @@ def test_real_dvmvs_hololens(hololens_dir):
 
 
 def test_real_tum_index_association(tum_pairs_dir):
-    rgb = _read_tum_list(tum_pairs_dir / "rgb.txt")
-    depth = _read_tum_list(tum_pairs_dir / "depth.txt")
-    gt = _read_tum_list(tum_pairs_dir / "groundtruth.txt")
+    rgb = read_tum_list(tum_pairs_dir / "rgb.txt")
+    depth = read_tum_list(tum_pairs_dir / "depth.txt")
+    gt = read_tum_list(tum_pairs_dir / "groundtruth.txt")
     assert len(rgb) == len(depth) == 798
     matched = associate_tum(rgb, depth, gt)
     # fr1/xyz: nearly every depth frame has an RGB frame within 20 ms and mocap around it.

@@ -8,7 +8,8 @@ from complete.types import CompletionResult
 from reconstruct.types import GridHierarchy, VoxelGrid
 from semantics.labels import CLASS_ID
 from semantics.palette import PALETTE
-from viz.mesh import MeshConfig, extract_completion_mesh
+from complete.meshing import extract_completion_mesh
+from viz.mesh import MeshConfig
 from viz.render import RenderConfig
 from viz.snapshot import FONT_SIZE, GAP, legend_image, pipeline_snapshot, side_by_side, write_png
 

@@ -1,8 +1,10 @@
 """Camera poses from the RGB-D frames themselves: Open3D's odometry, registration and pose graph.
 
 ``estimate_trajectory(frames, TrackingConfig())`` tracks a sequence whose layout has no poses (or
-whose poses are not trusted) and returns a :class:`Trajectory`; ``Pipeline`` runs it before the
-survey with ``PipelineConfig(poses="estimate")``, and ``sc-reconstruct --poses estimate``.
+whose poses are not trusted) and returns a :class:`~reconstruct.trajectory.Trajectory`;
+``Pipeline`` runs it before the survey with ``PipelineConfig(tracking=TrackingConfig())``, and
+``sc-reconstruct --poses estimate``. The names in double backquotes below are fields of
+:class:`~reconstruct.tracking_config.TrackingConfig`.
 
 1. **Pairs.** Each frame is registered to the last tracked one. Candidates: Open3D's multi-scale
    tensor RGB-D odometry (hybrid: depth and intensity) from a constant-velocity guess, which
@@ -45,293 +47,22 @@ import logging
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from reconstruct.frame_warnings import FrameWarnings, note
 from reconstruct.runtime.errors import InputError
-from reconstruct.types import RGBDFrame, check_pose
+from reconstruct.tracking_config import ODOMETRY_METHODS, TrackingConfig
+from reconstruct.trajectory import Trajectory
+from reconstruct.trajectory_metrics import rigid_transforms, rotation_angle_deg
+from reconstruct.types import RGBDFrame
 
 log = logging.getLogger(__name__)
 
-#: Pose sources: the layout's pose files, or tracked from the frames.
-POSE_SOURCES = ("file", "estimate")
-#: Dense odometry's losses (``TrackingConfig.odometry``) and Open3D's names for them.
-ODOMETRY_METHODS = {"hybrid": "Hybrid", "point-to-plane": "PointToPlane", "intensity": "Intensity"}
 LOST = "could not be tracked (too little overlap or structure with the frames before it); dropped"
 NO_DEPTH = "too little valid depth to track; dropped"
 
-
-@dataclass(frozen=True)
-class TrackingConfig:
-    """How :func:`estimate_trajectory` tracks a sequence (distances in metres, angles in degrees)."""
-
-    odometry: str = "hybrid"
-    """Loss of Open3D's dense RGB-D odometry: 'hybrid' (depth and intensity), 'point-to-plane' or
-    'intensity'."""
-    icp: str = "colored"
-    """The ICP that refines every registration: 'colored' (Park et al. 2017: geometry and colour, so
-    that a floor or a wall, along which geometry alone slides, is held by its texture) or
-    'point-to-plane'."""
-    voxel_size: float = 0.05
-    """Each frame's point cloud is downsampled to this for ICP and global registration."""
-    fine_voxel_size: float = 0.02
-    """The registration kept for a pair is refined by coloured ICP between the two frames' clouds
-    downsampled to this (1.5 voxels' reach), which halves the error per pair; 0: not refined."""
-    pixel_stride: int = 0
-    """Every this-many-th pixel of the depth image makes the point cloud; 0: about 320 pixels
-    across the image (2 for VGA, 1 for smaller images)."""
-    max_depth: float = 4.0
-    """Depth beyond this is not used for tracking (the fusion's ``max_depth`` in a pipeline)."""
-    min_fitness: float = 0.3
-    """A pair counts as registered when at least this share of the frame's points lies within
-    1.5 voxels of the other frame's surface after ICP."""
-    accept_fitness: float = 0.6
-    """Dense odometry with at least this fitness is accepted as it is; below it, the pair is also
-    registered globally and the better of the two kept."""
-    prior_weight: float = 1.0
-    """When candidates are compared, each metre that a candidate's step departs from the
-    prediction (constant velocity, or the last pose when re-localising) costs this much fitness:
-    in a room a wrong registration can overlap the merged model as well as the right one."""
-    max_step_m: float = 0.5
-    """Between consecutive frames, a camera that moves farther than this has jumped: the pair is
-    registered again globally, and dropped if it still jumps."""
-    max_step_deg: float = 45.0
-    """The same for the camera's rotation."""
-    model_frames: int = 8
-    """Each registered frame is refined by ICP against the merged clouds of this many tracked
-    frames before it, in the world frame (frame-to-model, which drifts less than frame-to-frame;
-    0: frame-to-frame only)."""
-    relocalise: int = 3
-    """Tracked frames before the last one that a lost frame is registered to, globally."""
-    max_lost_share: float = 0.5
-    """Tracking has failed when more than this share of the frames with depth is lost."""
-    min_points: int = 100
-    """A frame with fewer points than this after downsampling is not tracked (dropped)."""
-    keyframe_every: int = 5
-    """Every this-many-th tracked frame is a keyframe, tried for loop closures."""
-    loop_radius_m: float = 1.5
-    """Keyframes whose cameras stand within this of each other (in the current estimate) are tried."""
-    loop_angle_deg: float = 60.0
-    """... and whose viewing directions differ by at most this."""
-    loop_skip: int = 2
-    """The keyframes just before a keyframe are not tried (their frames are chained already)."""
-    loops_per_keyframe: int = 3
-    """Loop closures tried per keyframe at most (the nearest cameras first)."""
-    min_loop_fitness: float = 0.4
-    """A loop registration joins the pose graph with at least this fitness."""
-    min_loop_agreement: float = 0.3
-    """... and, where the two keyframes' keypoints match, with at least this share of them agreeing."""
-    optimise: bool = True
-    """Optimise the pose graph (False: the chained pair registrations alone)."""
-    features: int = 600
-    """ORB keypoints detected per frame (scikit-image), each with its depth: matched between frames and
-    fitted by RANSAC, they give a candidate that holds across fast turns, where dense odometry has
-    left its basin, and a texture check that a floor or a wall cannot slide along; 0: none."""
-    feature_weight: float = 1.0
-    """When candidates are compared, the share of the matched keypoints that a candidate brings
-    within ``feature_distance`` of their counterparts adds this much (times the share) to its fitness."""
-    feature_distance: float = 0.05
-    """A matched keypoint pair agrees with a transform when it brings them within this."""
-    min_matches: int = 12
-    """Keypoint matches a pair needs for its feature candidate and check."""
-    span_edges: tuple[int, ...] = (3, 6)
-    """Each frame is also registered to the tracked frames this many before it: the fine
-    refinement from the chained estimate, kept where its check keeps it. Those registrations join
-    the pose graph as uncertain edges, so that the pairs' errors average out over a few frames
-    instead of adding up along the chain; (): none. Each at least 2 and at most
-    ``max(relocalise, model_frames) + 1`` (the frames whose fine clouds are still kept); none
-    without ``fine_voxel_size`` or ``optimise``."""
-
-    def __post_init__(self):
-        if self.odometry not in ODOMETRY_METHODS:
-            raise InputError(f"tracking odometry must be one of {', '.join(ODOMETRY_METHODS)}, got {self.odometry!r}")
-        if self.icp not in ("colored", "point-to-plane"):
-            raise InputError(f"tracking icp must be 'colored' or 'point-to-plane', got {self.icp!r}")
-        if not self.fine_voxel_size >= 0:
-            raise InputError(f"tracking fine_voxel_size must be 0 (none) or positive, got {self.fine_voxel_size}")
-        for name in ("voxel_size", "max_depth", "max_step_m", "max_step_deg", "loop_radius_m", "loop_angle_deg"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"tracking {name} must be positive, got {getattr(self, name)}")
-        for name in ("min_fitness", "accept_fitness", "min_loop_fitness", "max_lost_share"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise InputError(f"tracking {name} must lie in [0, 1], got {getattr(self, name)}")
-        if not self.prior_weight >= 0:
-            raise InputError(f"tracking prior_weight must be 0 or more, got {self.prior_weight}")
-        if int(self.pixel_stride) < 0:
-            raise InputError(f"tracking pixel_stride must be 0 (automatic) or more, got {self.pixel_stride}")
-        if not self.feature_weight >= 0 or not self.feature_distance > 0:
-            raise InputError(f"tracking feature_weight must be 0 or more and feature_distance positive, got "
-                             f"{self.feature_weight} and {self.feature_distance}")
-        if int(self.features) < 0:
-            raise InputError(f"tracking features must be 0 (none) or more, got {self.features}")
-        reach = max(int(self.relocalise), int(self.model_frames)) + 1
-        if not all(isinstance(k, (int, np.integer)) and 2 <= k <= reach for k in self.span_edges):
-            raise InputError(f"tracking span_edges must be frame offsets from 2 to {reach} "
-                             f"(max(relocalise, model_frames) + 1), got {self.span_edges!r}")
-        for name in ("keyframe_every", "min_points", "min_matches"):
-            if int(getattr(self, name)) < 1:
-                raise InputError(f"tracking {name} must be at least 1, got {getattr(self, name)}")
-
-
-@dataclass(frozen=True, eq=False)
-class Trajectory:
-    """The camera poses a run fused with, one per frame kept, and where they came from.
-
-    ``poses[i]`` is frame ``names[i]``'s camera-to-world (metres); ``index[i]`` is its position in
-    the sequence given. With ``source == 'estimate'``, ``dropped`` names the frames that could not be
-    tracked (not fused), and ``stats`` holds the tracker's numbers."""
-
-    names: tuple[str, ...]  #: each kept frame's source file (or name)
-    poses: np.ndarray  #: (N, 4, 4) float64 camera-to-world
-    index: np.ndarray  #: (N,) int: position of each kept frame in the input sequence
-    source: str = "file"  #: 'file' (the layout's poses) or 'estimate'
-    dropped: tuple[str, ...] = ()  #: frames not tracked (estimate only)
-    stats: dict = field(default_factory=dict)  #: tracker's numbers (estimate only)
-
-    def __post_init__(self):
-        poses = np.asarray(self.poses, np.float64).reshape(-1, 4, 4)
-        if not len(poses) == len(self.names) == len(self.index):
-            raise ValueError(f"a trajectory needs as many names, poses and indices, got {len(self.names)}, "
-                             f"{len(poses)}, {len(self.index)}")
-        object.__setattr__(self, "poses", poses)
-        object.__setattr__(self, "index", np.asarray(self.index, np.int64))
-
-    def __len__(self) -> int:
-        return len(self.names)
-
-    @classmethod
-    def given(cls, frames) -> "Trajectory":
-        """The poses that ``frames`` carry (a :class:`~reconstruct.readers.FrameSequence`'s are read
-        without decoding an image)."""
-        records = getattr(frames, "records", None)
-        poses = np.asarray(frames.poses) if hasattr(frames, "poses") else np.stack([f.pose for f in frames])
-        names = tuple(str(r.depth_path) for r in records) if records is not None else tuple(_frame_names(frames))
-        return cls(names, poses, np.arange(len(names)), "file")
-
-    def as_dict(self) -> dict:
-        """What a run's JSON records of it (not the poses: :func:`write_trajectory` writes those)."""
-        return {"source": self.source, "frames": len(self), "dropped": len(self.dropped), **self.stats}
-
-
-def _frame_names(frames) -> list[str]:
-    base = getattr(frames, "name", "frame")
-    return [f"{base}/frame-{i:03d}" for i in range(len(frames))]
-
-
-# ---------------------------------------------------------------------------------------------
-# Writing and reading trajectories
-
-TRAJECTORY_HEADER = ("# camera poses: one frame per line, its source file then its 4x4 camera-to-world matrix "
-                     "row by row (16 numbers, metres)")
-
-
-def write_trajectory(trajectory: Trajectory, path) -> Path:
-    """``path``: a header comment, then one line per frame, ``NAME m00 m01 ... m33`` (the frame's
-    source file as the reader named it, then its camera-to-world matrix row-major; names with
-    spaces are quoted). Written under a temporary name and renamed (inside
-    :func:`~reconstruct.runtime.outputs.outputs_together`: with the run's other outputs)."""
-    from reconstruct.runtime.outputs import atomic_path
-
-    path = Path(path)
-    lines = [TRAJECTORY_HEADER, f"# source: {trajectory.source}"]
-    lines += [f"# dropped: {name}" for name in trajectory.dropped]
-    for name, pose in zip(trajectory.names, trajectory.poses):
-        shown = f'"{name}"' if any(c.isspace() for c in name) else name
-        lines.append(shown + " " + " ".join(f"{v:.9g}" for v in pose.ravel()))
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text("\n".join(lines) + "\n")
-    return path
-
-
-def read_trajectory(path) -> Trajectory:
-    """A file of :func:`write_trajectory` (names, poses; ``source`` from its header)."""
-    import shlex
-
-    path = Path(path)
-    names, poses, source, dropped = [], [], "file", []
-    for number, line in enumerate(path.read_text().splitlines(), 1):
-        if line.startswith("# source:"):
-            source = line.split(":", 1)[1].strip()
-        elif line.startswith("# dropped:"):
-            dropped.append(line.split(":", 1)[1].strip())
-        if not line.strip() or line.startswith("#"):
-            continue
-        parts = shlex.split(line)
-        try:
-            values = np.array([float(v) for v in parts[1:]])
-        except ValueError:
-            values = np.zeros(0)
-        if len(parts) != 17 or values.size != 16:
-            raise InputError(f"{path}:{number}: expected a frame name and 16 numbers, got {line[:80]!r}")
-        names.append(parts[0])
-        poses.append(check_pose(values.reshape(4, 4), f"{path}:{number}"))
-    return Trajectory(tuple(names), np.array(poses).reshape(-1, 4, 4), np.arange(len(names)), source, tuple(dropped))
-
-
-# ---------------------------------------------------------------------------------------------
-# Trajectory errors (Sturm et al. 2012, the TUM RGB-D benchmark's ATE and RPE)
-
-def align_rigid(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """The (4, 4) rigid transform that best maps the (N, 3) ``estimate`` points onto ``reference``
-    in the least-squares sense (Horn / Umeyama without scale)."""
-    return _rigid(np.asarray(estimate, np.float64)[None], np.asarray(reference, np.float64)[None])[0]
-
-
-def trajectory_errors(estimate: np.ndarray, reference: np.ndarray, delta: int = 1) -> dict:
-    """Absolute trajectory error (RMSE of the camera positions after the rigid alignment that
-    minimises it, metres) and relative pose error over ``delta`` frames (RMSE of the translation,
-    metres, and mean rotation, degrees) of (N, 4, 4) camera-to-world ``estimate`` against
-    ``reference`` (the same frames)."""
-    est, ref = np.asarray(estimate, np.float64), np.asarray(reference, np.float64)
-    m = align_rigid(est[:, :3, 3], ref[:, :3, 3])
-    residual = (est[:, :3, 3] @ m[:3, :3].T + m[:3, 3]) - ref[:, :3, 3]
-    ate = np.linalg.norm(residual, axis=1)
-    trans, rot = [], []
-    for i in range(len(est) - delta):
-        e = np.linalg.inv(est[i]) @ est[i + delta]
-        r = np.linalg.inv(ref[i]) @ ref[i + delta]
-        err = np.linalg.inv(r) @ e
-        trans.append(np.linalg.norm(err[:3, 3]))
-        rot.append(_angle_deg(err[:3, :3]))
-    return {"ate_rmse_m": float(np.sqrt(np.mean(ate ** 2))), "ate_max_m": float(ate.max()),
-            "rpe_rmse_m": float(np.sqrt(np.mean(np.square(trans)))) if trans else 0.0,
-            "rpe_mean_deg": float(np.mean(rot)) if rot else 0.0, "frames": int(len(est))}
-
-
-#: A keypoint whose 3x3 pixels' depths spread more than this share of its depth sits on a depth edge (unused).
-EDGE_DEPTH = 0.05
-#: A pair's fine refinement is kept only where it keeps this share of the keypoints' agreement.
-FINE_AGREEMENT = 0.8
-#: Iterations of the fine refinement at most.
-FINE_ITERATIONS = 30
-#: Triples of matched keypoints that the feature RANSAC tries per pair.
-RANSAC_TRIALS = 200
-
-
-def _rigid(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(T, 4, 4) least-squares rigid transforms taking the points ``a`` onto ``b`` ((T, N, 3) each;
-    Kabsch, reflections excluded)."""
-    ca, cb = a.mean(1, keepdims=True), b.mean(1, keepdims=True)
-    u, _, vt = np.linalg.svd(np.swapaxes(a - ca, 1, 2) @ (b - cb))
-    d = np.sign(np.linalg.det(np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)))
-    fix = np.ones(u.shape[:1] + (3,))
-    fix[:, 2] = d
-    r = np.swapaxes(vt, 1, 2) @ (fix[:, :, None] * np.swapaxes(u, 1, 2))
-    out = np.tile(np.eye(4), (len(a), 1, 1))
-    out[:, :3, :3] = r
-    out[:, :3, 3] = cb[:, 0] - np.einsum("tij,tj->ti", r, ca[:, 0])
-    return out
-
-
-def _angle_deg(rotation: np.ndarray) -> float:
-    return math.degrees(math.acos(float(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0))))
-
-
-# ---------------------------------------------------------------------------------------------
-# Tracking
 
 @dataclass(eq=False)
 class _Tracked:
@@ -361,10 +92,10 @@ class _Tracker:
         odometry = o3d.t.pipelines.odometry
         self.odometry = odometry
         self.method = getattr(odometry.Method, ODOMETRY_METHODS[config.odometry])
-        self.criteria = [odometry.OdometryConvergenceCriteria(n) for n in (10, 5, 3)]  # Open3D's defaults
+        self.criteria = [odometry.OdometryConvergenceCriteria(n) for n in config.odometry_iterations]
         self.k = o3d.core.Tensor(intrinsics.matrix)
-        self.distance = 1.5 * config.voxel_size
-        self.stride = config.pixel_stride or max(1, round(intrinsics.width / 320))
+        self.distance = config.correspondence_voxels * config.voxel_size
+        self.stride = config.pixel_stride or max(1, round(intrinsics.width / config.cloud_width))
         self.counts = {"odometry": 0, "features": 0, "global": 0, "relocalised": 0, "loops_tried": 0, "span": 0}
 
     def prepare(self, frame: RGBDFrame, position: int) -> _Tracked | None:
@@ -390,10 +121,12 @@ class _Tracker:
     def _cloud(self, points, voxel_size: float):
         """A frame's points (tensor cloud, camera frame) downsampled to ``voxel_size``, with normals
         turned towards the camera."""
+        cfg = self.config
         cloud = points.to_legacy().voxel_down_sample(voxel_size)
         if not len(cloud.points):
             return cloud
-        cloud.estimate_normals(self.o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel_size, max_nn=30))
+        cloud.estimate_normals(self.o3d.geometry.KDTreeSearchParamHybrid(
+            radius=cfg.normal_radius_voxels * voxel_size, max_nn=cfg.normal_neighbours))
         cloud.orient_normals_towards_camera_location(np.zeros(3))
         return cloud
 
@@ -401,27 +134,29 @@ class _Tracker:
         """``transform`` (source onto target) refined by coloured ICP between the two frames' clouds
         at ``fine_voxel_size``; kept where it fits (``min_fitness``) and passes a check, else
         ``transform`` as it is. The check: where the frames' keypoints match, it keeps at least
-        :data:`FINE_AGREEMENT` of their agreement with ``transform``; elsewhere the fine clouds fit
+        ``fine_agreement`` of their agreement with ``transform``; elsewhere the fine clouds fit
         it better than ``transform``. At that scale the colour term can pull a view
         of flat-coloured faces centimetres astray."""
-        fine = self.config.fine_voxel_size
+        cfg = self.config
+        fine = cfg.fine_voxel_size
         if not fine or source.fine is None or target.fine is None:
             return transform
         agreed = self.agreement(matches, transform)
         reg = self.reg
+        reach = cfg.correspondence_voxels * fine
         try:
-            result = reg.registration_colored_icp(source.fine, target.fine, 1.5 * fine, transform,
+            result = reg.registration_colored_icp(source.fine, target.fine, reach, transform,
                                                   reg.TransformationEstimationForColoredICP(),
-                                                  reg.ICPConvergenceCriteria(max_iteration=FINE_ITERATIONS))
+                                                  reg.ICPConvergenceCriteria(max_iteration=cfg.fine_iterations))
         except RuntimeError:  # too few correspondences for the colour term
             return transform
         refined = np.asarray(result.transformation)
-        if result.fitness < self.config.min_fitness or not self.plausible(np.linalg.inv(transform) @ refined):
+        if result.fitness < cfg.min_fitness or not self.plausible(np.linalg.inv(transform) @ refined):
             return transform
         if matches is not None:
-            keep = self.agreement(matches, refined) >= FINE_AGREEMENT * agreed
+            keep = self.agreement(matches, refined) >= cfg.fine_agreement * agreed
         else:  # too few keypoints to check it: the fine clouds must fit it better than before
-            keep = result.fitness > reg.evaluate_registration(source.fine, target.fine, 1.5 * fine, transform).fitness
+            keep = result.fitness > reg.evaluate_registration(source.fine, target.fine, reach, transform).fitness
         return refined if keep else transform
 
     def keypoints(self, frame: RGBDFrame, depth: np.ndarray):
@@ -430,11 +165,12 @@ class _Tracker:
         from skimage.color import rgb2gray
         from skimage.feature import ORB
 
-        f = self.stride  # the image binned to about 320 pixels across, as the point cloud is sampled
+        cfg = self.config
+        f = self.stride  # the image binned as the point cloud is sampled (``cloud_width``)
         gray = rgb2gray(np.asarray(frame.color))
         h, w = gray.shape[0] // f * f, gray.shape[1] // f * f
         gray = gray[:h, :w].reshape(h // f, f, w // f, f).mean((1, 3))
-        orb = ORB(n_keypoints=self.config.features, fast_threshold=0.05, n_scales=5)
+        orb = ORB(n_keypoints=cfg.features, fast_threshold=cfg.orb_fast_threshold, n_scales=cfg.orb_scales)
         try:
             orb.detect_and_extract(gray)
         except RuntimeError:  # too few corners for ORB
@@ -443,7 +179,7 @@ class _Tracker:
         z = depth[rows, cols].astype(np.float64)
         near = np.stack([depth[rows + i, cols + j] for i in (-1, 0, 1) for j in (-1, 0, 1)])
         # on a surface, not on a depth edge (where a keypoint's depth is the one side's or a flying pixel's)
-        ok = (z > 0) & (near.min(0) > 0) & (near.max(0) - near.min(0) < EDGE_DEPTH * z)
+        ok = (z > 0) & (near.min(0) > 0) & (near.max(0) - near.min(0) < cfg.keypoint_edge_depth * z)
         k = self.k.numpy()
         u, v, z = cols[ok], rows[ok], z[ok]
         points = np.stack([(u - k[0, 2]) * z / k[0, 0], (v - k[1, 2]) * z / k[1, 1], z], 1)
@@ -451,31 +187,34 @@ class _Tracker:
 
     def matches(self, source: _Tracked, target: _Tracked):
         """Matched keypoints of ``source`` and ``target`` ((M, 3) each, their camera frames), mutual
-        nearest descriptors passing the ratio test; None with fewer than ``min_matches``."""
+        nearest descriptors passing the ratio test (``match_ratio``); None with fewer than
+        ``min_matches``."""
         from skimage.feature import match_descriptors
 
+        cfg = self.config
         if source.descriptors is None or target.descriptors is None or \
-                min(len(source.descriptors), len(target.descriptors)) < self.config.min_matches:
+                min(len(source.descriptors), len(target.descriptors)) < cfg.min_matches:
             return None
-        pairs = match_descriptors(source.descriptors, target.descriptors, cross_check=True, max_ratio=0.8)
-        if len(pairs) < self.config.min_matches:
+        pairs = match_descriptors(source.descriptors, target.descriptors, cross_check=True, max_ratio=cfg.match_ratio)
+        if len(pairs) < cfg.min_matches:
             return None
         return source.keypoints[pairs[:, 0]], target.keypoints[pairs[:, 1]]
 
     def feature_candidate(self, matches, seed: int) -> np.ndarray | None:
-        """The rigid transform of the matched keypoints (RANSAC over triples, then a least-squares
-        fit to its inliers), None when fewer than ``min_matches`` agree with it."""
+        """The rigid transform of the matched keypoints (RANSAC over ``feature_ransac_trials``
+        triples, then a least-squares fit to its inliers), None when fewer than ``min_matches``
+        agree with it."""
         a, b = matches
         d = self.config.feature_distance
         rng = np.random.default_rng(seed)
-        picks = np.stack([rng.choice(len(a), 3, replace=False) for _ in range(RANSAC_TRIALS)])
-        transforms = _rigid(a[picks], b[picks])
+        picks = np.stack([rng.choice(len(a), 3, replace=False) for _ in range(self.config.feature_ransac_trials)])
+        transforms = rigid_transforms(a[picks], b[picks])
         moved = np.einsum("tij,nj->tni", transforms[:, :3, :3], a) + transforms[:, None, :3, 3]
         inliers = np.linalg.norm(moved - b, axis=2) < d
         best = inliers[inliers.sum(1).argmax()]
         if best.sum() < self.config.min_matches:
             return None
-        transform = _rigid(a[best][None], b[best][None])[0]
+        transform = rigid_transforms(a[best][None], b[best][None])[0]
         return transform if self.agreement(matches, transform) * len(a) >= self.config.min_matches else None
 
     def agreement(self, matches, transform: np.ndarray) -> float:
@@ -489,16 +228,16 @@ class _Tracker:
 
     def _features(self, t: _Tracked):
         if t.features is None:
-            v = self.config.voxel_size
-            t.features = self.reg.compute_fpfh_feature(
-                t.cloud, self.o3d.geometry.KDTreeSearchParamHybrid(radius=5 * v, max_nn=100))
+            cfg = self.config
+            t.features = self.reg.compute_fpfh_feature(t.cloud, self.o3d.geometry.KDTreeSearchParamHybrid(
+                radius=cfg.fpfh_radius_voxels * cfg.voxel_size, max_nn=cfg.fpfh_neighbours))
         return t.features
 
     def icp(self, source: _Tracked, target: _Tracked, init: np.ndarray, distance: float | None = None):
         """ICP (``TrackingConfig.icp``; point-to-plane where the colour term lacks correspondences)
         of ``source`` onto ``target`` from ``init``: (transform, fitness)."""
         d = self.distance if distance is None else distance
-        criteria = self.reg.ICPConvergenceCriteria(max_iteration=30)
+        criteria = self.reg.ICPConvergenceCriteria(max_iteration=self.config.icp_iterations)
         if self.config.icp == "colored":
             try:
                 result = self.reg.registration_colored_icp(source.cloud, target.cloud, d, init,
@@ -528,27 +267,29 @@ class _Tracker:
 
     def global_(self, source: _Tracked, target: _Tracked, seed: int) -> np.ndarray:
         """FPFH + RANSAC (Open3D's global registration): the transform."""
-        reg, d = self.reg, self.distance
+        reg, d, cfg = self.reg, self.distance, self.config
         self.o3d.utility.random.seed(seed)
         result = reg.registration_ransac_based_on_feature_matching(
-            source.cloud, target.cloud, self._features(source), self._features(target), True, d,
-            reg.TransformationEstimationPointToPoint(False), 3,
-            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(d)],
-            reg.RANSACConvergenceCriteria(100000, 0.999))
+            source.cloud, target.cloud, self._features(source), self._features(target), cfg.global_mutual_filter, d,
+            reg.TransformationEstimationPointToPoint(False), cfg.global_ransac_n,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(cfg.global_edge_length),
+             reg.CorrespondenceCheckerBasedOnDistance(d)],
+            reg.RANSACConvergenceCriteria(cfg.global_iterations, cfg.global_confidence))
         return np.asarray(result.transformation)
 
     def plausible(self, step: np.ndarray) -> bool:
         cfg = self.config
-        return np.linalg.norm(step[:3, 3]) <= cfg.max_step_m and _angle_deg(step[:3, :3]) <= cfg.max_step_deg
+        return np.linalg.norm(step[:3, 3]) <= cfg.max_step_m and rotation_angle_deg(step[:3, :3]) <= cfg.max_step_deg
 
     def register(self, source: _Tracked, target: _Tracked, guess: np.ndarray, seed: int,
                  model: _Tracked | None = None):
-        """``source`` onto ``target``: dense odometry from ``guess`` and, unless that fits well
-        (``accept_fitness``) and plausibly, global registration; each candidate refined by ICP
-        against ``model`` (the last frames merged, world frame; ``target`` itself without one), and
-        the one that fits best, less ``prior_weight`` per metre from ``guess``, kept. Returns
-        (transform onto ``target``, how: 'odometry' or
-        'global') or None when none fits (``min_fitness``) plausibly."""
+        """``source`` onto ``target``: dense odometry from ``guess``, the keypoints' fit and, where
+        the keypoints give nothing and odometry does not fit well (``accept_fitness``) and
+        plausibly, global registration; each candidate refined by ICP against ``model`` (the last
+        frames merged, world frame; ``target`` itself without one), and the one that scores best
+        (fitness, less ``prior_weight`` per metre from ``guess``, plus ``feature_weight`` times its
+        keypoint agreement) kept and refined (:meth:`refine`). Returns (transform onto ``target``,
+        how: 'odometry', 'features' or 'global') or None when none fits (``min_fitness``) plausibly."""
         cfg = self.config
         dense = self.dense(source, target, guess)
         candidates = [(dense, "odometry")]
@@ -566,7 +307,8 @@ class _Tracker:
                 pose, fitness = self.icp(source, model, target.pose @ transform)
                 refined = np.linalg.inv(target.pose) @ pose
             tried = [(refined, fitness)]
-            if how == "features" and self.agreement(matches, refined) < 0.5 * self.agreement(matches, transform):
+            if how == "features" and \
+                    self.agreement(matches, refined) < cfg.slide_agreement * self.agreement(matches, transform):
                 # ICP slid along a floor or a wall, away from the keypoints: their own fit stays a candidate
                 tried.append((transform, self.fitness(source, model or target,
                                                       transform if model is None else target.pose @ transform)))
@@ -578,11 +320,11 @@ class _Tracker:
         return None if best is None else (self.refine(source, target, best[0], matches), best[2])
 
     def loop(self, source: _Tracked, target: _Tracked, guess: np.ndarray, seed: int) -> np.ndarray | None:
-        """A loop closure of keyframe ``source`` onto the earlier keyframe ``target``: ICP (at twice
-        the reach, then at it) from ``guess`` (the current estimate) and, where their keypoints
-        match, from the feature candidate; the one with the best fitness and keypoint agreement,
-        refined at ``fine_voxel_size`` (:meth:`refine`), or None when it fits less than
-        ``min_loop_fitness`` or its keypoints disagree (``min_loop_agreement``)."""
+        """A loop closure of keyframe ``source`` onto the earlier keyframe ``target``: ICP (at
+        ``loop_coarse_reach`` times the reach, then at it) from ``guess`` (the current estimate)
+        and, where their keypoints match, from the feature candidate; the one with the best fitness
+        and keypoint agreement, refined at ``fine_voxel_size`` (:meth:`refine`), or None when it
+        fits less than ``min_loop_fitness`` or its keypoints disagree (``min_loop_agreement``)."""
         cfg = self.config
         matches = self.matches(source, target) if cfg.features else None
         inits = [guess]
@@ -591,7 +333,7 @@ class _Tracker:
             inits.append(featured)
         best = None
         for init in inits:
-            transform, _ = self.icp(source, target, init, 2 * self.distance)
+            transform, _ = self.icp(source, target, init, cfg.loop_coarse_reach * self.distance)
             transform, fitness = self.icp(source, target, transform)
             agree = self.agreement(matches, transform)
             score = fitness + cfg.feature_weight * agree
@@ -766,7 +508,7 @@ def _close_loops(tracker: _Tracker, tracked: list[_Tracked]) -> list[tuple[int, 
 def _optimise(tracker: _Tracker, tracked: list[_Tracked], loops, spans) -> np.ndarray:
     """Open3D's global optimisation of the pose graph: a node per tracked frame (camera-to-world),
     the pair registrations as certain edges, the loop closures and span edges as uncertain ones."""
-    o3d, reg = tracker.o3d, tracker.reg
+    o3d, reg, cfg = tracker.o3d, tracker.reg, tracker.config
     graph = reg.PoseGraph()
     for t in tracked:
         graph.nodes.append(reg.PoseGraphNode(t.pose))
@@ -775,8 +517,9 @@ def _optimise(tracker: _Tracker, tracked: list[_Tracked], loops, spans) -> np.nd
         graph.edges.append(reg.PoseGraphEdge(i, target, transform, information, uncertain=False))
     for source, target, transform, information in [*loops, *spans]:
         graph.edges.append(reg.PoseGraphEdge(source, target, transform, information, uncertain=True))
-    option = reg.GlobalOptimizationOption(max_correspondence_distance=tracker.distance, edge_prune_threshold=0.25,
-                                          preference_loop_closure=0.1, reference_node=0)
+    option = reg.GlobalOptimizationOption(max_correspondence_distance=tracker.distance,
+                                          edge_prune_threshold=cfg.edge_prune_threshold,
+                                          preference_loop_closure=cfg.loop_preference, reference_node=0)
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         reg.global_optimization(graph, reg.GlobalOptimizationLevenbergMarquardt(),
                                 reg.GlobalOptimizationConvergenceCriteria(), option)
@@ -795,11 +538,3 @@ def _given_anchor(frames, position: int) -> np.ndarray:
 def _where(frames) -> str:
     root = getattr(frames, "root", None)
     return f"{root}: " if root is not None else ""
-
-
-def with_trajectory(frames, trajectory: Trajectory):
-    """The frames of ``trajectory`` (those it kept), each with its pose: a
-    :class:`~reconstruct.readers.FrameSequence` stays lazy."""
-    if hasattr(frames, "with_poses"):
-        return frames.with_poses(trajectory.index, trajectory.poses)
-    return [replace(frames[int(i)], pose=pose) for i, pose in zip(trajectory.index, trajectory.poses)]

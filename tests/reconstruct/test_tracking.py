@@ -1,15 +1,16 @@
-"""Camera poses estimated from the frames (reconstruct.poses), on rendered sequences with exact poses."""
+"""Camera poses tracked from the frames (reconstruct.tracking), on rendered sequences with exact poses."""
 import shutil
 
 import numpy as np
 import pytest
 
 from reconstruct.frame_warnings import FrameWarnings
-from reconstruct.poses import (LOST, NO_DEPTH, TrackingConfig, Trajectory, _angle_deg, _rigid, _Tracker,
-                               align_rigid, estimate_trajectory, read_trajectory, trajectory_errors,
-                               write_trajectory)
 from reconstruct.runtime.errors import InputError
 from reconstruct.synthetic import RenderedSequence, demo_intrinsics, demo_room, look_at, orbit
+from reconstruct.tracking import LOST, NO_DEPTH, _Tracker, estimate_trajectory
+from reconstruct.tracking_config import TrackingConfig
+from reconstruct.trajectory import read_trajectory
+from reconstruct.trajectory_metrics import rotation_angle_deg, trajectory_errors
 from tests.reconstruct.layouts import write_scan
 
 #: A scan's ATE and RPE on exact rendered depth: millimetres (each pair registers to well under 1 cm).
@@ -86,7 +87,6 @@ def test_keypoint_ransac_recovers_a_motion_among_false_matches():
     a = rng.uniform(-1.5, 1.5, (80, 3)) + [0, 0, 3]
     b = a @ motion[:3, :3].T + motion[:3, 3] + rng.normal(0, 0.004, a.shape)
     b[:30] = rng.uniform(-1.5, 1.5, (30, 3)) + [0, 0, 3]  # 30 of 80 matches are wrong
-    np.testing.assert_allclose(_rigid(a[None, 30:], b[None, 30:])[0], motion, atol=0.01)
     tracker = _Tracker(TrackingConfig(), demo_intrinsics(160, 120))
     found = tracker.feature_candidate((a, b), seed=0)
     np.testing.assert_allclose(found, motion, atol=0.01)
@@ -106,7 +106,7 @@ def test_a_fast_turn_over_a_bare_floor_is_held_by_keypoints(hololens_dir):
     given = seq.poses[120:134]
     step = np.linalg.inv(trajectory.poses[12]) @ trajectory.poses[13]
     error = np.linalg.inv(np.linalg.inv(given[12]) @ given[13]) @ step
-    assert np.linalg.norm(error[:3, 3]) < 0.05 and _angle_deg(error[:3, :3]) < 1.0
+    assert np.linalg.norm(error[:3, 3]) < 0.05 and rotation_angle_deg(error[:3, :3]) < 1.0
 
 
 def test_the_fine_refinement_and_the_span_edges_bring_real_frames_closer(hololens_dir):
@@ -126,45 +126,6 @@ def test_the_fine_refinement_and_the_span_edges_bring_real_frames_closer(hololen
         assert trajectory.stats["span_edges"] > 0 if name == "spans" else trajectory.stats["span_edges"] == 0
     assert errors["fine"]["rpe_rmse_m"] < 0.8 * errors["coarse"]["rpe_rmse_m"] and errors["fine"]["rpe_rmse_m"] < 0.02
     assert errors["spans"]["ate_rmse_m"] < 0.85 * errors["fine"]["ate_rmse_m"]
-
-
-def test_tracking_config_is_checked():
-    with pytest.raises(InputError, match="odometry must be one of hybrid"):
-        TrackingConfig(odometry="sift")
-    with pytest.raises(InputError, match=r"min_fitness must lie in \[0, 1\]"):
-        TrackingConfig(min_fitness=2.0)
-    with pytest.raises(InputError, match="prior_weight must be 0 or more"):
-        TrackingConfig(prior_weight=-1.0)
-    with pytest.raises(InputError, match="features must be 0"):
-        TrackingConfig(features=-5)
-    with pytest.raises(InputError, match="fine_voxel_size must be 0"):
-        TrackingConfig(fine_voxel_size=-0.01)
-    with pytest.raises(InputError, match=r"span_edges must be frame offsets from 2 to 9 \(max\(relocalise"):
-        TrackingConfig(span_edges=(1, 3))
-    with pytest.raises(InputError, match="span_edges must be frame offsets from 2 to 4"):
-        TrackingConfig(span_edges=(6,), model_frames=3)
-
-
-def test_trajectory_errors_are_those_of_the_perturbation():
-    truth = np.stack(inward(10))
-    moved = np.array([look_at((0, 0, 0), (1, 0, 0)) @ p for p in truth])  # the same trajectory in another frame
-    assert trajectory_errors(moved, truth)["ate_rmse_m"] < 1e-9
-    offset = truth.copy()
-    offset[::2, 0, 3] += 0.02  # every other camera 2 cm off along x
-    errors = trajectory_errors(offset, truth)
-    assert 0.009 < errors["ate_rmse_m"] < 0.011 and errors["rpe_rmse_m"] == pytest.approx(0.02, abs=1e-9)
-    np.testing.assert_allclose(align_rigid(truth[:, :3, 3], truth[:, :3, 3]), np.eye(4), atol=1e-9)
-
-
-def test_a_trajectory_file_reads_back(tmp_path):
-    poses = np.stack(inward(3))
-    trajectory = Trajectory(("a/0.png", "with space/1.png", "c/2.png"), poses, np.arange(3), "estimate",
-                            ("lost.png",))
-    path = write_trajectory(trajectory, tmp_path / "poses.txt")
-    back = read_trajectory(path)
-    assert back.names == trajectory.names and back.source == "estimate" and back.dropped == ("lost.png",)
-    np.testing.assert_allclose(back.poses, poses, atol=1e-8)
-    assert [p.name for p in tmp_path.iterdir()] == ["poses.txt"]
 
 
 @pytest.mark.parametrize("layout, pose_files", [
@@ -190,14 +151,14 @@ def test_the_pipeline_fuses_estimated_poses(tmp_path, sweep):
 
     root = write_scan(tmp_path, sweep[:12], "dvmvs")
     (root / "poses.txt").unlink()
-    config = PipelineConfig(poses="estimate", complete=False, grids=False)
+    config = PipelineConfig(tracking=TrackingConfig(), completion=None, grids=False)
     result = Pipeline(config).run(load_frames(root, poses="estimate"))
     assert result.trajectory.source == "estimate" and result.frames == 12
     truth = np.stack([f.pose for f in sweep[:12]])
     assert trajectory_errors(result.trajectory.poses, truth)["ate_rmse_m"] < ATE_TOLERANCE_M
     assert result.stats()["poses"]["source"] == "estimate"
     with pytest.raises(InputError, match="has no camera pose in its layout; estimate the poses"):
-        Pipeline(PipelineConfig(complete=False, grids=False)).run(load_frames(root, poses="estimate"))
+        Pipeline(PipelineConfig(completion=None, grids=False)).run(load_frames(root, poses="estimate"))
 
 
 def test_sc_reconstruct_saves_the_poses_it_fused(tmp_path, sweep, capsys):
