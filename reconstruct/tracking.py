@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reconstruct.frame_warnings import FrameWarnings, note
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 from reconstruct.tracking_config import ODOMETRY_METHODS, TrackingConfig
 from reconstruct.trajectory import Trajectory
 from reconstruct.trajectory_metrics import rigid_transforms, rotation_angle_deg
@@ -404,9 +404,9 @@ def estimate_trajectory(frames: Sequence[RGBDFrame], config: TrackingConfig | No
     with_depth = len(frames) - no_depth
     lost = len(dropped) - no_depth
     if not tracked or lost > cfg.max_lost_share * with_depth:
-        raise InputError(f"{_where(frames)}tracking failed: {lost} of {with_depth} frames with depth could not be "
-                         f"tracked (more than {cfg.max_lost_share:.0%}); the camera moves too fast between frames, "
-                         f"or the frames see too little structure (try a smaller --stride, or give the poses)")
+        raise SettingError(f"{_where(frames)}tracking failed: {lost} of {with_depth} frames with depth could not be "
+                           f"tracked (more than {cfg.max_lost_share:.0%}); the camera moves too fast between frames, "
+                           f"or the frames see too little structure (try a smaller {{}}, or give the poses)", "stride")
     seconds_tracking = time.perf_counter() - start
     loops = _close_loops(tracker, tracked) if cfg.optimise else []
     poses = np.stack([t.pose for t in tracked])

@@ -128,7 +128,9 @@ def aligned_frame(frames):
 
 
 def main(argv=None) -> int:
-    return run_command("sc-datagen", build_parser(), run, argv, interrupted="interrupted; finished scenes are kept, run the same command to resume")
+    return run_command("sc-datagen", build_parser(), run, argv,
+                       interrupted="interrupted; finished scenes are kept, run the same command to resume",
+                       settings={"out": "--out-dir", "sequences": "--rgbd"})
 
 
 if __name__ == "__main__":

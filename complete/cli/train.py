@@ -126,7 +126,8 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     return run_command("sc-train", build_parser(), run, argv,
-                       interrupted="interrupted; rerun with --resume to continue from the last checkpoint")
+                       interrupted="interrupted; rerun with --resume to continue from the last checkpoint",
+                       settings={"out": "--out-dir", "val": "--val-dir"})
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import numpy as np
 from complete.data.format import MANIFEST, TRUNCATION, key
 from complete.data.splits import read_split
 from complete.evaluation.methods import METHODS, MethodOptions, Prediction
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 from reconstruct.runtime.outputs import check_outputs, make_output_folder, outputs_together, write_json, write_npz
 from semantics.labels import NUM_CLASSES
 
@@ -77,7 +77,7 @@ def produce(data, out, method: str = "ours", options: MethodOptions | None = Non
     split = read_split(data, options.level)
     out = Path(out)
     if out.is_dir() and any(out.iterdir()) and not force:
-        raise InputError(f"{out}: already holds files; pass --force to overwrite the predictions there")
+        raise SettingError(f"{out}: already holds files; pass {{}} to overwrite the predictions there", "force")
     files = [out / shard["file"] for shard in split.shards]
     if options.mesh:
         files += [(out / shard["file"]).with_suffix(".ply") for shard in split.shards]
@@ -89,8 +89,8 @@ def produce(data, out, method: str = "ours", options: MethodOptions | None = Non
 
         weights = Path(options.weights) if options.weights is not None else shipped_weights()
         if weights is None:
-            raise InputError(f"--method {method} needs --weights DIR (a folder of level0-2.safetensors + .json as "
-                             f"sc-train writes); no trained weights ship with this installation")
+            raise SettingError(f"{{}} {method} needs {{}} (a folder of level0-2.safetensors + .json as "
+                               f"sc-train writes); no trained weights ship with this installation", "method", "weights")
     options = replace(options, weights=weights)
     run = entry.make(options)  # loads the weights: bad ones fail before any scene is completed
     record = {

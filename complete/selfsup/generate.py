@@ -25,7 +25,7 @@ from complete.data.splits import recorded_manifest, shard_name, write_index
 from complete.selfsup.pairs import PairConfig, fuse_sequence, make_pairs
 from reconstruct.fusion import FusionConfig
 from reconstruct.runtime.engine import EngineConfig, run_tasks
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 from reconstruct.runtime.outputs import check_outputs, write_npz
 from semantics.labels import NUM_CLASSES
 
@@ -83,7 +83,7 @@ def generate_pairs(out, sequences: Sequence[Path], load: Callable, align: Callab
     config, fusion = config or PairConfig(), fusion or FusionConfig()
     out = Path(out)
     if not sequences:
-        raise InputError("--rgbd needs at least one RGB-D sequence folder")
+        raise SettingError("{} needs at least one RGB-D sequence folder", "sequences")
     total = len(sequences) * config.pairs
     check_outputs([out / MANIFEST] + [out / shard_name(i) for i in range(total)], folders=[out], force=True)
     wanted = folder_config(sequences, config, fusion)
@@ -111,5 +111,5 @@ def write_manifest(out: Path, total: int, config: dict) -> dict:
 def _check_resume(out: Path, wanted: dict) -> None:
     old = recorded_manifest(out)
     if old is not None and old.get("config") != wanted:
-        raise InputError(f"{out}: holds pairs made from other sequences or settings; use another --out-dir, or the "
-                         "same sequences and settings to resume")
+        raise SettingError(f"{out}: holds pairs made from other sequences or settings; use another {{}}, or the "
+                           "same sequences and settings to resume", "out")

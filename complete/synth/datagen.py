@@ -36,7 +36,7 @@ from complete.data.format import MANIFEST, pack_level
 from complete.data.splits import recorded_manifest, shard_name, write_index
 from complete.synth.pairs import DataConfig, make_pair, sample_crops
 from reconstruct.runtime.engine import EngineConfig, run_tasks
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 from reconstruct.runtime.outputs import check_outputs, write_npz
 from semantics.labels import NUM_CLASSES
 
@@ -118,8 +118,8 @@ def check_resume(out: Path, split: str, base_seed: int, config: DataConfig) -> N
         old = dict(old, config=_with_defaults(old["config"], json.loads(json.dumps(asdict(DataConfig())))))
     for key, mine in (("split", split), ("seed", base_seed), ("config", new_config)):
         if old.get(key) != mine:
-            raise InputError(f"{out}: holds data generated with a different {key} "
-                             f"({old.get(key)!r} there); use another --out-dir, or the same settings to resume")
+            raise SettingError(f"{out}: holds data generated with a different {key} "
+                               f"({old.get(key)!r} there); use another {{}}, or the same settings to resume", "out")
 
 
 def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers: int = 1,
@@ -131,9 +131,9 @@ def generate(out, scenes: int, base_seed: int = 0, split: str = "train", workers
     config = config or DataConfig()
     out = Path(out)
     if scenes < 1:
-        raise InputError(f"--scenes must be at least 1, got {scenes}")
+        raise SettingError(f"{{}} must be at least 1, got {scenes}", "scenes")
     if workers < 1:
-        raise InputError(f"--workers must be at least 1, got {workers}")
+        raise SettingError(f"{{}} must be at least 1, got {workers}", "workers")
     check_outputs([out / MANIFEST] + [out / shard_name(i) for i in range(scenes)], folders=[out], force=True)
     out.mkdir(parents=True, exist_ok=True)
     check_resume(out, split, base_seed, config)

@@ -51,7 +51,7 @@ from complete.network.numerics import Numerics, choose_numerics
 from complete.training.config import RUN_ONLY, TrainConfig
 from complete.training.loss import encode_targets, gain_weights, level_loss
 from complete.training.recipes import Recipe, level_settings
-from reconstruct.runtime.errors import CheckpointError, InputError
+from reconstruct.runtime.errors import CheckpointError, InputError, SettingError
 from reconstruct.runtime.outputs import check_outputs, write_json
 from semantics.class_weights import class_weights
 from semantics.labels import SURFACE_VOXELS
@@ -71,7 +71,7 @@ def _split_folder(cfg: TrainConfig, split: str) -> Path:
         return root / split
     if split == "train" and (root / "manifest.json").exists():
         return root
-    raise InputError(f"{root}: expected sc-datagen folders {root / split} (or --val-dir for validation)")
+    raise SettingError(f"{root}: expected sc-datagen folders {root / split} (or {{}} for validation)", "val")
 
 
 def _mix_folder(cfg: TrainConfig) -> Path | None:
@@ -80,12 +80,12 @@ def _mix_folder(cfg: TrainConfig) -> Path | None:
     if not cfg.mix_share:
         return None
     if not 0 < cfg.mix_share < 1:
-        raise InputError(f"--mix-share must be in [0, 1), got {cfg.mix_share}")
+        raise SettingError(f"{{}} must be in [0, 1), got {cfg.mix_share}", "mix_share")
     root = Path(cfg.mix) if cfg.mix is not None else Path(cfg.data) / "mix"
     folder = root / "train" if (root / "train" / "manifest.json").exists() else root
     if not (folder / "manifest.json").exists():
-        raise InputError(f"{root}: expected the sc-datagen split mixed into {cfg.mix_share:.0%} of the crops (make "
-                         "data), found no manifest.json; give another with --mix DIR, or --mix-share 0")
+        raise SettingError(f"{root}: expected the sc-datagen split mixed into {cfg.mix_share:.0%} of the crops (make "
+                           "data), found no manifest.json; give another with {}, or {} 0", "mix", "mix_share")
     return folder
 
 
@@ -289,13 +289,13 @@ def _check_config(cfg: TrainConfig, dist_info: _Dist) -> tuple[torch.device, Lev
     device = torch.device(cfg.device if not cfg.device.startswith("cuda") or dist_info.world == 1
                           else f"cuda:{dist_info.local_rank}")
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise InputError("--device cuda: this torch has no CUDA device; install a CUDA build of torch or use "
-                         "--device cpu")
+        raise SettingError("{} cuda: this torch has no CUDA device; install a CUDA build of torch or use {} cpu",
+                           "device", "device")
     config = cfg.level_config()
     if not 0 <= cfg.level < cfg.levels:
-        raise InputError(f"--level must be in [0, {cfg.levels - 1}], got {cfg.level}")
+        raise SettingError(f"{{}} must be in [0, {cfg.levels - 1}], got {cfg.level}", "level")
     if cfg.steps < 1 or cfg.batch < 1:
-        raise InputError(f"--steps and --batch must be at least 1, got {cfg.steps} and {cfg.batch}")
+        raise SettingError(f"{{}} and {{}} must be at least 1, got {cfg.steps} and {cfg.batch}", "steps", "batch")
     return device, config
 
 
@@ -310,7 +310,7 @@ def _resume_point(cfg: TrainConfig, config: LevelConfig, ckpt_path: Path, resume
     if not ckpt_path.exists():
         return None
     if not resume:
-        raise InputError(f"{ckpt_path} exists: pass --resume to continue that run, or another --out-dir")
+        raise SettingError(f"{ckpt_path} exists: pass {{}} to continue that run, or another {{}}", "resume", "out")
     ckpt = load_checkpoint(ckpt_path, config)
     diff = _settings_diff(ckpt["train"], _train_settings(cfg))
     if diff:
@@ -343,9 +343,9 @@ def build_model(cfg: TrainConfig, config: LevelConfig, device, ckpt: dict | None
     elif cfg.init:
         start, _ = load_level(cfg.init, cfg.level)
         if start.config != net.config:
-            raise InputError(f"{cfg.init}: level {cfg.level}'s architecture differs from the one trained "
-                             f"(--init needs the same preset and settings; a recipe that trains from scratch, "
-                             f"such as --recipe procedural, needs none)")
+            raise SettingError(f"{cfg.init}: level {cfg.level}'s architecture differs from the one trained "
+                               f"({{}} needs the same preset and settings; a recipe that trains from scratch, "
+                               f"such as {{}} procedural, needs none)", "init", "recipe")
         net.load_state_dict(start.state_dict())
     model = net
     if dist_info.world > 1:

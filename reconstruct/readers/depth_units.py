@@ -8,7 +8,7 @@ import numpy as np
 
 from reconstruct.readers.frames import DecodeOptions, FrameRecord
 from reconstruct.readers.images import read_depth_png
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 
 #: Median valid depth of a plausible RGB-D scan, metres (from a desk at arm's length to a hall).
 PLAUSIBLE_MEDIAN_DEPTH_M = (0.1, 20.0)
@@ -30,7 +30,7 @@ def check_depth_units(records: list[FrameRecord], options: DecodeOptions, root: 
     """Raise :class:`InputError` when the median valid depth of a few frames (before any
     ``max_depth`` cut) is implausible at ``options.depth_scale``, or when nearly all of it lies
     beyond ``max_depth`` (metres; the fusion's, which ``options.max_depth`` overrides), saying
-    which units the depth looks like and the ``--depth-scale`` that reads it so. ``given``: the
+    which units the depth looks like and the ``depth_scale`` that reads it so. ``given``: the
     scale came from the user."""
     picks = np.unique(np.linspace(0, len(records) - 1, min(len(records), DEPTH_CHECK_FRAMES)).round().astype(int))
     samples = []
@@ -50,16 +50,20 @@ def check_depth_units(records: list[FrameRecord], options: DecodeOptions, root: 
         return
     units = [u for u in DEPTH_UNITS if u[0] != options.depth_scale and low <= raw_median / u[0] <= high
              and (not beyond or raw_median / u[0] <= max_depth)]
-    source = "--depth-scale" if given else "the layout's default"
+    source = "{}" if given else "the layout's default"
+    named = ["depth_scale"] if given else []
     found = (f"{root}: the median valid depth of {len(picks)} frames is {median:.3g} m (raw {raw_median:g} at "
              f"{options.depth_scale:g} units per metre, {source}; expected {low:g}-{high:g} m")
     found += f", and within the max depth {max_depth:g} m)" if beyond else ")"
     if not units:
-        raise InputError(f"{found}: pass the sensor's --depth-scale (raw units per metre)"
-                         + (" or a larger --max-depth" if beyond else ""))
+        larger = " or a larger {}" if beyond else ""
+        raise SettingError(f"{found}: pass the sensor's {{}} (raw units per metre){larger}", *named, "depth_scale",
+                           *(["max_depth"] if beyond else []))
     scale, unit = min(units, key=lambda u: abs(np.log(raw_median / u[0] / TYPICAL_MEDIAN_DEPTH_M)))
     if scale == 1.0:
-        raise InputError(f"{found}: the depth looks like {unit} stored as 16-bit integers, too coarse to "
-                         f"fuse; re-export it in millimetres, or pass --depth-scale 1 to fuse it anyway")
-    other = f", or a --max-depth above {median:.3g} m" if beyond else ""
-    raise InputError(f"{found}: the depth looks like {unit}; pass --depth-scale {scale:g}{other}")
+        raise SettingError(f"{found}: the depth looks like {unit} stored as 16-bit integers, too coarse to "
+                           f"fuse; re-export it in millimetres, or pass {{}} 1 to fuse it anyway",
+                           *named, "depth_scale")
+    other = f", or a {{}} above {median:.3g} m" if beyond else ""
+    raise SettingError(f"{found}: the depth looks like {unit}; pass {{}} {scale:g}{other}", *named, "depth_scale",
+                       *(["max_depth"] if beyond else []))

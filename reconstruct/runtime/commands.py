@@ -10,12 +10,15 @@ from reconstruct.runtime.errors import (CheckpointError, DependencyError, InputE
                                         Terminated)
 
 
-def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupted") -> int:
+def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupted",
+                settings: dict[str, str] | None = None) -> int:
     """A console script's ``main``: parse ``argv``, set up logging (``-v``), call ``run(args)``,
     and turn the toolkit's errors into one line on stderr and an exit code: 2 for bad input (weights
     and checkpoints included), 3 for
     a missing dependency, 1 for any other toolkit error, an unforeseen ``OSError`` or running out of memory, 130 when
-    interrupted (SIGINT, Ctrl-C), 143 when terminated (SIGTERM)."""
+    interrupted (SIGINT, Ctrl-C), 143 when terminated (SIGTERM). A :class:`SettingError` names
+    the option of each setting: the option whose destination is the setting's name, or the one
+    ``settings`` gives (``{"out": "--out-dir"}``, for a setting whose option has another name)."""
     import logging
     import sys
 
@@ -26,7 +29,7 @@ def run_command(prog: str, parser, run, argv=None, interrupted: str = "interrupt
         with _signals_raise():
             return run(args)
     except (ScanCompleteError, OSError, MemoryError) as err:
-        code, kind, message = error_report(err, options(parser))
+        code, kind, message = error_report(err, {**options(parser), **(settings or {})})
         print(f"{prog}: {kind}: {message}", file=sys.stderr)
         return code
     except KeyboardInterrupt:

@@ -31,17 +31,23 @@ class SettingError(InputError):
     its option instead (:meth:`message`, which :func:`reconstruct.runtime.commands.error_report`
     calls with the command's options).
 
-    ``template`` holds one ``{}`` per name in ``settings``, e.g.
+    ``template`` holds one ``{}`` per name in ``settings``, in order, e.g.
     ``SettingError(f"{{}} must be >= 1, got {stride}", "stride")``.
     """
 
     def __init__(self, template: str, *settings: str):
         self.template, self.settings = template, settings
-        super().__init__(template.format(*settings))
+        super().__init__(self.message({}))
 
     def message(self, names: dict[str, str]) -> str:
-        """The message with each setting named as ``names`` says (a field missing there keeps its name)."""
-        return self.template.format(*(names.get(s, s) for s in self.settings))
+        """The message with each setting named as ``names`` says (a field missing there keeps its
+        name); the last ``len(settings)`` ``{}`` are the settings' places, so a ``{}`` in a path
+        before them stays as it is."""
+        pieces = self.template.split("{}")
+        cut = max(0, len(pieces) - 1 - len(self.settings))
+        pieces = ["{}".join(pieces[: cut + 1])] + pieces[cut + 1:]
+        named = [names.get(s, s) for s in self.settings][: len(pieces) - 1] + [""]
+        return "".join(piece + name for piece, name in zip(pieces, named))
 
 
 class DependencyError(ScanCompleteError):

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +48,8 @@ def atomic_path(path):
     if not path.parent.is_dir():
         raise InputError(f"{path}: the output folder {path.parent} does not exist")
     if path.is_dir():
-        raise InputError(f"{path}: is a folder, and a file goes here; give a file name (--force never replaces "
-                         "a folder)")
+        raise SettingError(f"{path}: is a folder, and a file goes here; give a file name ({{}} never replaces "
+                           "a folder)", "force")
     tmp = path.with_name(f".{path.name}.partial-{os.getpid()}{path.suffix}")
     staged = _STAGED.get()
     done = False
@@ -108,11 +108,11 @@ def publish(files: list[tuple[Path, Path]], replace: bool = True) -> None:
     with _signals_deferred(), _folders_locked(folders):
         for _, final in files:
             if final.is_dir():
-                raise InputError(f"{final}: is a folder, and a file goes here; give a file name (--force never "
-                                 "replaces a folder)")
+                raise SettingError(f"{final}: is a folder, and a file goes here; give a file name ({{}} never "
+                                   "replaces a folder)", "force")
             if not replace and (final.exists() or final.is_symlink()):
-                raise InputError(f"{final}: already exists (written by another run meanwhile); pass --force to "
-                                 "overwrite it")
+                raise SettingError(f"{final}: already exists (written by another run meanwhile); pass {{}} to "
+                                   "overwrite it", "force")
         done: list[tuple[Path, Path | None]] = []
         final = files[0][1]
         try:
@@ -254,13 +254,13 @@ def check_outputs(files=(), folders=(), force: bool = False, inputs=()) -> None:
     made = {Path(os.path.abspath(d)) for d in folders}
     for folder in folders:
         if folder.exists() and not folder.is_dir():
-            raise InputError(f"{folder}: is a file, and a folder goes here; give a folder name (--force never "
-                             "replaces a file with a folder)")
+            raise SettingError(f"{folder}: is a file, and a folder goes here; give a folder name ({{}} never "
+                               "replaces a file with a folder)", "force")
         _check_ancestors(folder)
     for path in files:
         if path.is_dir():
-            raise InputError(f"{path}: is a folder, and a file goes here; give a file name (--force never replaces "
-                             "a folder)")
+            raise SettingError(f"{path}: is a folder, and a file goes here; give a file name ({{}} never replaces "
+                               "a folder)", "force")
         parent = path.parent
         if parent.exists() and not parent.is_dir():
             raise InputError(f"{parent}: is a file, so {path.name} cannot be written inside it; give a folder")
@@ -271,7 +271,7 @@ def check_outputs(files=(), folders=(), force: bool = False, inputs=()) -> None:
         if path.exists() and not path.is_file():
             raise InputError(f"{path}: is not a regular file (a device, pipe or socket); give the name of a file")
         if (path.exists() or path.is_symlink()) and not force:
-            raise InputError(f"{path}: already exists; pass --force to overwrite it")
+            raise SettingError(f"{path}: already exists; pass {{}} to overwrite it", "force")
         for folder in made:
             if folder == Path(os.path.abspath(path)) or Path(os.path.abspath(path)) in folder.parents:
                 raise InputError(f"{path}: is both an output file and the output folder {folder} (or holds it); "

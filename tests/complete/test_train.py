@@ -208,7 +208,7 @@ def test_full_height_crops_span_the_tallest_scene():
     assert full_height_crop((32, 64, 32), scenes[:1], 1) == (32, 36, 32)
 
 
-def test_a_mixed_split_gives_its_share_of_the_crops(dataset, tmp_path):
+def test_a_mixed_split_gives_its_share_of_the_crops(dataset, tmp_path, capsys):
     """``mix_share`` of the crops come from the mixed-in split's scenes (here the test split's one
     scene beside the two of train); the run records what it mixed in; without the split, one line."""
     from complete.data.datasets import RandomCrops
@@ -222,8 +222,11 @@ def test_a_mixed_split_gives_its_share_of_the_crops(dataset, tmp_path):
     final = train(tiny_config(root, tmp_path / "run", steps=2, mix=str(root / "test"), mix_share=0.3), progress=False)
     assert final["data"]["mix"] == {"folder": str(root / "test"), "seed": 5, "scenes": 1, "share": 0.3}
     assert final["data"]["scenes"] == 2
-    with pytest.raises(InputError, match="--mix DIR"):
+    with pytest.raises(InputError, match="give another with mix, or mix_share 0"):  # a Python caller's names
         train(tiny_config(root, tmp_path / "none", steps=2, mix_share=0.3), progress=False)
+    assert main(["--data", str(root), "--out-dir", str(tmp_path / "none2"), "--recipe", "procedural", "--level", "2",
+                 "--mix-share", "0.3", *TINY_CLI]) == 2
+    assert "give another with --mix, or --mix-share 0" in capsys.readouterr().err  # the command's
 
 
 def _cli_configs(*argv):

@@ -19,7 +19,7 @@ from reconstruct.readers.registry import Layout, Listing, register
 from reconstruct.readers.sequence_files import (KINECT_DEFAULT, check_pose_count, intrinsics_from_tuple, list_images,
                                                 require)
 from reconstruct.readers.text_files import first_line, load_intrinsics, read_text
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 from reconstruct.types import Intrinsics, check_pose
 
 log = logging.getLogger("reconstruct.readers")  # one logger for every reader module
@@ -83,8 +83,8 @@ def load(root: Path, need_poses: bool = True) -> Listing:
         poses = read_trajectory_log(log_path)
         check_pose_count(poses, len(depths), log_path)
     elif need_poses:
-        raise InputError(f"{root}: has no trajectory .log, so the frames have no camera poses; pass --poses "
-                         f"estimate to estimate them from the frames")
+        raise SettingError(f"{root}: has no trajectory .log, so the frames have no camera poses; pass {{}} "
+                           f"estimate to estimate them from the frames", "poses")
     else:
         poses = [None] * len(depths)
     width, height = image_size(depths[0])
