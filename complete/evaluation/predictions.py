@@ -89,7 +89,7 @@ def produce(data, out, method: str = "ours", options: MethodOptions | None = Non
 
         weights = Path(options.weights) if options.weights is not None else shipped_weights()
         if weights is None:
-            raise SettingError(f"{{}} {method} needs {{}} (a folder of level0-2.safetensors + .json as "
+            raise SettingError(f"{{}} {method} needs {{}} DIR (a folder of level0-2.safetensors + .json as "
                                f"sc-train writes); no trained weights ship with this installation", "method", "weights")
     options = replace(options, weights=weights)
     run = entry.make(options)  # loads the weights: bad ones fail before any scene is completed

@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from reconstruct.readers.text_files import load_matrix
-from reconstruct.runtime.errors import InputError
+from reconstruct.runtime.errors import InputError, SettingError
 from reconstruct.types import Intrinsics, check_pose
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 #: The PrimeSense / Kinect default that TUM, Redwood and Open3D fall back to.
 KINECT_DEFAULT = (525.0, 525.0, 319.5, 239.5)
 #: What a missing pose file says, after naming it.
-NO_POSES = ("pose file is missing, so the frames have no camera poses; pass --poses estimate to estimate them "
+NO_POSES = ("pose file is missing, so the frames have no camera poses; pass {} estimate to estimate them "
             "from the frames")
 
 
@@ -46,9 +46,9 @@ def require(files: list[Path], folder: Path, what: str) -> list[Path]:
     return files
 
 
-def no_poses(path: Path) -> InputError:
+def no_poses(path: Path) -> SettingError:
     """The error for a missing pose file ``path``."""
-    return InputError(f"{path}: {NO_POSES}")
+    return SettingError(f"{path}: {NO_POSES}", "poses")
 
 
 def read_pose_file(path: Path, need_poses: bool) -> np.ndarray | None:

@@ -329,3 +329,11 @@ def test_a_completed_snapshot_has_three_panels(offscreen, random_package_weights
     assert main(["--rgbd", str(root), "--out", str(out_dir / "m.ply"), "--voxel-size", "0.1",
                  "--snapshot", str(snapshot), "--snapshot-view", "top"]) == 0
     assert np.asarray(Image.open(snapshot)).shape[1] == 3 * 640 + 4 * GAP
+
+
+def test_an_option_that_would_do_nothing_is_refused(out_dir, capsys):
+    """--adapt adapts the network that completes: with --no-complete it is refused, not ignored."""
+    assert main(["--demo", "--out", str(out_dir / "m.ply"), "--no-complete", "--adapt", "5"]) == 2
+    assert "--adapt fine-tunes the network that completes the scan; it does nothing with --no-complete" in \
+        capsys.readouterr().err
+    assert not list(out_dir.iterdir())

@@ -332,3 +332,25 @@ def test_the_snapshot_of_a_completed_scene_matches_its_golden(offscreen, golden)
                                                                          "objects", "chair")}
     figure = pipeline_snapshot(result, RenderConfig(size=(160, 120), view="top", antialias=False))
     golden(figure, "completed_demo_room_top")
+
+
+def test_adaptation_without_the_network_is_refused_before_any_frame_is_read():
+    """CompletionConfig.adapt fine-tunes the ScanComplete network: with another completer the run
+    stops in one line before it reads a frame."""
+    from complete.adapt import AdaptConfig
+
+    config = PipelineConfig(completion=CompletionConfig(adapt=AdaptConfig(seconds=5.0)), progress=False)
+    with pytest.raises(InputError, match="adaptation .* fine-tunes the ScanComplete network, but the completer is "
+                                         "RecordingCompleter"):
+        Pipeline(config, completer=RecordingCompleter()).run(_no_frames())
+
+
+@pytest.mark.parametrize("fields, match", [({"tracking": "estimate"}, "tracking must be a TrackingConfig"),
+                                           ({"completion": {"weights": "runs/cpu"}}, "completion must be a CompletionConfig"),
+                                           ({"mesh_frame": "camera"}, "mesh_frame"),
+                                           ({"survey_frames": 0}, "survey_frames")])
+def test_a_config_checks_its_fields_when_made(fields, match):
+    with pytest.raises(InputError, match=match):
+        PipelineConfig(**fields)
+    with pytest.raises(InputError, match="adapt must be an AdaptConfig"):
+        CompletionConfig(adapt=60.0)

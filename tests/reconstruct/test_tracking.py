@@ -138,8 +138,9 @@ def test_a_layout_without_its_pose_files_needs_estimate(tmp_path, sweep, layout,
     for pattern in pose_files:
         for path in root.glob(pattern):
             shutil.rmtree(path) if path.is_dir() else path.unlink()
-    with pytest.raises(InputError, match="pass --poses estimate"):
+    with pytest.raises(InputError, match="pass poses estimate") as error:
         load_frames(root)
+    assert "pass --poses estimate" in error.value.message({"poses": "--poses"})  # as sc-reconstruct says it
     frames = load_frames(root, poses="estimate")
     assert len(frames) == 4 and not frames.has_poses
     np.testing.assert_array_equal(frames[1].pose, np.eye(4))
