@@ -459,6 +459,56 @@ def restraint_page(doc) -> str:
     return page("Where completed surface may stand", ["restraint.json"], body)
 
 
+#: The stages of recall.json as the page names them.
+STAGE_NAMES = {"level2 < 1": "18.8 cm level: TDF below 1 voxel", "level1 < 1": "9.4 cm level: TDF below 1 voxel",
+               "level0 < 1": "4.7 cm level: TDF below 1 voxel", "level0 < 0.5": "4.7 cm level: TDF below 0.5 voxel",
+               "unrestrained": "meshed, no rule", "+ floor, behind, walls": "+ the restraint rules",
+               "default": "+ small pieces dropped (the default mesh)"}
+
+
+def recall_page(doc) -> str:
+    body = [cpu_line(doc.get("machine")), "",
+            f"`benchmarks/recall.py`: where the surface the fused mesh misses is lost, with the weights "
+            f"`{data_path(doc['weights'])}`. The reference's points farther than {100 * doc['threshold_m']:.0f} cm "
+            "from the fused mesh are followed from each level's prediction (its TDF, in its own voxels, at the "
+            "voxel nearest the point: below 1 voxel, the level places a surface there) to the mesh, meshed as each "
+            "stage leaves it: no rule at all; the restraint rules (nothing below the floor, behind observed "
+            "surfaces or walls); the confidence threshold; the hole filling; the small pieces dropped (the default "
+            f"mesh, what `sc-reconstruct` writes). Recall: the share within {100 * doc['threshold_m']:.0f} cm of "
+            "that mesh, and of its completed surface alone (the whole mesh also re-meshes surface the input saw too "
+            "faintly for the fused mesh); own accuracy: the completed surface's points within "
+            f"{100 * doc['threshold_m']:.0f} cm of the reference, of those the reference can judge.", "",
+            "The demo room's reference is its floor in view (nothing within 1 m above it), from its exact "
+            f"geometry. The validation split's (`{data_path(doc['split'])}`, its first {doc['scenes']} scenes) is "
+            "each scene's complete mesh where its complete scan sees it (the target knows the voxel and its TDF "
+            "is below 1 voxel), over the whole grid and in the rooms the scan walked through (those whose "
+            "footprint holds a camera position; a room never entered cannot be inferred). The HoloLens room's is "
+            "the fusion of all 187 frames (the input: every other frame of the first half), which judges only what "
+            "the whole scan observed.", ""]
+    for name, s in doc["sets"].items():
+        columns = [c for c in ("all", "all completed", "walked", "walked completed")
+                   if c in list(s["stages"].values())[-1]]
+        missed = f"{100 * s['missed_share']:.1f}% of the reference"
+        if s.get("walked_share") is not None:
+            missed += f", {100 * s['walked_share']:.1f}% of it in rooms the scan walked through"
+        body += [f"## {name}", "", f"The fused mesh misses {s['missed_points']:.0f} points ({missed}).", ""]
+        steps = [(stage, row) for stage, row in s["stages"].items() if stage != "level0 < 0.5"]  # one chain
+        drops = [(steps[i - 1][1]["all"] - row["all"], steps[i - 1][0], stage) for i, (stage, row) in enumerate(steps)
+                 if i > 0]
+        drop, before, after = max(drops)
+        coarsest = s["stages"]["level2 < 1"]["all"]
+        body += [f"The 18.8 cm level places no surface at {100 * (1 - coarsest):.1f}% of the missed points. After "
+                 f"it, the largest single loss of recall (the mesh) is from {STAGE_NAMES.get(before, before)} to "
+                 f"{STAGE_NAMES.get(after, after)}: {100 * drop:.1f} points.", ""]
+        heads = {"all": "recall: the mesh", "all completed": "recall: its completed surface",
+                 "walked": "recall in rooms walked through: the mesh", "walked completed": "... its completed surface"}
+        trows = [[STAGE_NAMES.get(stage, stage)] + [f(row[c], percent=True) if c in row else "" for c in columns]
+                 + [f(row["own_accuracy"], percent=True) if "own_accuracy" in row else "",
+                    f(row["completed_m2"], 1) if "completed_m2" in row else ""] for stage, row in s["stages"].items()]
+        body += table(["stage"] + [heads[c] for c in columns] + ["own accuracy", "completed (m^2)"], trows) + [""]
+    return page("Where the completion loses the surface the scan missed", ["recall.json"], body)
+
+
 # -- mesh extraction -----------------------------------------------------------------------------
 EXTRACTION_ROWS = (("input", "fused input (no completion)"), ("tdf", "TDF at iso 1 (the paper's)"),
                    ("signed", "signed (default)"))
@@ -798,6 +848,7 @@ PAGE_TITLES = {
     "poisson-trim.md": "The Poisson baseline's density trim, chosen on val",
     "scan-realism.md": "Virtual scans against real ones: valid pixels, depth noise, holes, coverage",
     "restraint.md": "Where completed surface may stand: precision and recall by confidence threshold",
+    "recall.md": "Where the completion loses the surface the scan missed: each level and meshing stage",
     "poses.md": "Scans without poses: estimated trajectories against the given ones",
     "adapt.md": "Per-scan adaptation on the HoloLens room, by time budget",
     "cluster.md": "Scale-out: scenes and scans per minute on local processes and Dask",
@@ -811,7 +862,8 @@ def pages() -> dict[str, str]:
     docs = {name: load(name) for name in ("completion.json", "scale.json", "fusion.json", "datagen.json",
                                           "paper_tables.json", "real_scan.json", "extraction-oracle.json",
                                           "extraction-ours.json", "seams.json", "poisson-trim.json",
-                                          "scan_realism.json", "restraint.json", "poses.json", "adapt.json", "cluster.json")}
+                                          "scan_realism.json", "restraint.json", "poses.json", "adapt.json", "cluster.json",
+                                          "recall.json")}
     makers = {
         "completion.md": (completion_page, "completion.json"),
         "scale.md": (scale_page, "scale.json"),
@@ -823,6 +875,7 @@ def pages() -> dict[str, str]:
         "poisson-trim.md": (poisson_page, "poisson-trim.json"),
         "scan-realism.md": (scan_realism_page, "scan_realism.json"),
         "restraint.md": (restraint_page, "restraint.json"),
+        "recall.md": (recall_page, "recall.json"),
         "poses.md": (poses_page, "poses.json"),
         "adapt.md": (adapt_page, "adapt.json"),
         "cluster.md": (cluster_page, "cluster.json"),
