@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one trunk for all voxel groups, given the group index")
     s.add_argument("--tdf-head", choices=("deterministic", "probabilistic"))
     s.add_argument("--mix-share", type=float, metavar="P", help="share of the crops drawn from --mix (0: none)")
+    s.add_argument("--gain-weight", type=float, metavar="W",
+                   help="weight of the target's surface that the input lacks, in the TDF loss (1: as the rest)")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -89,7 +91,7 @@ def overrides_from_args(args) -> dict:
         out["init"] = str(args.init)
     if args.mix is not None:
         out["mix"] = str(args.mix)
-    for name in ("preset", "steps", "batch", "seed", "full_height", "self_feed", "tdf_head", "mix_share"):
+    for name in ("preset", "steps", "batch", "seed", "full_height", "self_feed", "tdf_head", "mix_share", "gain_weight"):
         if getattr(args, name) is not None:
             out[name] = getattr(args, name)
     if args.crop is not None:

@@ -294,6 +294,8 @@ def _check_config(cfg: TrainConfig, dist_info: _Dist) -> tuple[torch.device, Lev
     config = cfg.level_config()
     if not 0 <= cfg.level < cfg.levels:
         raise SettingError(f"{{}} must be in [0, {cfg.levels - 1}], got {cfg.level}", "level")
+    if not cfg.gain_weight >= 0:
+        raise SettingError(f"{{}} must be at least 0, got {cfg.gain_weight}", "gain_weight")
     if cfg.steps < 1 or cfg.batch < 1:
         raise SettingError(f"{{}} and {{}} must be at least 1, got {cfg.steps} and {cfg.batch}", "steps", "batch")
     return device, config

@@ -264,8 +264,8 @@ def test_a_setting_on_the_command_line_replaces_the_recipes():
     (level0,) = _cli_configs("--level", "0")
     assert level0.full_height and level0.self_feed == 0.5 and level0.steps == 400 and level0.recipe == "cpu"
     assert Path(level0.init).name == "procedural"  # cpu fine-tunes the procedural weights
-    (level0,) = _cli_configs("--level", "0", "--no-full-height", "--steps", "7")
-    assert not level0.full_height and level0.steps == 7 and level0.self_feed == 0.5
+    (level0,) = _cli_configs("--level", "0", "--no-full-height", "--steps", "7", "--gain-weight", "5")
+    assert not level0.full_height and level0.steps == 7 and level0.self_feed == 0.5 and level0.gain_weight == 5.0
     assert not TrainConfig(data="d", level=0, out="o").full_height
 
 
