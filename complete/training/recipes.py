@@ -142,6 +142,27 @@ CPU = Recipe(
 )
 
 
+#: A candidate for more completion: ``cpu`` with the surface a scan lacks weighted 3x in the TDF
+#: loss and longer training, every level; not what ships (the figures: ``docs/training.md``).
+RECALL = Recipe(
+    name="recall",
+    description="a candidate, not shipped: cpu with the surface the input lacks weighted 3x in the TDF loss and "
+                "2000, 1500 and 1500 steps from coarsest to finest",
+    levels={2: LevelRecipe(steps=2000, self_feed=0.5, gain_weight=3.0),
+            1: LevelRecipe(steps=1500, self_feed=0.5, gain_weight=3.0),
+            0: LevelRecipe(steps=1500, self_feed=0.5, full_height=True, gain_weight=3.0)},
+    lr=CPU.lr,
+    lr_final=CPU.lr_final,
+    data=_CPU_DATA,
+    init_from="procedural",
+    mix_share=CPU.mix_share,
+    mix_data=CPU.mix_data,
+    pane_weight=CPU.pane_weight,
+    label_head_data=CPU.label_head_data,
+    calibration_also=CPU.calibration_also,
+)
+
+
 #: Fine-tuning on a user's own scans: the shipped weights' finest level on self-supervised pairs of
 #: their RGB-D sequences (``sc-datagen --rgbd``), half of the crops from labelled data (``--mix``)
 #: so that the labels and what the procedural scenes taught stay; the coarser levels are the
@@ -174,6 +195,7 @@ def _ablation(name: str, level: int, description: str, **changes) -> Recipe:
 #: Every named recipe.
 RECIPES: dict[str, Recipe] = {r.name: r for r in (
     CPU,
+    RECALL,
     PROCEDURAL,
     SCANS,
     _ablation("non-autoregressive", 1, "level 1 of procedural, all voxel groups in one pass", autoregressive=False,
