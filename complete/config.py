@@ -27,7 +27,7 @@ class CompletionConfig:
     truncated or mismatched weights raise :class:`CheckpointError` before any frame is read."""
     device: str = "cpu"
     """Torch device the network runs on: 'cpu', 'cuda' or 'cuda:N'."""
-    adapt: "complete.adapt.AdaptConfig | None" = None  # not imported: adaptation imports torch
+    adapt: object | None = None  # a complete.adapt.AdaptConfig, not imported here: adaptation imports torch
     """Per-scan adaptation before completing (:class:`complete.adapt.AdaptConfig`: the network
     fine-tuned on pairs cut from the scan's own frames for a bounded time); None: none. Only the
     ScanComplete network adapts."""

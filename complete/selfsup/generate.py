@@ -25,7 +25,7 @@ from complete.data.splits import recorded_manifest, shard_name, write_index
 from complete.selfsup.pairs import PairConfig, fuse_sequence, make_pairs
 from reconstruct.fusion import FusionConfig
 from reconstruct.runtime.engine import EngineConfig, run_tasks
-from reconstruct.runtime.errors import InputError, SettingError
+from reconstruct.runtime.errors import SettingError
 from reconstruct.runtime.outputs import check_outputs, write_npz
 from semantics.labels import NUM_CLASSES
 

@@ -51,7 +51,7 @@ from complete.network.numerics import Numerics, choose_numerics
 from complete.training.config import RUN_ONLY, TrainConfig
 from complete.training.loss import encode_targets, gain_weights, level_loss
 from complete.training.recipes import Recipe, level_settings
-from reconstruct.runtime.errors import CheckpointError, InputError, SettingError
+from reconstruct.runtime.errors import CheckpointError, SettingError
 from reconstruct.runtime.outputs import check_outputs, write_json
 from semantics.class_weights import class_weights
 from semantics.labels import SURFACE_VOXELS

@@ -8,7 +8,7 @@ import numpy as np
 
 from reconstruct.readers.frames import DecodeOptions, FrameRecord
 from reconstruct.readers.images import read_depth_png
-from reconstruct.runtime.errors import InputError, SettingError
+from reconstruct.runtime.errors import SettingError
 
 #: Median valid depth of a plausible RGB-D scan, metres (from a desk at arm's length to a hall).
 PLAUSIBLE_MEDIAN_DEPTH_M = (0.1, 20.0)
@@ -27,8 +27,8 @@ BEYOND_MAX_DEPTH_SHARE = 0.01
 
 def check_depth_units(records: list[FrameRecord], options: DecodeOptions, root: Path, given: bool = False,
                       max_depth: float | None = None) -> None:
-    """Raise :class:`InputError` when the median valid depth of a few frames (before any
-    ``max_depth`` cut) is implausible at ``options.depth_scale``, or when nearly all of it lies
+    """Raise a :class:`~reconstruct.runtime.errors.SettingError` (an ``InputError``) when the median
+    valid depth of a few frames (before any ``max_depth`` cut) is implausible at ``options.depth_scale``, or when nearly all of it lies
     beyond ``max_depth`` (metres; the fusion's, which ``options.max_depth`` overrides), saying
     which units the depth looks like and the ``depth_scale`` that reads it so. ``given``: the
     scale came from the user."""
