@@ -47,12 +47,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 OUT = ROOT / "benchmarks" / "results" / "recall.json"
-HOLOLENS = ROOT.parent / "shared" / "data" / "hololens2_000"
 THRESHOLD_M = 0.05
 DENSITY = 1000.0
 FLOOR_STEP_M = 0.02
-CLEAR_ABOVE_M = 1.0
 
 
 def stages(default) -> list[tuple[str, object]]:
@@ -139,25 +138,19 @@ class Case:
 
 
 def demo_case(weights) -> Case:
-    """The demo room's floor in view (nothing within :data:`CLEAR_ABOVE_M` above it), completed."""
-    import open3d.core as o3c
-
+    """The demo room's floor in view (:func:`reconstruct.synthetic.floor_in_view`: nothing within
+    1 m above it), completed."""
     from complete.config import CompletionConfig
     from complete.pipeline import Pipeline, PipelineConfig
-    from reconstruct.distance import raycasting_scene, surface_distance
-    from reconstruct.synthetic import demo_frames, demo_room
+    from reconstruct.distance import surface_distance
+    from reconstruct.synthetic import demo_frames, demo_room, floor_in_view
 
     frames = demo_frames()
     fused = Pipeline(PipelineConfig(completion=None, grids=False)).run(frames)
     run = Pipeline(PipelineConfig(completion=CompletionConfig(weights=weights))).run(frames)
-    vertices, triangles, _, _ = demo_room().arrays()
-    x, z = np.meshgrid(np.arange(FLOOR_STEP_M / 2, 4.0, FLOOR_STEP_M), np.arange(FLOOR_STEP_M / 2, 3.6, FLOOR_STEP_M),
-                       indexing="ij")
-    floor = np.stack([x.ravel(), np.zeros(x.size), z.ravel()], axis=1)
-    rays = np.concatenate([floor + [0, 1e-3, 0], np.tile([0.0, 1.0, 0.0], (len(floor), 1))], axis=1).astype(np.float32)
-    hit = raycasting_scene(vertices, triangles).cast_rays(o3c.Tensor.from_numpy(rays))
-    inside = hit["primitive_normals"].numpy()[:, 1] > 0  # the face above looks up: the point is inside a solid
-    in_view = floor[(hit["t_hit"].numpy() > CLEAR_ABOVE_M) & ~inside]
+    room = demo_room()
+    vertices, triangles, _, _ = room.arrays()
+    in_view = floor_in_view(room, step=FLOOR_STEP_M)
     missed = in_view[surface_distance(fused.mesh.vertices, fused.mesh.faces, in_view) >= THRESHOLD_M]
     plain = replace(run.completion, allowed=None, confidence=None, unsure=None)
     return Case(plain, missed, lambda p: surface_distance(vertices, triangles, p), lambda p: np.ones(len(p), bool),
@@ -167,19 +160,15 @@ def demo_case(weights) -> Case:
 def hololens_case(weights) -> Case:
     """The HoloLens room as ``benchmarks/real_scan.py`` cuts it: every other frame of the first half
     completed, against the fusion of all 187 frames (which can judge only what it observed)."""
-    from complete.config import CompletionConfig
+    import real_scan as rs
     from complete.evaluation.scoring import surface_samples
-    from complete.pipeline import Pipeline, PipelineConfig
     from reconstruct.distance import surface_distance
-    from reconstruct.fusion import FusionConfig
     from reconstruct.readers import load_frames
 
-    frames = load_frames(HOLOLENS)
+    frames = load_frames(rs.DATA)
     half = [frames[i] for i in range(0, len(frames) // 2, 2)]
-    fusion = FusionConfig(voxel_size=0.047)
-    whole = Pipeline(PipelineConfig(fusion=fusion, completion=None)).run(frames)
-    fused = Pipeline(PipelineConfig(fusion=fusion, completion=None, grids=False)).run(half)
-    run = Pipeline(PipelineConfig(fusion=fusion, completion=CompletionConfig(weights=weights))).run(half)
+    whole, fused = rs.fuse(frames, 0.047), rs.fuse(half, 0.047)
+    run = rs.fuse(half, 0.047, weights=weights, complete=True)
     ref, grid = whole.mesh, whole.grids.finest
     lo, hi = ref.bounds
     points = surface_samples(ref.vertices, ref.faces, np.stack([lo - 0.05, hi + 0.05]), DENSITY, seed=1)
@@ -245,13 +234,13 @@ def split_cases(split_dir: Path, scenes, weights):
     """Each of the ``scenes`` (indices) of a validation split, completed: the complete scan's surface
     (the complete mesh where the target knows the voxel and its TDF is below 1 voxel) that the
     fused mesh misses, over the grid and in the rooms the scan walked through."""
-    from complete.data.format import encode_levels, key
-    from complete.data.splits import grid_bounds, level_grid, read_split
+    from complete.data.format import key
+    from complete.data.splits import grid_bounds, read_split
+    from complete.evaluation.methods import shard_completion
     from complete.evaluation.scoring import surface_samples
     from complete.network.hierarchy import ScanComplete
     from complete.synth.pairs import DataConfig
     from complete.synth.scene import generate_scene
-    from complete.types import CompletionResult, LevelPrediction
     from reconstruct.distance import surface_distance
     from viz.mesh import MeshConfig, extract_mesh
 
@@ -261,10 +250,8 @@ def split_cases(split_dir: Path, scenes, weights):
     for index in scenes:
         shard = data.shards[index]
         arrays = data.load(shard)
-        results = model.complete_levels(encode_levels(arrays, range(model.levels)))
-        levels = tuple(LevelPrediction(r.tdf, r.labels, level_grid(arrays, lv)) for lv, r in enumerate(results))
-        completion = CompletionResult(results[0].tdf, results[0].labels, levels[0].grid, levels=levels)
-        grid = levels[0].grid
+        completion = shard_completion(model, arrays)
+        grid = completion.grid
         scene = generate_scene(int(shard["seed"]), data_config.scene)
         target = arrays[key(0, "target_tdf")].astype(np.float32)
         target_known = arrays[key(0, "target_known")].astype(bool)
@@ -335,8 +322,10 @@ def main(argv=None) -> int:
     p.add_argument("--weights", type=Path, help="ScanComplete weights (default: the shipped ones)")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args(argv)
+    import real_scan as rs
     from complete.network.numerics import cpu_description
     from complete.network.shipped import shipped_weights
+    from restraint import repo_path
 
     weights = args.weights or shipped_weights()
     if weights is None:
@@ -344,7 +333,7 @@ def main(argv=None) -> int:
         return 2
     t = time.perf_counter()
     sets = {"demo room: floor in view": demo(str(weights))}
-    if HOLOLENS.is_dir():
+    if rs.DATA.is_dir():
         sets["HoloLens room"] = one_case(hololens_case(str(weights)))
     if args.split_dir is not None:
         manifest = json.loads((args.split_dir / "manifest.json").read_text())
@@ -352,11 +341,7 @@ def main(argv=None) -> int:
             print(f"recall: {args.split_dir} is a test split; choices are made on validation data", file=sys.stderr)
             return 2
         sets[f"val split ({args.scenes} scenes)"] = split(args.split_dir, args.scenes, weights)
-    weights_path = Path(weights).resolve()
-    doc = {"weights": weights_path.relative_to(ROOT).as_posix() if weights_path.is_relative_to(ROOT) else str(weights),
-           "split": (args.split_dir.resolve().relative_to(ROOT).as_posix()
-                     if args.split_dir is not None and args.split_dir.resolve().is_relative_to(ROOT) else
-                     (str(args.split_dir) if args.split_dir else None)),
+    doc = {"weights": repo_path(weights), "split": repo_path(args.split_dir) if args.split_dir is not None else None,
            "scenes": args.scenes, "threshold_m": THRESHOLD_M, "sets": sets,
            "seconds": round(time.perf_counter() - t, 1), "machine": cpu_description()}
     args.out.parent.mkdir(parents=True, exist_ok=True)

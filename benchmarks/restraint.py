@@ -152,11 +152,11 @@ def hololens(weights) -> dict:
 
 
 def split(split_dir: Path, scenes: int, weights) -> dict:
-    from complete.data.format import encode_levels, key
-    from complete.data.splits import grid_bounds, level_grid, read_split
+    from complete.data.format import key
+    from complete.data.splits import grid_bounds, read_split
+    from complete.evaluation.methods import shard_completion
     from complete.evaluation.scoring import complete_mesh, scene_config
     from complete.network.hierarchy import ScanComplete
-    from complete.types import CompletionResult, LevelPrediction
     from reconstruct.types import VoxelGrid
     from viz.mesh import MeshConfig, extract_mesh
 
@@ -166,10 +166,8 @@ def split(split_dir: Path, scenes: int, weights) -> dict:
     pools: dict = {}
     for shard in data.shards[:scenes]:
         arrays = data.load(shard)
-        results = model.complete_levels(encode_levels(arrays, range(model.levels)))
-        levels = tuple(LevelPrediction(r.tdf, r.labels, level_grid(arrays, lv)) for lv, r in enumerate(results))
-        completion = CompletionResult(results[0].tdf, results[0].labels, levels[0].grid, levels=levels)
-        grid = levels[0].grid
+        completion = shard_completion(model, arrays)
+        grid = completion.grid
         ref_vertices, ref_faces = complete_mesh(shard["seed"], config, arrays, split_dir / shard["file"])
         target = arrays[key(0, "target_tdf")].astype(np.float32)
         known = (arrays[key(0, "target_known")].astype(bool) if key(0, "target_known") in arrays

@@ -23,7 +23,7 @@ from pathlib import Path
 from complete.run import ScanRequest, run_scan
 from reconstruct.runtime.commands import error_report
 from reconstruct.runtime.engine import EngineConfig, run_tasks
-from reconstruct.runtime.errors import InputError, ScanCompleteError
+from reconstruct.runtime.errors import InputError, ScanCompleteError, SettingError
 from reconstruct.runtime.outputs import atomic_path, check_outputs, sidecar
 
 log = logging.getLogger(__name__)
@@ -56,8 +56,8 @@ class BatchRequest:
             raise InputError(f"the mesh format must be one of {', '.join(MESH_FORMATS)}, got {self.mesh_format!r}")
         for name in ("snapshot", "save_poses", "save_grids"):
             if getattr(self.scan, name) is not None:
-                raise InputError(f"a batch names each scan's outputs after it in its folder ({name} names one "
-                                 f"scan's file)")
+                raise SettingError("{} names one scan's output; a batch names each scan's outputs after it in its "
+                                   "folder (snapshots adds NAME.png)", name, "snapshots")
 
     @property
     def summary(self) -> Path:

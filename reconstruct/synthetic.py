@@ -95,6 +95,21 @@ def demo_room() -> Scene:
     return s
 
 
+def floor_in_view(scene: Scene, size=(4.0, 3.6), step: float = 0.02, clear_above: float = 1.0) -> np.ndarray:
+    """(N, 3) points every ``step`` metres on the floor (y = 0) of ``scene``'s room of inner ``size``
+    (x, z metres, from the origin) with nothing within ``clear_above`` metres above them: the floor
+    a camera in the room sees. A point under a solid on the floor (its ray up meets the solid's
+    inside face) is left out, however tall the solid."""
+    import open3d.core as o3c
+
+    x, z = np.meshgrid(np.arange(step / 2, size[0], step), np.arange(step / 2, size[1], step), indexing="ij")
+    floor = np.stack([x.ravel(), np.zeros(x.size), z.ravel()], axis=1)
+    rays = np.concatenate([floor + [0, 1e-3, 0], np.tile([0.0, 1.0, 0.0], (len(floor), 1))], axis=1)
+    hit = scene.raycasting_scene().cast_rays(o3c.Tensor.from_numpy(rays.astype(np.float32)))
+    inside = hit["primitive_normals"].numpy()[:, 1] > 0  # the face above looks up: the point is inside a solid
+    return floor[(hit["t_hit"].numpy() > clear_above) & ~inside]
+
+
 def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     """4x4 camera-to-world of an OpenCV camera at ``eye`` looking at ``target`` (y down in the image)."""
     eye, target, up = (np.asarray(a, float) for a in (eye, target, up))

@@ -130,11 +130,6 @@ def _run_batch(args) -> int:
     from complete.batch import BatchRequest, run_batch
     from reconstruct.runtime.engine import engine_config
 
-    for option, given in (("--snapshot", args.snapshot), ("--save-poses", args.save_poses),
-                          ("--save-grids", args.save_grids)):
-        if given is not None:
-            raise InputError(f"{option} names one scan's output; with --rgbd-list each scan's outputs are named after "
-                             f"it in --out-dir (--snapshots adds NAME.png)")
     if args.out is not None:
         raise InputError("--rgbd-list writes into --out-dir DIR (one NAME.ply per scan), not --out")
     scan = scan_request(args, out=Path(f"scan.{args.mesh_format}"))  # each scan's own folder and outputs replace these

@@ -141,25 +141,31 @@ def _check_levels(model, arrays: dict) -> None:
         raise InputError(f"the model has {model.levels} hierarchy levels, but the shard's input only {levels}")
 
 
-def _make_ours(options: MethodOptions) -> MethodRun:
+def shard_completion(model, arrays: dict):
+    """``model``'s completion of a shard's input volumes, every level coarse to fine: a
+    :class:`complete.types.CompletionResult` on the shard's level-0 grid, each level's prediction
+    on its own grid in ``levels``."""
     from complete.data.format import encode_levels
+    from complete.types import CompletionResult, LevelPrediction
 
+    results = model.complete_levels(encode_levels(arrays, range(model.levels)))
+    levels = tuple(LevelPrediction(r.tdf, r.labels, level_grid(arrays, lv), r.seconds) for lv, r in enumerate(results))
+    return CompletionResult(results[0].tdf, results[0].labels, levels[0].grid, levels=levels)
+
+
+def _make_ours(options: MethodOptions) -> MethodRun:
     model = _load_model(options)
 
     def run(arrays: dict) -> Prediction:
         _check_levels(model, arrays)
-        results = model.complete_levels(encode_levels(arrays, range(model.levels)))
-        tdf, labels = results[0].tdf, results[0].labels
+        result = shard_completion(model, arrays)
         mesh = None
         if options.mesh:
             from complete.meshing import mesh_completion
-            from complete.types import CompletionResult, LevelPrediction
 
-            levels = tuple(LevelPrediction(r.tdf, r.labels, level_grid(arrays, lv)) for lv, r in enumerate(results))
-            result = CompletionResult(tdf, labels, levels[0].grid, levels=levels)
             _, mesh = mesh_completion(result, CompletionConfig(restraint=options.restraint))
-        return Prediction(tdf, labels.astype(np.uint8), mesh,
-                          {"level_seconds": [round(r.seconds, 3) for r in results]})
+        return Prediction(result.tdf, result.labels.astype(np.uint8), mesh,
+                          {"level_seconds": [round(lv.seconds, 3) for lv in result.levels]})
 
     return run
 

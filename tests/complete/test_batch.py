@@ -23,7 +23,7 @@ def test_each_scan_is_the_batch_request_with_its_own_folder_and_outputs(tmp_path
 
 
 def test_a_batch_request_refuses_one_scans_outputs(tmp_path):
-    with pytest.raises(InputError, match="save_poses names one scan's file"):
+    with pytest.raises(InputError, match="save_poses names one scan's output"):
         BatchRequest(tmp_path / "list.txt", tmp_path, ScanRequest(FrameSource(), Path("m.ply"), save_poses=Path("p.txt")))
 
 

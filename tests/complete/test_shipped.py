@@ -112,24 +112,19 @@ def test_the_demo_floor_in_view_that_the_fused_mesh_misses_is_completed():
     """The demo room (exact geometry) completed with the shipped weights and the default options:
     of its floor in view (nothing within 1 m above it) that the fused mesh misses, at least 80% lies
     within 5 cm of the completed mesh, and at least 90% of the completed surface within 5 cm of the room."""
-    import open3d.core as o3c
-
     from complete.config import CompletionConfig
     from complete.evaluation.completed import completed_faces
     from complete.evaluation.scoring import surface_samples
     from complete.pipeline import Pipeline, PipelineConfig
-    from reconstruct.distance import raycasting_scene, surface_distance
-    from reconstruct.synthetic import demo_frames, demo_room
+    from reconstruct.distance import surface_distance
+    from reconstruct.synthetic import demo_frames, demo_room, floor_in_view
 
     frames = demo_frames()
     fused = Pipeline(PipelineConfig(completion=None, grids=False)).run(frames).mesh
     ours = Pipeline(PipelineConfig(completion=CompletionConfig(weights=str(PACKAGE_WEIGHTS)))).run(frames).mesh
-    vertices, triangles, _, _ = demo_room().arrays()
-    x, z = np.meshgrid(np.arange(0.01, 4.0, 0.02), np.arange(0.01, 3.6, 0.02), indexing="ij")
-    floor = np.stack([x.ravel(), np.zeros(x.size), z.ravel()], axis=1)
-    rays = np.concatenate([floor + [0, 1e-3, 0], np.tile([0.0, 1.0, 0.0], (len(floor), 1))], axis=1).astype(np.float32)
-    hit = raycasting_scene(vertices, triangles).cast_rays(o3c.Tensor.from_numpy(rays))
-    in_view = floor[(hit["t_hit"].numpy() > 1.0) & (hit["primitive_normals"].numpy()[:, 1] <= 0)]
+    room = demo_room()
+    vertices, triangles, _, _ = room.arrays()
+    in_view = floor_in_view(room)
     missed = in_view[surface_distance(fused.vertices, fused.faces, in_view) >= 0.05]
     assert 0.3 * len(in_view) < len(missed) < 0.7 * len(in_view)  # the scan leaves half the floor in view a hole
     recovered = surface_distance(ours.vertices, ours.faces, missed) < 0.05
