@@ -18,7 +18,9 @@ every other frame of the first half and the reference the fusion of all 187 fram
 grid); on the split (``--split-dir``, the validation split: thresholds are chosen there and on the
 HoloLens room, never on a test split), each scene's complete mesh and its target (the voxels the
 complete scan knows). Also the mesh without any completed surface (``observed only``): the part of
-the gain that comes from meshing the completion's grid rather than from the completion.
+the gain that comes from meshing the completion's grid rather than from the completion. And a
+reliability table: the unthresholded completed surface's own accuracy by its confidence, which
+shows whether the confidence is a calibrated probability of being right.
 
     .venv/bin/python benchmarks/restraint.py --split-dir data/scan/val [--scenes 10] [--weights DIR]
 
@@ -40,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 OUT = ROOT / "benchmarks" / "results" / "restraint.json"
-THRESHOLDS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+THRESHOLDS = (0.0, 0.2, 0.4, 0.6, 0.7, 0.72, 0.74, 0.76, 0.78, 0.8)
 THRESHOLD_M = 0.05
 DENSITY = 1000.0
 
@@ -72,6 +74,49 @@ class Pool:
                 "completed_m2": c["area"], "confirmable": div(c["known"], c["points"]),
                 "seen_free": div(c["seen_free"], c["points"]), "below_floor": div(c["below"], c["points"]),
                 "outside_room": div(c["outside"], c["points"]), "fscore": f, "fscore_gain": f - base}
+
+
+#: Bins of the confidence (:func:`complete.restraint.surface_confidence`) in the reliability table.
+RELIABILITY_BINS = (0.0, 0.2, 0.4, 0.6, 0.7, 0.8, 0.9, 1.0)
+
+
+class Reliability:
+    """The completed surface's own accuracy by its confidence, summed over scenes: of the
+    unthresholded mesh's completed samples (the default rules, no confidence threshold), binned by
+    the confidence at their nearest finest voxel, those the reference can judge and those within
+    5 cm of it. A calibrated confidence has each bin's accuracy within the bin."""
+
+    def __init__(self):
+        self.known = np.zeros(len(RELIABILITY_BINS) - 1)
+        self.near = np.zeros(len(RELIABILITY_BINS) - 1)
+
+    def add(self, mesh, completion, ref_vertices, ref_faces, ref_grid, bounds) -> None:
+        from complete.evaluation.completed import completed_faces
+        from complete.evaluation.scoring import surface_samples
+        from reconstruct.distance import surface_distance
+
+        faces = completed_faces(mesh)
+        if not len(faces) or completion.confidence is None:
+            return
+        samples = surface_samples(mesh.vertices, faces, bounds, DENSITY, seed=3)
+        if not len(samples):
+            return
+        grid, conf = completion.grid, completion.confidence
+        ijk = np.clip(np.rint(grid.world_to_voxel(samples)).astype(np.int64), 0, np.array(grid.shape) - 1)
+        c = conf[tuple(ijk.T)]
+        m = ref_grid.grid_from_world
+        rijk = np.rint(samples @ m[:3, :3].T + m[:3, 3]).astype(np.int64)
+        inside = np.all((rijk >= 0) & (rijk < np.array(ref_grid.shape)), axis=1)
+        known = np.zeros(len(samples), bool)
+        known[inside] = ref_grid.known[tuple(rijk[inside].T)]
+        near = surface_distance(ref_vertices, ref_faces, samples[known]) <= THRESHOLD_M
+        b = np.clip(np.searchsorted(RELIABILITY_BINS, c[known], side="right") - 1, 0, len(self.known) - 1)
+        self.known += np.bincount(b, minlength=len(self.known))
+        self.near += np.bincount(b, weights=near.astype(float), minlength=len(self.known))
+
+    def rows(self) -> list[dict]:
+        return [{"from": lo, "to": hi, "points": int(n), "accuracy": (float(a / n) if n else float("nan"))}
+                for lo, hi, n, a in zip(RELIABILITY_BINS[:-1], RELIABILITY_BINS[1:], self.known, self.near)]
 
 
 def score(pool: Pool, mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world, ref_points, missed, base_sums,
@@ -114,8 +159,10 @@ def base_counts(input_mesh, ref_vertices, ref_faces, ref_points, bounds):
     return (precise, len(points), (~missed).sum()), missed
 
 
-def sweep(pools: dict, completion, input_mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world, bounds):
-    """Every threshold (and 'observed only') of one completed scan into ``pools``."""
+def sweep(pools: dict, reliability: Reliability, completion, input_mesh, ref_vertices, ref_faces, ref_grid,
+          aligned_from_world, bounds):
+    """Every threshold (and 'observed only') of one completed scan into ``pools``, and its
+    unthresholded completed surface into ``reliability``."""
     from complete.evaluation.scoring import surface_samples
     from complete.config import CompletionConfig
     from complete.meshing import extract_completion_mesh
@@ -132,6 +179,8 @@ def sweep(pools: dict, completion, input_mesh, ref_vertices, ref_faces, ref_grid
         mesh = extract_completion_mesh(result, CompletionConfig(restraint=cfg))
         score(pools.setdefault(str(name), Pool()), mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world,
               ref_points, missed, base, bounds)
+        if name == 0.0:
+            reliability.add(mesh, result, ref_vertices, ref_faces, ref_grid, bounds)
 
 
 def hololens(weights) -> dict:
@@ -146,9 +195,10 @@ def hololens(weights) -> dict:
     lo, hi = gt.mesh.bounds
     bounds = np.stack([lo - 0.05, hi + 0.05])
     pools: dict = {}
-    sweep(pools, ours.completion, inp.mesh, gt.mesh.vertices, gt.mesh.faces, gt.grids.finest,
+    reliability = Reliability()
+    sweep(pools, reliability, ours.completion, inp.mesh, gt.mesh.vertices, gt.mesh.faces, gt.grids.finest,
           gt.grids.aligned_from_world, bounds)
-    return {k: p.means() for k, p in pools.items()}
+    return {k: p.means() for k, p in pools.items()}, reliability.rows()
 
 
 def split(split_dir: Path, scenes: int, weights) -> dict:
@@ -164,6 +214,7 @@ def split(split_dir: Path, scenes: int, weights) -> dict:
     config = scene_config(data.manifest)
     model = ScanComplete.load(weights)
     pools: dict = {}
+    reliability = Reliability()
     for shard in data.shards[:scenes]:
         arrays = data.load(shard)
         completion = shard_completion(model, arrays)
@@ -173,30 +224,39 @@ def split(split_dir: Path, scenes: int, weights) -> dict:
         known = (arrays[key(0, "target_known")].astype(bool) if key(0, "target_known") in arrays
                  else np.ones(target.shape, bool))
         ref_grid = VoxelGrid(target, known, grid.voxel_size, grid.origin)
-        sweep(pools, completion, extract_mesh(grid, MeshConfig()), ref_vertices, ref_faces, ref_grid, np.eye(4),
+        sweep(pools, reliability, completion, extract_mesh(grid, MeshConfig()), ref_vertices, ref_faces, ref_grid, np.eye(4),
               grid_bounds(arrays))
-    return {k: p.means() for k, p in pools.items()}
+    return {k: p.means() for k, p in pools.items()}, reliability.rows()
 
 
 #: How the default threshold is chosen from the sets (HoloLens room and validation split together).
-RULE = ("the threshold with the largest mean F-score gain over the sets among those whose completed surface "
-        "is at least 50% accurate, at most 2% in space the reference saw through and at most 3% below the floor or "
-        "outside the room on every set (else the most accurate on average)")
+RULE = ("the lowest threshold (the most completed surface) whose completed surface is at least 90% accurate on "
+        "the validation split and at least 70% where the whole HoloLens scan can judge it, with at most 2% of it in "
+        "space the reference saw through and at most 3% below the floor or outside the room on every set (else the "
+        "most accurate on average)")
+#: The least own accuracy of the completed surface that :data:`RULE` accepts, by set (the validation
+#: split's scenes are judged everywhere by their complete mesh; the HoloLens room only where the
+#: whole scan looked, and its 187 frames are not a complete scan of the room).
+MIN_PRECISION = {"HoloLens room": 0.7}
+MIN_PRECISION_SPLIT = 0.9
+
+
+def sound_thresholds(sets: dict) -> list[float]:
+    """The thresholds whose completed surface meets :data:`RULE`'s bars on every set."""
+    def sound(name: str, r: dict) -> bool:
+        return (r["precision"] >= MIN_PRECISION.get(name, MIN_PRECISION_SPLIT) and r["seen_free"] <= 0.02
+                and r["below_floor"] + r["outside_room"] <= 0.03)
+
+    return [t for t in THRESHOLDS if all(sound(name, rows[str(t)]) for name, rows in sets.items())]
 
 
 def choose(sets: dict) -> float:
     """The threshold of :data:`RULE`."""
-    def mean(t, key):
-        return float(np.mean([rows[str(t)][key] for rows in sets.values()]))
-
-    def sound(r: dict) -> bool:
-        return (r["precision"] >= 0.5 and r["seen_free"] <= 0.02
-                and r["below_floor"] + r["outside_room"] <= 0.03)
-
-    good = [t for t in THRESHOLDS if all(sound(rows[str(t)]) for rows in sets.values())]
+    good = sound_thresholds(sets)
     if good:
-        return max(good, key=lambda t: mean(t, "fscore_gain"))
-    return max(THRESHOLDS, key=lambda t: np.nan_to_num(mean(t, "precision"), nan=-1.0))
+        return min(good)
+    return max(THRESHOLDS, key=lambda t: np.nan_to_num(np.mean([rows[str(t)]["precision"] for rows in sets.values()]),
+                                                       nan=-1.0))
 
 
 def plot(doc: dict, path: Path) -> None:
@@ -212,7 +272,8 @@ def plot(doc: dict, path: Path) -> None:
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=name)
         for r, p, t in pts:
             ax.annotate(f"{t:g}", (r, p), textcoords="offset points", xytext=(4, 3), fontsize=7)
-    ax.axhline(0.5, color="grey", lw=0.8, ls="--")
+    for least in {MIN_PRECISION_SPLIT, *MIN_PRECISION.values()}:
+        ax.axhline(least, color="grey", lw=0.8, ls="--")
     ax.set_xlabel("recall of the surface the fused mesh misses (5 cm)")
     ax.set_ylabel("own accuracy of the completed surface (5 cm)")
     ax.set_title("completed surface by confidence threshold")
@@ -249,15 +310,16 @@ def main(argv=None) -> int:
         print(f"restraint: {args.split_dir} is a test split; thresholds are chosen on validation data", file=sys.stderr)
         return 2
     t = time.perf_counter()
-    sets = {}
+    sets, reliability = {}, {}
     if (ROOT.parent / "shared" / "data" / "hololens2_000").is_dir():
-        sets["HoloLens room"] = hololens(weights)
-    sets[f"val split ({args.scenes} scenes)"] = split(args.split_dir, args.scenes, weights)
+        sets["HoloLens room"], reliability["HoloLens room"] = hololens(weights)
+    name = f"val split ({args.scenes} scenes)"
+    sets[name], reliability[name] = split(args.split_dir, args.scenes, weights)
     digest = hashlib.sha256(b"".join((Path(weights) / f"level{lv}.safetensors").read_bytes() for lv in range(3)))
     doc = {"weights": repo_path(weights), "weights_sha256": digest.hexdigest(), "split": repo_path(args.split_dir),
            "split_seed": manifest.get("seed"),
            "scenes": args.scenes, "thresholds": list(THRESHOLDS), "threshold_m": THRESHOLD_M, "sets": sets,
-           "chosen": choose(sets), "rule": RULE, "seconds": round(time.perf_counter() - t, 1),
+           "reliability": reliability, "chosen": choose(sets), "sound": sound_thresholds(sets), "rule": RULE, "seconds": round(time.perf_counter() - t, 1),
            "machine": cpu_description()}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2, default=float))

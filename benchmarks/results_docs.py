@@ -453,9 +453,26 @@ def restraint_page(doc) -> str:
                   f"{100 * r['fscore_gain']:+.1f}"] for k, r in rows.items()]
         body += table(["min confidence", "own accuracy", "recall of what the fused mesh misses", "completed (m^2)",
                        "seen through", "below the floor", "F-score", "gain"], trows) + [""]
+    if doc.get("reliability"):
+        names = list(doc["reliability"])
+        body += ["## Reliability of the confidence", "",
+                 "The completed surface meshed with the default rules and no confidence threshold, its points "
+                 "binned by the confidence at their voxel: the share within "
+                 f"{100 * doc['threshold_m']:.0f} cm of the reference, of the points the reference can judge (in "
+                 "brackets). Were the confidence a calibrated probability, each bin's share would lie within the "
+                 "bin.", ""]
+        bins = doc["reliability"][names[0]]
+        trows = [[f"{b['from']:g}-{b['to']:g}"] + [f"{f(doc['reliability'][n][i]['accuracy'], percent=True)} "
+                                                   f"({doc['reliability'][n][i]['points']:,})" for n in names]
+                 for i, b in enumerate(bins)]
+        body += table(["confidence"] + names, trows) + [""]
     if doc.get("chosen") is not None:
-        body += [f"The default (`RestraintConfig.min_confidence`) is {doc['chosen']:g}: {doc['rule']}. No test "
-                 "split took part in the choice."]
+        met = doc.get("sound")
+        which = ("" if met is None else
+                 f" Thresholds that meet the bars on every set: {', '.join(f'{t:g}' for t in met)}." if met else
+                 " No threshold meets the bars on every set, so the default is the most accurate on average.")
+        body += [f"The default (`RestraintConfig.min_confidence`) is {doc['chosen']:g}: {doc['rule']}.{which} No "
+                 "test split took part in the choice."]
     return page("Where completed surface may stand", ["restraint.json"], body)
 
 

@@ -37,7 +37,7 @@ from reconstruct.types import VoxelGrid
 class RestraintConfig:
     """Where completed surface may stand (see the module docstring)."""
 
-    min_confidence: float = 0.8
+    min_confidence: float = 0.72
     """Completed surface is kept where :func:`surface_confidence` is at least this (0: everywhere;
     how the default is chosen: ``benchmarks/restraint.py``)."""
     below_floor: bool = True
