@@ -106,7 +106,7 @@ def test_the_shipped_weights_improve_the_hololens_room(hololens_dir):
     assert hole_scores(ours.mesh.vertices, completed)["small_holes_per_m2"] <= 0.6
 
 
-@pytest.mark.xfail(strict=True, reason="issue 38: the shipped weights recover about half of the demo's missed floor "
+@pytest.mark.xfail(strict=True, reason="issue 38: the shipped weights recover 58% of the demo's missed floor at 89% own accuracy "
                                        "(docs/results/recall.md); this test holds the bar once they recover 80%")
 def test_the_demo_floor_in_view_that_the_fused_mesh_misses_is_completed():
     """The demo room (exact geometry) completed with the shipped weights and the default options:
