@@ -34,7 +34,6 @@ Writes benchmarks/results/recall.json and prints Markdown tables.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -316,30 +315,19 @@ def rows(tally: Tally, prefixes: list[str], meshes: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--split-dir", type=Path, help="a validation split (never a test split); without it, the demo alone")
-    p.add_argument("--scenes", type=int, default=10, help="its first N scenes (default %(default)s)")
-    p.add_argument("--weights", type=Path, help="ScanComplete weights (default: the shipped ones)")
-    p.add_argument("--out", type=Path, default=OUT)
-    args = p.parse_args(argv)
     import real_scan as rs
     from complete.network.numerics import cpu_description
-    from complete.network.shipped import shipped_weights
-    from restraint import repo_path
+    from restraint import repo_path, validation_options
 
-    weights = args.weights or shipped_weights()
-    if weights is None:
-        print("recall: no --weights and none ship with the package", file=sys.stderr)
+    options = validation_options("recall", __doc__.split("\n\n")[0], OUT, argv, split_required=False)
+    if options is None:
         return 2
+    args, weights, _ = options
     t = time.perf_counter()
     sets = {"demo room: floor in view": demo(str(weights))}
     if rs.DATA.is_dir():
         sets["HoloLens room"] = one_case(hololens_case(str(weights)))
     if args.split_dir is not None:
-        manifest = json.loads((args.split_dir / "manifest.json").read_text())
-        if manifest.get("split") == "test":
-            print(f"recall: {args.split_dir} is a test split; choices are made on validation data", file=sys.stderr)
-            return 2
         sets[f"val split ({args.scenes} scenes)"] = split(args.split_dir, args.scenes, weights)
     doc = {"weights": repo_path(weights), "split": repo_path(args.split_dir) if args.split_dir is not None else None,
            "scenes": args.scenes, "threshold_m": THRESHOLD_M, "sets": sets,

@@ -90,29 +90,18 @@ class Reliability:
         self.known = np.zeros(len(RELIABILITY_BINS) - 1)
         self.near = np.zeros(len(RELIABILITY_BINS) - 1)
 
-    def add(self, mesh, completion, ref_vertices, ref_faces, ref_grid, bounds) -> None:
-        from complete.evaluation.completed import completed_faces
-        from complete.evaluation.scoring import surface_samples
-        from reconstruct.distance import surface_distance
-
-        faces = completed_faces(mesh)
-        if not len(faces) or completion.confidence is None:
+    def add(self, samples: np.ndarray, where: dict, completion) -> None:
+        """``samples`` (N, 3) of ``completion``'s completed surface, ``where`` their readings
+        against the reference (:func:`complete.evaluation.completed.completed_surface_points`)."""
+        if completion.confidence is None or not len(samples):
             return
-        samples = surface_samples(mesh.vertices, faces, bounds, DENSITY, seed=3)
-        if not len(samples):
-            return
-        grid, conf = completion.grid, completion.confidence
+        grid = completion.grid
         ijk = np.clip(np.rint(grid.world_to_voxel(samples)).astype(np.int64), 0, np.array(grid.shape) - 1)
-        c = conf[tuple(ijk.T)]
-        m = ref_grid.grid_from_world
-        rijk = np.rint(samples @ m[:3, :3].T + m[:3, 3]).astype(np.int64)
-        inside = np.all((rijk >= 0) & (rijk < np.array(ref_grid.shape)), axis=1)
-        known = np.zeros(len(samples), bool)
-        known[inside] = ref_grid.known[tuple(rijk[inside].T)]
-        near = surface_distance(ref_vertices, ref_faces, samples[known]) <= THRESHOLD_M
-        b = np.clip(np.searchsorted(RELIABILITY_BINS, c[known], side="right") - 1, 0, len(self.known) - 1)
+        known = where["known"]
+        confidence = completion.confidence[tuple(ijk[known].T)]
+        b = np.clip(np.searchsorted(RELIABILITY_BINS, confidence, side="right") - 1, 0, len(self.known) - 1)
         self.known += np.bincount(b, minlength=len(self.known))
-        self.near += np.bincount(b, weights=near.astype(float), minlength=len(self.known))
+        self.near += np.bincount(b, weights=where["near"][known].astype(float), minlength=len(self.known))
 
     def rows(self) -> list[dict]:
         return [{"from": lo, "to": hi, "points": int(n), "accuracy": (float(a / n) if n else float("nan"))}
@@ -121,8 +110,10 @@ class Reliability:
 
 def score(pool: Pool, mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world, ref_points, missed, base_sums,
           bounds):
-    """Add one mesh's counts to ``pool``: the whole mesh against the reference, and its completed surface."""
-    from complete.evaluation.completed import completed_faces, completed_surface_scores
+    """Add one mesh's counts to ``pool``: the whole mesh against the reference, and its completed
+    surface; returns the completed surface's samples and their readings against the reference
+    (:func:`complete.evaluation.completed.completed_surface_points`), or None without any."""
+    from complete.evaluation.completed import completed_faces, completed_surface_points
     from complete.evaluation.metrics import mesh_area
     from complete.evaluation.scoring import surface_samples
     from reconstruct.distance import surface_distance
@@ -136,16 +127,16 @@ def score(pool: Pool, mesh, ref_vertices, ref_faces, ref_grid, aligned_from_worl
     faces = completed_faces(mesh)
     pool.add(missed=missed.sum())
     if not len(faces):
-        return
+        return None
     samples = surface_samples(mesh.vertices, faces, bounds, DENSITY, seed=3)
     if not len(samples):
-        return
-    s = completed_surface_scores(samples, ref_vertices, ref_faces, ref_grid, aligned_from_world, THRESHOLD_M)
-    n, known = len(samples), s["confirmable"] * len(samples)
+        return None
+    where = completed_surface_points(samples, ref_vertices, ref_faces, ref_grid, aligned_from_world, THRESHOLD_M)
     found = surface_distance(mesh.vertices, faces, ref_points[missed]) < THRESHOLD_M if missed.any() else np.zeros(0)
-    pool.add(points=n, known=known, near=(s["accuracy"] * known if known else 0.0), seen_free=s["seen_free"] * n,
-             below=s["below_floor"] * n, outside=s["outside_room"] * n, found=found.sum(),
-             area=mesh_area(mesh.vertices, faces))
+    pool.add(points=len(samples), known=where["known"].sum(), near=(where["near"] & where["known"]).sum(),
+             seen_free=where["seen_free"].sum(), below=where["below_floor"].sum(), outside=where["outside_room"].sum(),
+             found=found.sum(), area=mesh_area(mesh.vertices, faces))
+    return samples, where
 
 
 def base_counts(input_mesh, ref_vertices, ref_faces, ref_points, bounds):
@@ -177,13 +168,13 @@ def sweep(pools: dict, reliability: Reliability, completion, input_mesh, ref_ver
         if name == "observed only":
             result = replace(result, allowed=np.zeros_like(result.allowed), unsure=None)
         mesh = extract_completion_mesh(result, CompletionConfig(restraint=cfg))
-        score(pools.setdefault(str(name), Pool()), mesh, ref_vertices, ref_faces, ref_grid, aligned_from_world,
-              ref_points, missed, base, bounds)
-        if name == 0.0:
-            reliability.add(mesh, result, ref_vertices, ref_faces, ref_grid, bounds)
+        completed = score(pools.setdefault(str(name), Pool()), mesh, ref_vertices, ref_faces, ref_grid,
+                          aligned_from_world, ref_points, missed, base, bounds)
+        if name == 0.0 and completed is not None:
+            reliability.add(*completed, result)
 
 
-def hololens(weights) -> dict:
+def hololens(weights) -> tuple[dict, list[dict]]:
     import real_scan as rs
     from reconstruct.readers import load_frames
 
@@ -201,7 +192,7 @@ def hololens(weights) -> dict:
     return {k: p.means() for k, p in pools.items()}, reliability.rows()
 
 
-def split(split_dir: Path, scenes: int, weights) -> dict:
+def split(split_dir: Path, scenes: int, weights) -> tuple[dict, list[dict]]:
     from complete.data.format import key
     from complete.data.splits import grid_bounds, read_split
     from complete.evaluation.methods import shard_completion
@@ -224,8 +215,8 @@ def split(split_dir: Path, scenes: int, weights) -> dict:
         known = (arrays[key(0, "target_known")].astype(bool) if key(0, "target_known") in arrays
                  else np.ones(target.shape, bool))
         ref_grid = VoxelGrid(target, known, grid.voxel_size, grid.origin)
-        sweep(pools, reliability, completion, extract_mesh(grid, MeshConfig()), ref_vertices, ref_faces, ref_grid, np.eye(4),
-              grid_bounds(arrays))
+        sweep(pools, reliability, completion, extract_mesh(grid, MeshConfig()), ref_vertices, ref_faces, ref_grid,
+              np.eye(4), grid_bounds(arrays))
     return {k: p.means() for k, p in pools.items()}, reliability.rows()
 
 
@@ -291,24 +282,43 @@ def repo_path(path) -> str:
     return resolved.relative_to(ROOT).as_posix() if resolved.is_relative_to(ROOT) else str(path)
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--split-dir", type=Path, required=True, help="a validation split (never a test split)")
-    p.add_argument("--scenes", type=int, default=10, help="its first N scenes (default %(default)s)")
-    p.add_argument("--weights", type=Path, help="ScanComplete weights (default: the shipped ones)")
-    p.add_argument("--out", type=Path, default=OUT)
-    args = p.parse_args(argv)
-    from complete.network.numerics import cpu_description
+def validation_options(prog: str, description: str, out: Path, argv=None, split_required: bool = True,
+                       made: str = "choices are made"):
+    """The options of a benchmark that makes its choices on validation data (``--split-dir``,
+    ``--scenes``, ``--weights``, ``--out``) parsed, with the weights they name and the split's
+    manifest (None without ``--split-dir``); None, the reason on stderr, where no weights are named
+    and none ship, or where the split is a test split (``made`` on validation data, the message
+    says): before any work."""
     from complete.network.shipped import shipped_weights
 
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--split-dir", type=Path, required=split_required,
+                   help="a validation split (never a test split)" + ("" if split_required else "; without it, the "
+                                                                      "demo alone"))
+    p.add_argument("--scenes", type=int, default=10, help="its first N scenes (default %(default)s)")
+    p.add_argument("--weights", type=Path, help="ScanComplete weights (default: the shipped ones)")
+    p.add_argument("--out", type=Path, default=out)
+    args = p.parse_args(argv)
     weights = args.weights or shipped_weights()
     if weights is None:
-        print("restraint: no --weights and none ship with the package", file=sys.stderr)
+        print(f"{prog}: no --weights and none ship with the package", file=sys.stderr)
+        return None
+    manifest = None
+    if args.split_dir is not None:
+        manifest = json.loads((args.split_dir / "manifest.json").read_text())
+        if manifest.get("split") == "test":
+            print(f"{prog}: {args.split_dir} is a test split; {made} on validation data", file=sys.stderr)
+            return None
+    return args, weights, manifest
+
+
+def main(argv=None) -> int:
+    from complete.network.numerics import cpu_description
+
+    options = validation_options("restraint", __doc__.split("\n\n")[0], OUT, argv, made="thresholds are chosen")
+    if options is None:
         return 2
-    manifest = json.loads((args.split_dir / "manifest.json").read_text())
-    if manifest.get("split") == "test":
-        print(f"restraint: {args.split_dir} is a test split; thresholds are chosen on validation data", file=sys.stderr)
-        return 2
+    args, weights, manifest = options
     t = time.perf_counter()
     sets, reliability = {}, {}
     if (ROOT.parent / "shared" / "data" / "hololens2_000").is_dir():
@@ -319,7 +329,8 @@ def main(argv=None) -> int:
     doc = {"weights": repo_path(weights), "weights_sha256": digest.hexdigest(), "split": repo_path(args.split_dir),
            "split_seed": manifest.get("seed"),
            "scenes": args.scenes, "thresholds": list(THRESHOLDS), "threshold_m": THRESHOLD_M, "sets": sets,
-           "reliability": reliability, "chosen": choose(sets), "sound": sound_thresholds(sets), "rule": RULE, "seconds": round(time.perf_counter() - t, 1),
+           "reliability": reliability, "chosen": choose(sets), "sound": sound_thresholds(sets), "rule": RULE,
+           "seconds": round(time.perf_counter() - t, 1),
            "machine": cpu_description()}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2, default=float))

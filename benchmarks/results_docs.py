@@ -467,10 +467,11 @@ def restraint_page(doc) -> str:
                  for i, b in enumerate(bins)]
         body += table(["confidence"] + names, trows) + [""]
     if doc.get("chosen") is not None:
-        met = doc.get("sound")
-        which = ("" if met is None else
-                 f" Thresholds that meet the bars on every set: {', '.join(f'{t:g}' for t in met)}." if met else
-                 " No threshold meets the bars on every set, so the default is the most accurate on average.")
+        met, which = doc.get("sound"), ""
+        if met:
+            which = f" Thresholds that meet the bars on every set: {', '.join(f'{t:g}' for t in met)}."
+        elif met is not None:
+            which = " No threshold meets the bars on every set, so the default is the most accurate on average."
         body += [f"The default (`RestraintConfig.min_confidence`) is {doc['chosen']:g}: {doc['rule']}.{which} No "
                  "test split took part in the choice."]
     return page("Where completed surface may stand", ["restraint.json"], body)

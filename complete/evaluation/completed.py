@@ -22,6 +22,31 @@ def completed_faces(mesh) -> np.ndarray:
     return np.asarray(mesh.faces)[~np.asarray(observed, bool)[np.asarray(mesh.faces)].any(axis=1)]
 
 
+def completed_surface_points(points: np.ndarray, ref_vertices: np.ndarray, ref_faces: np.ndarray, ref_grid,
+                             aligned_from_world: np.ndarray, threshold: float = 0.05) -> dict[str, np.ndarray]:
+    """Where each point of a completion's completed surface lies, against a reference scan of the
+    same room: (N,) bool arrays ``near`` (within ``threshold`` of the reference mesh), ``known``
+    (the reference's voxel there is known: it can confirm or refute the point), ``seen_free``,
+    ``below_floor`` and ``outside_room``, as :func:`completed_surface_scores` defines them."""
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    m = ref_grid.grid_from_world
+    ijk = np.rint(points @ m[:3, :3].T + m[:3, 3]).astype(np.int64)
+    inside = np.all((ijk >= 0) & (ijk < np.array(ref_grid.shape)), axis=1)
+    known, free = np.zeros(len(points), bool), np.zeros(len(points), bool)
+    i, j, k = ijk[inside].T
+    known[inside] = ref_grid.known[i, j, k]
+    free[inside] = ref_grid.known[i, j, k] & (ref_grid.tsdf[i, j, k] >= FREE_VOXELS)
+    near = (surface_distance(ref_vertices, ref_faces, points) <= threshold if len(points)
+            else np.zeros(0, bool))
+    a = np.asarray(aligned_from_world, np.float64)
+    aligned = points @ a[:3, :3].T + a[:3, 3]
+    observed = ref_grid.voxel_to_world(np.argwhere(ref_grid.known))
+    room = observed @ a[:3, :3].T + a[:3, 3]
+    lo, hi = room.min(axis=0) - threshold, room.max(axis=0) + threshold
+    return {"near": near, "known": known, "seen_free": free, "below_floor": aligned[:, 1] < -threshold,
+            "outside_room": np.any((aligned < lo) | (aligned > hi), axis=1)}
+
+
 def completed_surface_scores(points: np.ndarray, ref_vertices: np.ndarray, ref_faces: np.ndarray, ref_grid,
                              aligned_from_world: np.ndarray, threshold: float = 0.05) -> dict[str, float]:
     """Where a completion's completed surface lies, against a reference scan of the same room.
@@ -37,28 +62,16 @@ def completed_surface_scores(points: np.ndarray, ref_vertices: np.ndarray, ref_f
     * ``below_floor``: more than ``threshold`` below its floor;
     * ``outside_room``: more than ``threshold`` outside the box of the voxels it observed.
 
-    NaN for no points."""
+    NaN for no points (each point's readings: :func:`completed_surface_points`)."""
     keys = ("accuracy", "confirmable", "seen_free", "below_floor", "outside_room")
     points = np.asarray(points, np.float64).reshape(-1, 3)
     if len(points) == 0:
         return {k: float("nan") for k in keys}
-    m = ref_grid.grid_from_world
-    ijk = np.rint(points @ m[:3, :3].T + m[:3, 3]).astype(np.int64)
-    inside = np.all((ijk >= 0) & (ijk < np.array(ref_grid.shape)), axis=1)
-    known, free = np.zeros(len(points), bool), np.zeros(len(points), bool)
-    i, j, k = ijk[inside].T
-    known[inside] = ref_grid.known[i, j, k]
-    free[inside] = ref_grid.known[i, j, k] & (ref_grid.tsdf[i, j, k] >= FREE_VOXELS)
-    near = surface_distance(ref_vertices, ref_faces, points) <= threshold
-    a = np.asarray(aligned_from_world, np.float64)
-    aligned = points @ a[:3, :3].T + a[:3, 3]
-    observed = ref_grid.voxel_to_world(np.argwhere(ref_grid.known))
-    room = observed @ a[:3, :3].T + a[:3, 3]
-    lo, hi = room.min(axis=0) - threshold, room.max(axis=0) + threshold
-    return {"accuracy": float(near[known].mean()) if known.any() else float("nan"),
-            "confirmable": float(known.mean()), "seen_free": float(free.mean()),
-            "below_floor": float((aligned[:, 1] < -threshold).mean()),
-            "outside_room": float(np.any((aligned < lo) | (aligned > hi), axis=1).mean())}
+    p = completed_surface_points(points, ref_vertices, ref_faces, ref_grid, aligned_from_world, threshold)
+    known = p["known"]
+    return {"accuracy": float(p["near"][known].mean()) if known.any() else float("nan"),
+            "confirmable": float(known.mean()), "seen_free": float(p["seen_free"].mean()),
+            "below_floor": float(p["below_floor"].mean()), "outside_room": float(p["outside_room"].mean())}
 
 
 def _edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
